@@ -1,0 +1,77 @@
+"""The interface every control law implements (FMI-free).
+
+A control law is a sampled-data system with sample period ``h``. At each sample
+t_k it receives the 14 inputs of :data:`INPUT_NAMES` and produces its outputs
+(torque first, then diagnostics). The contract that lets one thin FMU wrapper
+serve every law:
+
+- ``evaluate(x)`` computes the outputs at t_k from the committed state (the
+  memory up to t_{k-1}) and the inputs ``x`` at t_k. It does **not** change the
+  committed state and may be called any number of times with different ``x``
+  (an FMI master may set inputs and read outputs more than once per step).
+- ``commit()`` advances the state to t_{k+1} using the inputs of the last
+  ``evaluate`` (the sample at t_k). It is called once per sample, after at
+  least one ``evaluate``.
+
+So outputs are an algebraic function of (state, inputs): the torque depends
+directly on the inputs, as the FMUs' ModelStructure declares.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, Sequence
+
+# (base name, description, unit); FMI names are base[1], base[2].
+INPUTS: tuple[tuple[str, str, str], ...] = (
+    ("qd", "desired link position", "rad"),
+    ("dqd", "desired link velocity", "rad/s"),
+    ("ddqd", "desired link acceleration", "rad/s2"),
+    ("q", "measured link position", "rad"),
+    ("dq", "measured link velocity", "rad/s"),
+    ("tau_delayed", "TDE: motor torque tau(t-L), the torque applied over [t-L, t-L+h]", "N.m"),
+    ("ddq_delayed", "TDE: link acceleration at t-L, (dq(t-L+h) - dq(t-L)) / h", "rad/s2"),
+)
+
+
+def vector_names(specs: Sequence[tuple[str, str, str]]) -> tuple[str, ...]:
+    """Flat 1-based names, joint index fastest: ('qd[1]', 'qd[2]', 'dqd[1]', ...)."""
+    return tuple(f"{base}[{i}]" for base, _, _ in specs for i in (1, 2))
+
+
+INPUT_NAMES = vector_names(INPUTS)
+# Positions of the inputs in the vector passed to evaluate().
+QD1, QD2, DQD1, DQD2, DDQD1, DDQD2, Q1, Q2, DQ1, DQ2, TAUL1, TAUL2, DDQL1, DDQL2 = range(14)
+
+
+class ControlLaw(ABC):
+    """Base class of the control laws; see the module docstring for the contract."""
+
+    #: short identifier used by the master's --controller option
+    name: str = ""
+    #: (base, description, unit) of the outputs; the first must be the torque "tau"
+    OUTPUTS: tuple[tuple[str, str, str], ...] = ()
+    #: the frozen parameter dataclass of this law
+    Params: type = object
+
+    def __init__(self, params: Any = None, sample_period: float = 1e-3) -> None:
+        if not (isinstance(sample_period, (int, float)) and 0.0 < sample_period < float("inf")):
+            raise ValueError(f"controller parameter sample_period = {sample_period!r} is not allowed: must be finite and > 0")
+        self.params = params if params is not None else self.Params()
+        self.h = float(sample_period)
+        self.reset()
+
+    @classmethod
+    def output_names(cls) -> tuple[str, ...]:
+        return vector_names(cls.OUTPUTS)
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Return to the state at t = 0 (empty memory)."""
+
+    @abstractmethod
+    def evaluate(self, x: Sequence[float]) -> list[float]:
+        """Outputs (in output_names() order) for inputs x (in INPUT_NAMES order)."""
+
+    @abstractmethod
+    def commit(self) -> None:
+        """Advance the state by one sample using the last evaluated inputs."""

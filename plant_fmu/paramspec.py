@@ -1,0 +1,138 @@
+"""Parameter sets as frozen dataclasses with per-field metadata.
+
+Every parameter of the paper (section 4.1 and Table 1) is a field of a frozen
+dataclass in the math packages. A field is either a scalar (``float`` or
+``int``) or a per-joint pair (``tuple[float, float]``). Its *flat names* are the
+names the FMUs and the command line use: ``m2`` for a scalar, ``K_p[1]`` and
+``K_p[2]`` (1-based) for a pair.
+
+This module is deliberately FMI-free: it only knows names, descriptions, units
+and the allowed range of each value, so that the FMU wrappers, the master's
+``--set`` handling and the tests all read one definition.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Iterator, Mapping
+
+# Allowed ranges, by the short code used in field metadata.
+_CHECKS = {
+    "finite": (lambda v: True, "any finite value"),
+    "pos": (lambda v: v > 0.0, "> 0"),
+    "nonneg": (lambda v: v >= 0.0, ">= 0"),
+    "open01": (lambda v: 0.0 < v < 1.0, "in the open interval (0, 1)"),
+    "open12": (lambda v: 1.0 < v < 2.0, "in the open interval (1, 2)"),
+    "gt1": (lambda v: v > 1.0, "> 1"),
+    "int_pos": (lambda v: v >= 1, "an integer >= 1"),
+}
+
+
+def param(default: Any, description: str, unit: str = "1", check: str = "finite"):
+    """A dataclass field with the metadata the FMU wrappers and CLI need."""
+    if check not in _CHECKS:
+        raise KeyError(f"unknown check {check!r}")
+    return dataclasses.field(
+        default=default,
+        metadata={"description": description, "unit": unit, "check": check},
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class FlatParam:
+    """One scalar parameter as an FMU or the command line sees it."""
+
+    name: str  # flat name, e.g. "K_p[1]"
+    field: str  # dataclass field, e.g. "K_p"
+    index: int | None  # 0-based joint index for pairs, None for scalars
+    value: float | int
+    description: str
+    unit: str
+    check: str
+    is_integer: bool
+
+    @property
+    def allowed(self) -> str:
+        return _CHECKS[self.check][1]
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its allowed range, with a message naming it."""
+
+
+def check_value(owner: str, name: str, value: Any, check: str) -> None:
+    """Raise ParameterError if ``value`` is not allowed for parameter ``name``."""
+    ok, allowed = _CHECKS[check]
+    if isinstance(value, bool):
+        raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be a number, {allowed}")
+    if check == "int_pos":
+        if not isinstance(value, int) or not ok(value):
+            raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be {allowed}")
+        return
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be a number, {allowed}") from None
+    if not math.isfinite(v) or not ok(v):
+        raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be finite and {allowed}")
+
+
+def validate_fields(obj: Any, owner: str) -> None:
+    """Check every field of a parameter dataclass against its metadata."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        check = f.metadata["check"]
+        if isinstance(value, tuple):
+            if len(value) != 2:
+                raise ParameterError(f"{owner} parameter {f.name} = {value!r} is not allowed: must have 2 elements (one per joint)")
+            for i, v in enumerate(value):
+                check_value(owner, f"{f.name}[{i + 1}]", v, check)
+        else:
+            check_value(owner, f.name, value, check)
+
+
+def require(condition: bool, owner: str, message: str) -> None:
+    """Raise a ParameterError for a cross-field condition that does not hold."""
+    if not condition:
+        raise ParameterError(f"{owner} parameters are not allowed: {message}")
+
+
+def flatten(obj: Any) -> Iterator[FlatParam]:
+    """The flat (FMI) view of a parameter dataclass, in field order."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        md = f.metadata
+        if isinstance(value, tuple):
+            for i, v in enumerate(value):
+                yield FlatParam(f"{f.name}[{i + 1}]", f.name, i, float(v), md["description"] + f" (joint {i + 1})",
+                                md["unit"], md["check"], False)
+        else:
+            is_int = md["check"] == "int_pos"
+            yield FlatParam(f.name, f.name, None, int(value) if is_int else float(value), md["description"],
+                            md["unit"], md["check"], is_int)
+
+
+def flat_dict(obj: Any) -> dict[str, float | int]:
+    return {p.name: p.value for p in flatten(obj)}
+
+
+def replace_flat(obj: Any, values: Mapping[str, Any], owner: str) -> Any:
+    """A copy of ``obj`` with flat-named values replaced (validated on construction).
+
+    Unknown names raise ParameterError listing the allowed names.
+    """
+    known = {p.name: p for p in flatten(obj)}
+    changes: dict[str, Any] = {}
+    for name, value in values.items():
+        if name not in known:
+            raise ParameterError(
+                f"{owner} has no parameter named {name!r}; allowed names: {', '.join(known)}")
+        p = known[name]
+        check_value(owner, name, value, p.check)
+        if p.index is None:
+            changes[p.field] = int(value) if p.is_integer else float(value)
+        else:
+            current = list(changes.get(p.field, getattr(obj, p.field)))
+            current[p.index] = float(value)
+            changes[p.field] = tuple(current)
+    return dataclasses.replace(obj, **changes)
