@@ -64,6 +64,18 @@ class ControlLaw(ABC):
     def output_names(cls) -> tuple[str, ...]:
         return vector_names(cls.OUTPUTS)
 
+    @classmethod
+    def feedthrough(cls) -> dict[str, tuple[str, ...]]:
+        """Input bases each output base depends on directly, for the same joint.
+
+        The laws are decentralised (diagonal gains): output ``x[i]`` depends on
+        inputs of joint i only. The default is every input; a law that ignores
+        some inputs (e.g. the PID ignores the TDE signals) overrides this so the
+        FMUs' ModelStructure stays truthful.
+        """
+        every = tuple(base for base, _, _ in INPUTS)
+        return {base: every for base, _, _ in cls.OUTPUTS}
+
     @abstractmethod
     def reset(self) -> None:
         """Return to the state at t = 0 (empty memory)."""

@@ -1,0 +1,221 @@
+"""Build the project's FMUs with PythonFMU and complete their modelDescription.xml.
+
+PythonFMU 0.7.0 writes a modelDescription that ``fmpy validate`` rejects and
+that misleads importers: no ModelStructure/InitialUnknowns, no output
+dependencies (OMSimulator then reports a false algebraic loop) and no units.
+After PythonFMU has built an FMU we therefore rewrite its modelDescription:
+
+- ``UnitDefinitions`` with SI base-unit exponents, and a ``unit`` on every Real;
+- ``ModelStructure/Outputs`` with the true direct dependencies: the plant's
+  outputs depend on no input (they are functions of the state), each
+  controller output depends on its own joint's inputs;
+- ``ModelStructure/InitialUnknowns`` for every output (initial="calculated");
+- a build stamp (hash of the sources) in ``resources/cable_cosim_build.json``
+  so that stale FMUs are rebuilt.
+
+The FMUs carry copies of the math packages (``plant_fmu``, ``controller_fmu``)
+under ``resources/``; PythonFMU prepends that folder to ``sys.path``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.util
+import json
+import os
+import re
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import plant_fmu
+import controller_fmu
+
+PLANT_DIR = Path(plant_fmu.__file__).resolve().parent
+CONTROLLER_DIR = Path(controller_fmu.__file__).resolve().parent
+BUILD_STAMP = "resources/cable_cosim_build.json"
+BUILD_FORMAT = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class FmuSpec:
+    model_identifier: str
+    script: Path
+    variable_step: bool  # canHandleVariableCommunicationStepSize
+
+    @property
+    def filename(self) -> str:
+        return f"{self.model_identifier}.fmu"
+
+
+FMUS: dict[str, FmuSpec] = {
+    "CablePlant": FmuSpec("CablePlant", PLANT_DIR / "cable_plant_fmu.py", True),
+    "PidFontsm": FmuSpec("PidFontsm", CONTROLLER_DIR / "pid_fontsm_fmu.py", False),
+}
+
+# --------------------------------------------------------------------- units
+_BASE = {  # symbol -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
+    "kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "rad": {"rad": 1}, "A": {"A": 1}, "K": {"K": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+}
+
+
+def base_unit(unit: str) -> dict[str, int]:
+    """Exponents of a unit written as 'N.m.s/rad', 'rad/s2', 'kg.m2', '1', '1/s'."""
+    exps: dict[str, int] = {}
+    parts = unit.split("/")
+    for n, part in enumerate(parts):
+        sign = 1 if n == 0 else -1
+        for token in part.split("."):
+            if token == "1":
+                continue
+            m = re.fullmatch(r"([A-Za-z]+)(-?\d*)", token)
+            if not m or m.group(1) not in _BASE:
+                raise ValueError(f"unit {unit!r}: cannot interpret {token!r}")
+            power = int(m.group(2) or 1) * sign
+            for b, e in _BASE[m.group(1)].items():
+                exps[b] = exps.get(b, 0) + e * power
+    return {b: e for b, e in exps.items() if e}
+
+
+# ----------------------------------------------------------------- sources
+def source_hash() -> str:
+    h = hashlib.sha256()
+    h.update(f"format {BUILD_FORMAT}".encode())
+    try:
+        import pythonfmu
+        h.update(pythonfmu.__version__.encode())
+    except Exception:  # pragma: no cover - version attribute missing
+        pass
+    for d in (PLANT_DIR, CONTROLLER_DIR):
+        for f in sorted(d.glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    h.update(Path(__file__).read_bytes())
+    return h.hexdigest()
+
+
+def fmu_stamp(path: Path) -> dict | None:
+    try:
+        with zipfile.ZipFile(path) as z:
+            return json.loads(z.read(BUILD_STAMP))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
+        return None
+
+
+def is_stale(path: Path, digest: str | None = None) -> bool:
+    stamp = fmu_stamp(path)
+    return stamp is None or stamp.get("source_hash") != (digest or source_hash())
+
+
+# --------------------------------------------------------------- the build
+def _slave_metadata(spec: FmuSpec):
+    """Instantiate the wrapper class in this process to read its variable metadata."""
+    name = f"_cable_cosim_build_{spec.model_identifier}"
+    mod_spec = importlib.util.spec_from_file_location(name, spec.script)
+    module = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(module)
+    slave = getattr(module, spec.model_identifier)(instance_name="build")
+    return slave
+
+
+def _complete_model_description(xml_bytes: bytes, slave) -> bytes:
+    root = ET.fromstring(xml_bytes)
+    mv = root.find("ModelVariables")
+    svs = list(mv.findall("ScalarVariable"))
+    index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
+    # units
+    units = sorted(set(slave.fmi_units.values()))
+    ud = ET.Element("UnitDefinitions")
+    for u in units:
+        ue = ET.SubElement(ud, "Unit", name=u)
+        exps = base_unit(u)
+        ET.SubElement(ue, "BaseUnit", {k: str(v) for k, v in exps.items()})
+    children = list(root)
+    pos = [i for i, c in enumerate(children) if c.tag == "CoSimulation"][0] + 1
+    root.insert(pos, ud)
+    for sv in svs:
+        real = sv.find("Real")
+        name = sv.get("name")
+        if real is not None and name in slave.fmi_units:
+            real.set("unit", slave.fmi_units[name])
+        if sv.get("causality") == "output":
+            sv.set("initial", "calculated")
+    # model structure
+    old = root.find("ModelStructure")
+    root.remove(old)
+    ms = ET.SubElement(root, "ModelStructure")
+    outs = ET.SubElement(ms, "Outputs")
+    init = ET.SubElement(ms, "InitialUnknowns")
+    params = [index[sv.get("name")] for sv in svs if sv.get("causality") == "parameter"]
+    for sv in svs:
+        if sv.get("causality") != "output":
+            continue
+        name = sv.get("name")
+        deps = sorted(index[d] for d in slave.fmi_dependencies[name])
+        attrs = {"index": str(index[name]), "dependencies": " ".join(map(str, deps))}
+        if deps:
+            attrs["dependenciesKind"] = " ".join("dependent" for _ in deps)
+        ET.SubElement(outs, "Unknown", attrs)
+        ideps = sorted(set(deps) | set(params))
+        ET.SubElement(init, "Unknown", {"index": str(index[name]), "dependencies": " ".join(map(str, ideps)),
+                                        "dependenciesKind": " ".join("dependent" for _ in ideps)})
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
+    """Build one FMU into out_dir atomically; returns its path."""
+    from pythonfmu.builder import FmuBuilder
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    digest = digest or source_hash()
+    slave = _slave_metadata(spec)
+    with tempfile.TemporaryDirectory(prefix="cable_cosim_build_") as tmp:
+        raw = FmuBuilder.build_FMU(
+            spec.script, dest=Path(tmp) / spec.filename,
+            project_files=[PLANT_DIR, CONTROLLER_DIR] if spec.script.parent == PLANT_DIR
+            else [CONTROLLER_DIR, PLANT_DIR],
+            needsExecutionTool=False,
+            canHandleVariableCommunicationStepSize=spec.variable_step,
+        )
+        sys.modules.pop(spec.script.stem, None)
+        final_tmp = Path(tmp) / "final.fmu"
+        with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(final_tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+            for item in zin.infolist():
+                if "__pycache__" in item.filename or item.filename.endswith((".pyc", "_build.json")):
+                    continue
+                data = zin.read(item.filename)
+                if item.filename == "modelDescription.xml":
+                    data = _complete_model_description(data, slave)
+                zout.writestr(item, data)
+            zout.writestr(BUILD_STAMP, json.dumps({
+                "model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
+                "python": sys.version.split()[0],
+            }, indent=1))
+        dest = out_dir / spec.filename
+        tmp_dest = out_dir / f".{spec.filename}.tmp{os.getpid()}"
+        with open(final_tmp, "rb") as src, open(tmp_dest, "wb") as dst:
+            dst.write(src.read())
+        os.replace(tmp_dest, dest)
+    return dest
+
+
+def build_all(out_dir: Path | str = "fmus", force: bool = False, names=None, log=print) -> dict[str, Path]:
+    """Build every FMU (or ``names``) that is missing or stale; returns name -> path."""
+    out_dir = Path(out_dir)
+    digest = source_hash()
+    result = {}
+    for name, spec in FMUS.items():
+        if names is not None and name not in names:
+            continue
+        path = out_dir / spec.filename
+        if force or not path.exists() or is_stale(path, digest):
+            build_fmu(spec, out_dir, digest)
+            if log:
+                log(f"built {path}")
+        result[name] = path
+    return result

@@ -1,0 +1,49 @@
+"""The controllers the master can run: which FMU, which law, which parameter preset."""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerEntry:
+    name: str  # --controller value
+    fmu: str  # model identifier, fmus/<fmu>.fmu
+    law_path: str  # "module:Class" of the FMI-free law
+    label: str  # for plots and tables
+    preset: str | None = None  # name in the law module's PRESETS, if any
+
+    @property
+    def law(self) -> Any:
+        module, cls = self.law_path.split(":")
+        return getattr(importlib.import_module(module), cls)
+
+    def default_params(self) -> Any:
+        """The parameter set this entry runs with before any --set override."""
+        if self.preset is None:
+            return self.law.Params()
+        module = importlib.import_module(self.law_path.split(":")[0])
+        return module.PRESETS[self.preset]
+
+    def preset_values(self) -> dict[str, float]:
+        """FMU start values that differ from the FMU's defaults (the preset)."""
+        from plant_fmu.paramspec import flat_dict
+        base = flat_dict(self.law.Params())
+        mine = flat_dict(self.default_params())
+        return {k: v for k, v in mine.items() if base[k] != v}
+
+
+CONTROLLERS: dict[str, ControllerEntry] = {
+    e.name: e for e in (
+        ControllerEntry("pid_fontsm", "PidFontsm", "controller_fmu.pid_fontsm:PidFontsm",
+                        "proposed TDE adaptive PID-FONTSM"),
+    )
+}
+
+
+def get_controller(name: str) -> ControllerEntry:
+    try:
+        return CONTROLLERS[name]
+    except KeyError:
+        raise ValueError(f"controller = {name!r} is not allowed: choose one of {', '.join(CONTROLLERS)}") from None

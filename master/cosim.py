@@ -1,0 +1,315 @@
+"""The co-simulation master: plant FMU + controller FMU + reference + TDE buffer.
+
+Coupling at communication points t_k = k h (k an integer counter; time is
+never accumulated by t += h):
+
+Gauss-Seidel (default, the paper's sampled-data controller, no extra delay)::
+
+    y_k   = plant outputs at t_k
+    d_k   = TDE buffer: tau(t_k - L), ddq(t_k - L) (see master.tde)
+    set controller inputs (reference at t_k, q_k, dq_k, d_k); read tau_k
+    controller.doStep(t_k, h)            # commits its memory with the sample t_k
+    plant.tau = tau_k; plant.doStep(t_k, h)   # tau_k held over [t_k, t_k + h]
+
+Jacobi (what most third-party masters do): at every t_k all outputs are read
+first, then all inputs are set from them and every FMU steps. The controller's
+torque read at t_k is the one it computed at t_{k-1}, so actuation is one step
+late; over the first step the plant receives the controller's output for its
+start inputs (all zero inputs give tau = 0 for every law here).
+
+Row k of the recorded table holds the values at t_k: reference, plant outputs,
+the TDE signals delivered at t_k, and the controller outputs read at t_k (with
+Gauss-Seidel: computed from the sample t_k; the torque is the one applied over
+[t_k, t_k + h]). The last row (t = stop time) is evaluated but not stepped.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from controller_fmu.base import INPUT_NAMES
+from plant_fmu.params import PlantParams
+from plant_fmu.paramspec import ParameterError, flat_dict, flatten, replace_flat
+
+from .controllers import ControllerEntry, get_controller
+from .reference import REFERENCE_OUTPUTS, SCENARIOS
+from .tde import TdeBuffer
+
+PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
+TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
+COUPLINGS = ("gauss-seidel", "jacobi")
+COMPONENTS = ("plant", "controller", "reference")
+
+
+class ConfigError(ValueError):
+    """A run configuration value that is not allowed (the message names it)."""
+
+
+class Diverged(RuntimeError):
+    pass
+
+
+@dataclasses.dataclass
+class RunConfig:
+    controller: str = "pid_fontsm"
+    scenario: str = "sine"
+    stop_time: float = 20.0
+    step: float = 1e-3
+    tde_delay_steps: int = 1
+    coupling: str = "gauss-seidel"
+    overrides: dict[str, float | int] = dataclasses.field(default_factory=dict)  # "plant.m2": 1.5
+    fmu_dir: str = "fmus"
+    divergence_limit: float = 100.0  # rad; |q_i| beyond it stops the run
+    progress: bool | None = None  # None: on when stderr is a terminal and the run is long
+
+    # -------------------------------------------------------------- checks
+    def n_steps(self) -> int:
+        return int(round(self.stop_time / self.step))
+
+    def validate(self) -> "ResolvedConfig":
+        """Check every value; return the resolved parameter sets (raises ConfigError)."""
+        def finite_pos(name, v):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"{name} = {v!r} is not allowed: must be a finite number > 0")
+        finite_pos("step", self.step)
+        finite_pos("stop-time", self.stop_time)
+        finite_pos("divergence-limit", self.divergence_limit)
+        n = self.stop_time / self.step
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise ConfigError(f"stop-time = {self.stop_time!r} is not allowed: must be a whole number of steps "
+                              f"(step = {self.step!r} s)")
+        if round(n) > 50_000_000:
+            raise ConfigError(f"stop-time = {self.stop_time!r} is not allowed: more than 5e7 steps")
+        if isinstance(self.tde_delay_steps, bool) or not isinstance(self.tde_delay_steps, int) \
+                or self.tde_delay_steps < 1:
+            raise ConfigError(f"tde-delay-steps = {self.tde_delay_steps!r} is not allowed: must be an integer >= 1")
+        if self.tde_delay_steps >= round(n):
+            raise ConfigError(f"tde-delay-steps = {self.tde_delay_steps!r} is not allowed: must be smaller than "
+                              f"the number of steps ({round(n)})")
+        if self.coupling not in COUPLINGS:
+            raise ConfigError(f"coupling = {self.coupling!r} is not allowed: choose one of {', '.join(COUPLINGS)}")
+        if self.scenario not in SCENARIOS:
+            raise ConfigError(f"scenario = {self.scenario!r} is not allowed: choose one of {', '.join(SCENARIOS)}")
+        try:
+            entry = get_controller(self.controller)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        groups: dict[str, dict[str, Any]] = {c: {} for c in COMPONENTS}
+        for key, value in self.overrides.items():
+            comp, _, name = key.partition(".")
+            if comp not in groups or not name:
+                raise ConfigError(f"--set {key}: the name must be COMPONENT.VARIABLE with COMPONENT one of "
+                                  f"{', '.join(COMPONENTS)} (e.g. plant.m2, controller.K_p[1])")
+            groups[comp][name] = value
+        if "sample_period" in groups["controller"]:
+            raise ConfigError("--set controller.sample_period is not allowed: it is set from --step")
+        try:
+            plant = replace_flat(PlantParams(), groups["plant"], "plant")
+            controller = replace_flat(entry.default_params(), groups["controller"], "controller")
+            reference = replace_flat(SCENARIOS[self.scenario](), groups["reference"], "reference")
+        except ParameterError as exc:
+            raise ConfigError(str(exc)) from None
+        return ResolvedConfig(self, entry, plant, controller, reference)
+
+
+@dataclasses.dataclass
+class ResolvedConfig:
+    config: RunConfig
+    entry: ControllerEntry
+    plant: PlantParams
+    controller: Any
+    reference: Any
+
+    def fmu_start_values(self) -> tuple[dict, dict]:
+        """Start values that differ from the FMUs' defaults (what the master sets)."""
+        pdef = flat_dict(PlantParams())
+        cdef = flat_dict(self.entry.law.Params())
+        plant = {k: v for k, v in flat_dict(self.plant).items() if pdef[k] != v}
+        ctrl = {k: v for k, v in flat_dict(self.controller).items() if cdef[k] != v}
+        ctrl["sample_period"] = self.config.step
+        return plant, ctrl
+
+
+@dataclasses.dataclass
+class RunResult:
+    resolved: ResolvedConfig
+    columns: list[str]
+    data: np.ndarray  # rows completed, all columns
+    status: str  # "ok" | "failed" | "diverged" | "interrupted"
+    message: str
+    wall_time: float
+    timing: dict[str, float]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, self.columns.index(name)]
+
+
+class _Progress:
+    def __init__(self, total: int, enabled: bool | None) -> None:
+        self.total = total
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.t0 = time.perf_counter()
+        self.shown = False
+
+    def update(self, k: int, t: float) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.t0
+        if not self.shown and elapsed < 2.0:
+            return
+        self.shown = True
+        frac = k / self.total
+        bar = "#" * int(30 * frac)
+        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
+        sys.stderr.write(f"\r  [{bar:<30}] {100 * frac:5.1f}%  t = {t:7.3f} s  eta {eta:5.1f} s ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+
+
+def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None,
+        on_row: Callable[[int], None] | None = None) -> RunResult:
+    """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status)."""
+    from .fmi import FmuError, FmuInstance
+
+    resolved = config.validate()
+    entry = resolved.entry
+    fmu_dir = Path(config.fmu_dir)
+    plant_path = (fmu_paths or {}).get("CablePlant", fmu_dir / "CablePlant.fmu")
+    ctrl_path = (fmu_paths or {}).get(entry.fmu, fmu_dir / f"{entry.fmu}.fmu")
+
+    h = config.step
+    n = config.n_steps()
+    t_grid = np.arange(n + 1, dtype=float) * h
+    ref = resolved.reference.evaluate(t_grid)
+    out_names = list(entry.law.output_names())
+    columns = (["time"] + [f"reference.{c}" for c in REFERENCE_OUTPUTS] + [f"plant.{c}" for c in PLANT_OUTPUTS]
+               + [f"tde.{c}" for c in TDE_OUTPUTS] + [f"controller.{c}" for c in out_names])
+    data = np.full((n + 1, len(columns)), np.nan)
+    data[:, 0] = t_grid
+    data[:, 1:7] = ref
+    P0, T0, C0 = 7, 7 + len(PLANT_OUTPUTS), 7 + len(PLANT_OUTPUTS) + len(TDE_OUTPUTS)
+
+    status, message = "ok", ""
+    k_done = -1
+    timing = {}
+    plant = ctrl = None
+    wall0 = time.perf_counter()
+    try:
+        plant = FmuInstance(plant_path, "plant")
+        ctrl = FmuInstance(ctrl_path, "controller")
+        p_start, c_start = resolved.fmu_start_values()
+        plant.initialize(0.0, config.stop_time, p_start)
+        ctrl.initialize(0.0, config.stop_time, c_start)
+        p_out = plant.real_port(PLANT_OUTPUTS)
+        p_in = plant.real_port(["tau[1]", "tau[2]"])
+        c_in = ctrl.real_port(INPUT_NAMES)
+        c_out = ctrl.real_port(out_names)
+        tde = TdeBuffer(config.tde_delay_steps, h)
+        progress = _Progress(n, config.progress)
+        timing["setup_s"] = time.perf_counter() - wall0
+        loop0 = time.perf_counter()
+        k_done = _loop(config.coupling, n, h, t_grid, ref, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out,
+                       tde, config.divergence_limit, progress)
+        timing["loop_s"] = time.perf_counter() - loop0
+        progress.close()
+    except _Stop as stop:
+        status, message = stop.status, stop.message
+        # a failure can strike between writing a row and stepping: keep complete rows only
+        k_done = stop.k_done if stop.status == "diverged" else _last_complete_row(data[: stop.k_done + 1], C0)
+    except FmuError as exc:
+        status, message = "failed", str(exc)
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted by the user"
+    finally:
+        for inst in (ctrl, plant):
+            if inst is not None:
+                inst.close()
+    if status == "ok":
+        k_done = n
+    elif k_done < 0 and status != "diverged":
+        k_done = _last_complete_row(data, C0)
+    wall = time.perf_counter() - wall0
+    timing["wall_s"] = wall
+    return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing)
+
+
+def _last_complete_row(data: np.ndarray, c0: int) -> int:
+    done = np.flatnonzero(np.isfinite(data[:, c0:]).all(axis=1) & np.isfinite(data[:, 7:c0]).all(axis=1))
+    return int(done[-1]) if done.size else -1
+
+
+class _Stop(Exception):
+    def __init__(self, k_done: int, status: str, message: str) -> None:
+        super().__init__(message)
+        self.k_done, self.status, self.message = k_done, status, message
+
+
+def _loop(coupling, n, h, t_grid, ref, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out, tde, limit,
+          progress) -> int:
+    from .fmi import FmuError
+
+    cin = c_in.values
+    pin = p_in.values
+    ref_list = ref  # (n+1, 6)
+    gauss_seidel = coupling == "gauss-seidel"
+    isfinite = math.isfinite
+    k = 0
+    try:
+        for k in range(n + 1):
+            t = k * h
+            y = p_out.read()
+            q1, q2, dq1, dq2 = float(y[0]), float(y[1]), float(y[2]), float(y[3])
+            tde.push_dq(k, dq1, dq2)
+            d = tde.delayed(k)
+            if gauss_seidel:
+                cin[0:6] = ref_list[k]
+                cin[6:10] = y[0:4]
+                cin[10:14] = d
+                c_in.write()
+                u = c_out.read()
+            else:
+                u = c_out.read()
+            row = data[k]
+            row[P0:T0] = y
+            row[T0:C0] = d
+            row[C0:] = u
+            tau1, tau2 = float(u[0]), float(u[1])
+            if not (abs(q1) < limit and abs(q2) < limit and isfinite(dq1) and isfinite(dq2)):
+                raise _Stop(k, "diverged", f"the plant diverged at t = {t:.6g} s: q = ({q1:.6g}, {q2:.6g}) rad, "
+                            f"dq = ({dq1:.6g}, {dq2:.6g}) rad/s (limit |q| < {limit} rad)")
+            if not (isfinite(tau1) and isfinite(tau2)):
+                raise _Stop(k, "diverged", f"the controller's torque is not finite at t = {t:.6g} s: "
+                            f"tau = ({tau1!r}, {tau2!r}) N.m")
+            if k == n:
+                break
+            if not gauss_seidel:
+                cin[0:6] = ref_list[k]
+                cin[6:10] = y[0:4]
+                cin[10:14] = d
+                c_in.write()
+            tde.push_tau(k, tau1, tau2)
+            pin[0] = tau1
+            pin[1] = tau2
+            p_in.write()
+            ctrl.do_step(t, h)
+            plant.do_step(t, h)
+            if k % 1000 == 0:
+                progress.update(k, t)
+    except FmuError as exc:
+        raise _Stop(k, "failed", f"at t = {k * h:.6g} s (step {k}): {exc}") from None
+    except KeyboardInterrupt:
+        raise _Stop(k, "interrupted", f"interrupted by the user at t = {k * h:.6g} s") from None
+    return n

@@ -1,0 +1,149 @@
+"""A thin layer over fmpy's FMU2Slave for a fixed-step co-simulation loop.
+
+fmpy's convenience methods (``getReal``/``setReal``) allocate ctypes arrays on
+every call; in a 1 ms loop that costs more than the FMU itself. Here each
+exchange is bound once to preallocated value-reference and value arrays and
+the FMI C functions that fmpy loaded are called directly, with the status
+checked here. Log messages of the FMU are collected so that an error can be
+reported with the FMU's own explanation.
+"""
+from __future__ import annotations
+
+import ctypes
+import shutil
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference
+from fmpy.fmi2 import fmi2Integer, fmi2True
+
+STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class FmuError(RuntimeError):
+    """An FMI call returned Error/Fatal/Discard; the message carries the FMU's log."""
+
+
+class FmuInstance:
+    def __init__(self, path: Path | str, instance_name: str) -> None:
+        self.path = Path(path)
+        self.name = instance_name
+        self.md = read_model_description(str(self.path), validate=False)
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self._unzip = extract(str(self.path))
+        self.messages: list[str] = []
+
+        def logger(env, instance, status, category, message):
+            text = message.decode("utf-8", "replace") if message else ""
+            cat = category.decode("utf-8", "replace") if category else ""
+            self.messages.append(f"[{STATUS.get(status, status)}] {cat}: {text}")
+
+        self._logger = fmi2CallbackLoggerTYPE(logger)
+        from fmpy.fmi2 import calloc, free, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
+        self._component = self.fmu.component
+        self._do_step = self.fmu._functions["fmi2DoStep"]
+        self._get_real = self.fmu._functions["fmi2GetReal"]
+        self._set_real = self.fmu._functions["fmi2SetReal"]
+        self._alive = True
+
+    # ---------------------------------------------------------------- errors
+    def _fail(self, what: str, status: int) -> None:
+        log = "\n  ".join(self.messages[-6:]) or "(the FMU logged nothing)"
+        raise FmuError(f"{self.name}: {what} returned {STATUS.get(status, status)}; FMU log:\n  {log}")
+
+    def call(self, what: str, fn, *args) -> None:
+        """Call an fmpy method, turning its exception into FmuError with the log."""
+        try:
+            fn(*args)
+        except Exception as exc:
+            status = getattr(exc, "status", 3)
+            self._fail(f"{what} ({exc})", status)
+
+    # --------------------------------------------------------------- values
+    def vr(self, name: str) -> int:
+        try:
+            return self.variables[name].valueReference
+        except KeyError:
+            raise KeyError(f"{self.name} ({self.path.name}) has no variable {name!r}") from None
+
+    def set_start_values(self, values: dict[str, float | int]) -> None:
+        for name, value in values.items():
+            v = self.variables[name]
+            if v.type == "Integer":
+                self.call(f"setInteger({name})", self.fmu.setInteger, [v.valueReference], [int(value)])
+            else:
+                self.call(f"setReal({name})", self.fmu.setReal, [v.valueReference], [float(value)])
+
+    def get_values(self, names: Sequence[str]) -> list:
+        out = []
+        for name in names:
+            v = self.variables[name]
+            if v.type == "Integer":
+                out.append(self.fmu.getInteger([v.valueReference])[0])
+            else:
+                out.append(self.fmu.getReal([v.valueReference])[0])
+        return out
+
+    def initialize(self, start_time: float, stop_time: float | None, start_values: dict) -> None:
+        self.call("setupExperiment", self.fmu.setupExperiment, None, start_time, stop_time)
+        self.call("enterInitializationMode", self.fmu.enterInitializationMode)
+        self.set_start_values(start_values)
+        self.call("exitInitializationMode", self.fmu.exitInitializationMode)
+        if self.messages and any(m.startswith("[Error]") for m in self.messages):
+            self._fail("exitInitializationMode", 3)
+
+    def real_port(self, names: Sequence[str]) -> "RealPort":
+        return RealPort(self, [self.vr(n) for n in names])
+
+    def do_step(self, t: float, h: float) -> None:
+        status = self._do_step(self._component, t, h, fmi2True)
+        if status > 1:
+            self._fail(f"doStep(t = {t:.6g} s, h = {h:g} s)", status)
+
+    def close(self) -> None:
+        if self._alive:
+            self._alive = False
+            try:
+                self.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                self.fmu.freeInstance()
+            except Exception:
+                pass
+        shutil.rmtree(self._unzip, ignore_errors=True)
+
+
+class RealPort:
+    """A fixed list of Real variables with preallocated buffers and a numpy view."""
+
+    def __init__(self, inst: FmuInstance, vrs: Sequence[int]) -> None:
+        self.inst = inst
+        self.n = len(vrs)
+        self._vr = (fmi2ValueReference * self.n)(*vrs)
+        self._buf = (fmi2Real * self.n)()
+        self.values = np.ctypeslib.as_array(self._buf)  # shares memory with the C buffer
+        self._c = inst._component
+        self._get = inst._get_real
+        self._set = inst._set_real
+
+    def read(self) -> np.ndarray:
+        status = self._get(self._c, self._vr, self.n, self._buf)
+        if status > 1:
+            self.inst._fail("getReal", status)
+        return self.values
+
+    def write(self) -> None:
+        """Send the current contents of ``values`` to the FMU."""
+        status = self._set(self._c, self._vr, self.n, self._buf)
+        if status > 1:
+            self.inst._fail("setReal", status)

@@ -1,0 +1,159 @@
+"""Results of a run: CSV, configuration sidecar, summary metrics, figures.
+
+CSV: first column ``time``, then ``component.variable`` columns, one row per
+communication point including t = 0, floats written with 17 significant
+digits (``%.17g``) so that they read back bit for bit. Files are written to a
+temporary name in the same folder and renamed, so a reader never sees a half
+written file; a failed run still writes the rows it completed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import sys
+import tempfile
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from plant_fmu.paramspec import flat_dict
+
+STEADY_FROM = 2.0  # s: the "steady phase" t > 2 s of the issue's summary
+
+
+def atomic_write(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
+    def w(f):
+        f.write(",".join(columns) + "\n")
+        if len(data):
+            np.savetxt(f, data, fmt="%.17g", delimiter=",")
+    atomic_write(path, w)
+
+
+def read_csv(path: Path):
+    import pandas as pd
+    return pd.read_csv(path, float_precision="round_trip")
+
+
+def versions() -> dict[str, str]:
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for pkg in ("cable-cosim", "fmpy", "pythonfmu", "numpy", "pandas"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def tracking_metrics(result) -> dict[str, Any]:
+    """RMS of e = qd - q per joint over the steady phase and the whole run; torque peaks."""
+    t = result.column("time")
+    out: dict[str, Any] = {}
+    steady = t > STEADY_FROM
+    for i in (1, 2):
+        e = result.column(f"reference.qd[{i}]") - result.column(f"plant.q[{i}]")
+        tau = result.column(f"controller.tau[{i}]")
+        out[f"rms_e_steady[{i}]"] = float(np.sqrt(np.mean(e[steady] ** 2))) if steady.any() else float("nan")
+        out[f"rms_e_all[{i}]"] = float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")
+        out[f"max_abs_e_steady[{i}]"] = float(np.max(np.abs(e[steady]))) if steady.any() else float("nan")
+        out[f"max_abs_tau[{i}]"] = float(np.max(np.abs(tau))) if len(tau) else float("nan")
+    return out
+
+
+def sidecar(result, csv_name: str) -> dict[str, Any]:
+    rc = result.resolved
+    cfg = dataclasses.asdict(rc.config)
+    sim_time = float(result.data[-1, 0]) if len(result.data) else 0.0
+    return {
+        "status": result.status,
+        "message": result.message,
+        "csv": csv_name,
+        "rows": int(len(result.data)),
+        "config": cfg,
+        "controller_fmu": f"{rc.entry.fmu}.fmu",
+        "parameters": {
+            "plant": flat_dict(rc.plant),
+            "controller": flat_dict(rc.controller),
+            "reference": {"scenario": rc.config.scenario, **flat_dict(rc.reference)},
+        },
+        "versions": versions(),
+        "timing": {**result.timing, "simulated_s": sim_time,
+                   "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None},
+        "metrics": tracking_metrics(result) if len(result.data) else {},
+    }
+
+
+def write_run(result, out_dir: Path | str, stem: str | None = None, plot: bool = True) -> dict[str, Path]:
+    """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths."""
+    out_dir = Path(out_dir)
+    rc = result.resolved.config
+    stem = stem or f"{rc.scenario}_{rc.controller}"
+    paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json"}
+    write_csv(paths["csv"], result.columns, result.data)
+    meta = sidecar(result, paths["csv"].name)
+    atomic_write(paths["json"], lambda f: json.dump(meta, f, indent=2, default=str))
+    if plot and len(result.data) > 1:
+        paths["png"] = out_dir / f"{stem}_tracking_error.png"
+        plot_tracking_error(result, paths["png"])
+    return paths
+
+
+def plot_tracking_error(result, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rc = result.resolved
+    t = result.column("time")
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for i, ls in ((1, "-"), (2, "--")):
+        axes[0].plot(t, result.column(f"reference.qd[{i}]"), "k-." if i == 1 else "k:", lw=1, label=f"qd[{i}]")
+        axes[0].plot(t, result.column(f"plant.q[{i}]"), ls, lw=1, label=f"q[{i}]")
+        axes[1].plot(t, result.column(f"reference.qd[{i}]") - result.column(f"plant.q[{i}]"), ls, lw=1,
+                     label=f"e[{i}]")
+        axes[2].plot(t, result.column(f"controller.tau[{i}]"), ls, lw=1, label=f"tau[{i}]")
+    axes[0].set_ylabel("position [rad]")
+    axes[1].set_ylabel("tracking error e = qd - q [rad]")
+    axes[2].set_ylabel("motor torque [N.m]")
+    axes[2].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    steady = t > STEADY_FROM
+    if steady.any():
+        lim = max(np.max(np.abs(result.column(f"reference.qd[{i}]")[steady] - result.column(f"plant.q[{i}]")[steady]))
+                  for i in (1, 2))
+        axes[1].set_ylim(-3 * lim, 3 * lim)
+        axes[1].set_title(f"y-range: 3x the steady-phase (t > {STEADY_FROM:g} s) peak; initial transient clipped",
+                          fontsize=8)
+    fig.suptitle(f"{rc.entry.label}: {rc.config.scenario} reference, h = {rc.config.step * 1e3:g} ms, "
+                 f"L = {rc.config.tde_delay_steps} step(s), {rc.config.coupling}", fontsize=10)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(prefix=f".{Path(path).name}.", suffix=".png", dir=Path(path).parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -1,0 +1,62 @@
+"""PythonFMU wrapper of the plant: FMI 2.0 co-simulation FMU ``CablePlant``.
+
+Only a mapping between FMI variables and :mod:`plant_fmu.dynamics`; no model
+code here. Inputs ``tau[i]`` are held constant over each communication step
+(zero-order hold). Outputs are functions of the state and time only (no direct
+feedthrough from ``tau``): after ``doStep(t, h)`` they are the values at t + h.
+"""
+from pythonfmu import Fmi2Slave
+
+from plant_fmu.dynamics import CablePlant as _Plant
+from plant_fmu.params import PlantParams
+from plant_fmu.paramspec import replace_flat
+from plant_fmu.slave_support import init_support, register_inputs, register_outputs, register_parameters, report_error
+
+INPUT_SPECS = (("tau", "motor torque, held constant over the communication step", "N.m"),)
+OUTPUT_SPECS = (
+    ("q", "link position", "rad"),
+    ("dq", "link velocity", "rad/s"),
+    ("ddq", "exact link acceleration from the model (diagnostics, e.g. the true H; not for the controller)", "rad/s2"),
+    ("theta", "motor position", "rad"),
+    ("dtheta", "motor velocity", "rad/s"),
+    ("tau_j", "joint torque transmitted by the cable, eq. (3)", "N.m"),
+)
+
+
+class CablePlant(Fmi2Slave):
+
+    description = ("Cable-driven 2-DOF flexible-joint manipulator of Wang et al. (eqs. 1-3, 29-32): "
+                   "RK4 with sub-steps inside each communication step, torque held over the step")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        init_support(self)
+        self._defaults = PlantParams()
+        self._par = register_parameters(self, self._defaults)
+        self._tau = [0.0, 0.0]
+        register_inputs(self, INPUT_SPECS, self._tau)
+        self._plant = _Plant(self._defaults)
+        self._t = 0.0
+        self._y = self._plant.outputs(0.0)
+        register_outputs(self, OUTPUT_SPECS, self._y.__getitem__, lambda base, i: [])
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t = float(start_time)
+
+    def exit_initialization_mode(self):
+        try:
+            self._plant = _Plant(replace_flat(self._defaults, self._par, "plant"))
+            self._y[:] = self._plant.outputs(self._t)
+        except Exception as exc:  # reported through the FMI logger; doStep then fails
+            report_error(self, "exitInitializationMode", exc)
+
+    def do_step(self, current_time, step_size):
+        if self.fmi_error is not None:
+            return False
+        try:
+            self._plant.step(current_time, step_size, self._tau[0], self._tau[1])
+            self._t = current_time + step_size
+            self._y[:] = self._plant.outputs(self._t)
+        except Exception as exc:
+            return report_error(self, f"doStep at t = {current_time!r} s", exc)
+        return True

@@ -1,0 +1,119 @@
+"""Shared PythonFMU glue for the project's FMU wrappers (plant and controllers).
+
+The wrappers only map FMI variables onto the FMI-free math; this module holds
+the mapping machinery so that each wrapper stays a few lines:
+
+- parameters are registered from a frozen parameter dataclass (paramspec),
+  one FMI scalar per flat name (``K_p[1]``), with its description;
+- vector inputs/outputs are registered from (base, description, unit) specs;
+- every variable's unit and every output's direct dependencies are recorded on
+  the slave (``fmi_units``, ``fmi_dependencies``) so that the build can write
+  ``UnitDefinitions``, ``unit`` attributes and a truthful ``ModelStructure``
+  (PythonFMU 0.7.0 cannot express them);
+- errors are logged with an explicit category (PythonFMU's own exception path
+  logs with a NULL category, which crashes some hosts) and turned into an
+  error status instead of an exception escaping into the C layer.
+
+PythonFMU's C loader finds the slave class with the regular expression
+``^class (\\w+)\\(\\s*Fmi2Slave\\s*\\)\\s*:``: every wrapper must therefore
+derive *directly* from ``Fmi2Slave``; shared behaviour is provided by the
+functions here, not by a common base class.
+"""
+from __future__ import annotations
+
+import traceback
+from typing import Any, Callable, Sequence
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from .paramspec import flatten
+
+PROJECT = "cable-cosim"
+LICENSE = "MIT"
+
+
+def init_support(slave: Fmi2Slave) -> None:
+    slave.author = PROJECT
+    slave.license = LICENSE
+    slave.fmi_units = {}
+    slave.fmi_dependencies = {}
+    slave.fmi_error = None
+
+
+def register_parameters(slave: Fmi2Slave, defaults: Any) -> dict[str, float | int]:
+    """Register every flat parameter of ``defaults``; returns the live value dict."""
+    values: dict[str, float | int] = {}
+    for p in flatten(defaults):
+        values[p.name] = p.value
+        cls = Integer if p.is_integer else Real
+        slave.register_variable(cls(
+            p.name,
+            causality=Fmi2Causality.parameter,
+            variability=Fmi2Variability.fixed,
+            description=f"{p.description}; allowed: {p.allowed}",
+            getter=lambda n=p.name: values[n],
+            setter=lambda v, n=p.name: values.__setitem__(n, v),
+        ), nested=False)
+        slave.fmi_units[p.name] = p.unit
+    return values
+
+
+def register_scalar_parameter(slave: Fmi2Slave, values: dict, name: str, default: float, description: str,
+                              unit: str) -> None:
+    values[name] = default
+    slave.register_variable(Real(
+        name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed, description=description,
+        getter=lambda: values[name], setter=lambda v: values.__setitem__(name, v)), nested=False)
+    slave.fmi_units[name] = unit
+
+
+def register_inputs(slave: Fmi2Slave, specs: Sequence[tuple[str, str, str]], store: list,
+                    on_set: Callable[[], None] | None = None, start: Sequence[float] | None = None) -> None:
+    """One continuous Real input per (base, joint); values land in ``store``."""
+    k = 0
+    for base, description, unit in specs:
+        for i in (1, 2):
+            name = f"{base}[{i}]"
+            if on_set is None:
+                setter = (lambda v, k=k: store.__setitem__(k, v))
+            else:
+                def setter(v, k=k):
+                    store[k] = v
+                    on_set()
+            slave.register_variable(Real(
+                name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                description=f"{description} (joint {i})", getter=lambda k=k: store[k], setter=setter,
+            ), nested=False)
+            slave.fmi_units[name] = unit
+            k += 1
+
+
+def register_outputs(slave: Fmi2Slave, specs: Sequence[tuple[str, str, str]], getter: Callable[[int], float],
+                     depends: Callable[[str, int], list[str]]) -> None:
+    """One Real output per (base, joint); ``getter(k)`` returns the k-th value.
+
+    ``depends(base, joint)`` lists the inputs the output depends on directly
+    (for ModelStructure/Outputs); an empty list means no direct feedthrough.
+    """
+    k = 0
+    for base, description, unit in specs:
+        for i in (1, 2):
+            name = f"{base}[{i}]"
+            slave.register_variable(Real(
+                name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                description=f"{description} (joint {i})", getter=lambda k=k: getter(k),
+            ), nested=False)
+            slave.fmi_units[name] = unit
+            slave.fmi_dependencies[name] = depends(base, i)
+            k += 1
+
+
+def report_error(slave: Fmi2Slave, where: str, exc: BaseException) -> bool:
+    """Log ``exc`` with the error category, remember it, and return False (error status)."""
+    msg = f"{slave.instance_name}: {where}: {type(exc).__name__}: {exc}"
+    slave.fmi_error = msg
+    slave.log(msg, Fmi2Status.error, "logStatusError")
+    detail = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=4))
+    slave.log(detail, Fmi2Status.error, "logStatusError")
+    return False
