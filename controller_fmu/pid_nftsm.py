@@ -1,0 +1,260 @@
+"""Van's TDE-based adaptive PID-NFTSM control, paper section 3.2, eqs. (17)-(22).
+
+The comparison controller of the paper ("Van's control (22)", after Van 2018),
+with TDE for H as the paper does for fairness. FMI-free, plain Python floats.
+
+Continuous-time law (per joint, all matrices diagonal)
+------------------------------------------------------
+Notation: e = qd - q, de = dqd - dq, dde = ddqd - ddq,
+sig(x)^y = |x|^y sign(x), sign(0) = 0.
+
+NFTSM surface (17) and PID-NFTSM surface (18)::
+
+    s3 = e + a1 sig(e)^c1 + a2 sig(de)^c2
+    s4 = Kp s3 + Ki int s3 + Kd ds3
+
+For y > 1, d/dt sig(x)^y = y |x|^(y-1) dx (continuous, zero at x = 0), so::
+
+    ds3 = de + a1 c1 |e|^(c1-1) de + a2 c2 |de|^(c2-1) dde            (19)
+
+With the dynamics (4), M_bar ddq + H = tau, and tau = M_bar u + H_hat, a perfect
+estimate H_hat = H gives ddq = u, i.e. dde = ddqd - u.
+
+Reaching law (20), ds4 = -(k_hat + k_bar) sign(s4), integrated from s4(0) = 0::
+
+    s4 = -int (k_hat + k_bar) sign(s4)
+
+Equate this with (18)/(19) and solve for u::
+
+    Kd [de (1 + a1 c1 |e|^(c1-1)) + a2 c2 |de|^(c2-1) (ddqd - u)]
+        = -(Kp s3 + Ki int s3 + int (k_hat + k_bar) sign(s4))
+
+    u = ddqd
+        + (a2 c2)^-1 |de|^(1-c2) de (1 + a1 c1 |e|^(c1-1))
+        + (a2 c2)^-1 Kd^-1 |de|^(1-c2) (Kp s3 + Ki int s3 + int (k_hat + k_bar) sign(s4))
+
+and |de|^(1-c2) de = |de|^(2-c2) sign(de) = sig(de)^(2-c2). So the law implemented is::
+
+    u     = ddqd + (a2 c2)^-1 sig(de)^(2-c2) (1 + a1 c1 |e|^(c1-1)) + u_bar
+    u_bar = (a2 c2)^-1 Kd^-1 |de|^(1-c2) (Kp s3 + Ki int s3 + int (k_hat + k_bar) sign(s4))   (34)
+    tau   = M_bar u + H_hat,   H_hat = tau(t-L) - M_bar ddq(t-L)                              (22), (15)
+    d/dt k_hat = eta_bar |s4|                                                                 (21)
+
+Where (22) as printed differs from this derivation
+--------------------------------------------------
+1. It starts with ``dqd`` (the desired velocity); the derivation gives ``ddqd``
+   (the desired acceleration), as dimensions demand (u is an acceleration).
+   The same typo is in (19): ``(dqd - ddq)`` must read ``(ddqd - ddq)``.
+2. It prints ``|de|^(2-c2)`` where the derivation gives ``sig(de)^(2-c2) =
+   |de|^(2-c2) sign(de)``. The printed, sign-less form is even in de, so it
+   would push u the same way for de > 0 and de < 0; the derived term is odd and
+   is the one that cancels the de (1 + a1 c1 |e|^(c1-1)) part of ds3.
+   The signs of the other terms agree with the derivation: both the first
+   correction term and u_bar enter u with "+" (e = qd - q, so a positive
+   correction accelerates q towards qd).
+3. It writes ``(k_hat + k_bar) int sign(s4)``, with the gain outside the
+   integral. Integrating (20) with a time-varying k_hat gives
+   ``int (k_hat + k_bar) sign(s4)``; this module implements the integral form
+   (the same structure as the proposed law (13)). u_bar (eq. (34), which copies
+   (22)'s form) is output as the term the implemented law uses.
+(The printed |de|^(1-c2) factor of the second line and the Kd^-1, a2^-1, c2^-1
+factors agree with the derivation.)
+
+Parameters
+----------
+Table 1, row 2: a_bar_1 = a_bar_2 = diag(1, 1), c_bar_1 = c_bar_2 =
+diag(1.25, 1.25), eta_bar = diag(0.6, 0.6), "others remain the same as the ones
+of our control": K_p, K_i, K_d, k_bar_2 (Table 1's k1 = diag(2, 2)), M_bar and
+k_hat_2(0) = k1min = diag(1, 1).
+
+Contradiction in the paper: the text under (17) demands c_bar_1 > c_bar_2 with
+1 < c_bar_2 < 2, but Table 1 sets c_bar_1 = c_bar_2 = 1.25 (and section 4.1
+insists on c_bar_1 = c_bar_2 = c_1^-1 for fairness). The defaults keep Table 1's
+values; the cross-check is therefore relaxed to c_bar_1 >= c_bar_2 (which still
+makes c_bar_1 > 1, so |e|^(c_bar_1 - 1) is never singular).
+
+Units: like the paper, a_bar and c_bar are plain numbers ("1"), so s3 is read
+in rad, s4 in rad (K_p in 1, K_i in 1/s, K_d in s), k_hat and k_bar_2 in rad/s
+(ds4 = -(k_hat + k_bar_2) sign(s4)) and eta_bar in 1/s2.
+
+The singular element (ambiguity 5)
+----------------------------------
+u_bar contains |de|^(1-c2) with 1 - c2 < 0: it grows without bound as de -> 0
+(c2 = 1.25: |de| = 1e-8 gives 1e2, 1e-16 gives 1e4). This module reproduces
+it: for every de != 0 the exact power is computed, however large. Only a
+*literal* division by zero, de == 0.0 exactly (Python raises ZeroDivisionError
+for 0.0 ** negative), is guarded: there |de| is replaced by ``de_guard``
+(default 2**-52 = 2.22e-16, the machine epsilon). Reason: an exact 0.0 of
+de = dqd - dq means that dqd and dq are equal to within the resolution of the
+subtraction; for velocities of order 1 rad/s (the paper's, dqd(0) = 0.92 rad/s)
+the smallest non-zero |de| that subtraction can return is one ulp of 1.0 =
+2**-52. So the guarded value, 2**(52 (c2-1)) (= 8192 for c2 = 1.25), is the
+value the element takes at the neighbouring representable de: it neither hides
+the singularity nor turns it into inf/NaN (which would only stop the run). The
+second term of u, sig(de)^(2-c2), is not singular (exponent 2 - c2 > 0) and is
+0 at de = 0, so it is computed directly, not as |de|^(1-c2) de. The output
+``singular_term`` records the element's value at every sample.
+
+Discrete conventions (shared with the proposed controller)
+----------------------------------------------------------
+Sample period h. Integrals: rectangle rule I_k = I_{k-1} + h x_k, I_{-1} = 0
+(int s3 and int (k_hat + k_bar) sign(s4) both include the current sample).
+ds3 is the backward difference (s3_k - s3_{k-1}) / h, 0 at k = 0. k_hat_k is
+used at t_k; commit() integrates (21) over [t_k, t_k + h] by forward Euler,
+k_hat_{k+1} = k_hat_k + h eta_bar |s4_k|, non-decreasing by construction.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from plant_fmu.paramspec import param, require, validate_fields
+
+from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, INPUTS, ControlLaw
+
+Pair = tuple[float, float]
+
+#: default guard: |de| used in |de|^(1-c_bar_2) when de == 0.0 exactly (machine epsilon, 2**-52)
+DE_GUARD_DEFAULT = 2.0 ** -52
+
+
+@dataclasses.dataclass(frozen=True)
+class PidNftsmParams:
+    """Parameters of Van's adaptive PID-NFTSM control (Table 1, row 2).
+
+    Note the paper's contradiction: (17) demands c_bar_1 > c_bar_2, Table 1 sets
+    c_bar_1 = c_bar_2 = 1.25. Table 1's values are the defaults, so the
+    cross-check is c_bar_1 >= c_bar_2 (per joint).
+    """
+
+    a_bar_1: Pair = param((1.0, 1.0), "NFTSM gain a_bar_1 of sig(e)^c_bar_1, eq. (17)", "1", "pos")
+    a_bar_2: Pair = param((1.0, 1.0), "NFTSM gain a_bar_2 of sig(de)^c_bar_2, eq. (17)", "1", "pos")
+    c_bar_1: Pair = param((1.25, 1.25), "NFTSM exponent c_bar_1 of sig(e), eq. (17); >= c_bar_2", "1", "gt1")
+    c_bar_2: Pair = param((1.25, 1.25), "NFTSM exponent c_bar_2 of sig(de), eq. (17); in (1, 2)", "1", "open12")
+    K_p: Pair = param((60.0, 60.0), "PID-NFTSM proportional gain K_bar_p, eq. (18)", "1", "pos")
+    K_i: Pair = param((0.4, 0.5), "PID-NFTSM integral gain K_bar_i, eq. (18)", "1/s", "pos")
+    K_d: Pair = param((4.0, 2.0), "PID-NFTSM derivative gain K_bar_d, eq. (18)", "s", "pos")
+    k_bar_2: Pair = param((2.0, 2.0), "constant reaching gain k_bar_2, eq. (20) (Table 1: k1 of our control)",
+                          "rad/s", "pos")
+    eta_bar: Pair = param((0.6, 0.6), "adaptation rate eta_bar of d/dt k_hat_2 = eta_bar |s4|, eq. (21)", "1/s2", "pos")
+    k_2_0: Pair = param((1.0, 1.0), "initial adaptive reaching gain k_hat_2(0), eq. (21) (Table 1: as k_hat_1(0) = k1min)",
+                        "rad/s", "pos")
+    M_bar: Pair = param((0.15, 0.15), "TDE constant inertia M_bar, eqs. (15), (22)", "kg.m2", "pos")
+    de_guard: float = param(DE_GUARD_DEFAULT,
+                            "|de| substituted in the singular element |de|^(1-c_bar_2) of eq. (22) only when de == 0.0 "
+                            "exactly (literal division by zero)", "rad/s", "pos")
+
+    def __post_init__(self) -> None:
+        validate_fields(self, "controller")
+        for i in range(2):
+            c1, c2 = self.c_bar_1[i], self.c_bar_2[i]
+            require(c1 >= c2, "controller",
+                    f"c_bar_1[{i + 1}] = {c1!r} must be >= c_bar_2[{i + 1}] = {c2!r} "
+                    "(eq. (17) demands c_bar_1 > c_bar_2; Table 1 sets them equal)")
+
+
+class PidNftsm(ControlLaw):
+    """Van's TDE-based adaptive PID-NFTSM control, eqs. (17)-(22); see the module docstring."""
+
+    name = "pid_nftsm"
+    OUTPUTS = (
+        ("tau", "motor torque tau = M_bar u + H_hat, eq. (22)", "N.m"),
+        ("u", "desired-acceleration control u, eq. (22) as derived from (18)-(20)", "rad/s2"),
+        ("s3", "NFTSM surface s3, eq. (17)", "rad"),
+        ("s4", "PID-NFTSM surface s4, eq. (18)", "rad"),
+        ("k_hat", "adaptive reaching gain k_hat_2 used at this sample, eq. (21)", "rad/s"),
+        ("H_hat", "TDE estimate H_hat = tau(t-L) - M_bar ddq(t-L), eq. (15)", "N.m"),
+        ("u_bar", "singular part u_bar of u, eq. (34)", "rad/s2"),
+        ("singular_term", "singular element |de|^(1-c_bar_2) of eqs. (22), (34), a number: its dimension "
+                          "(rad/s)^(1-c_bar_2) has no integer-exponent SI unit", "1"),
+    )
+    Params = PidNftsmParams
+
+    def __init__(self, params: PidNftsmParams | None = None, sample_period: float = 1e-3) -> None:
+        super().__init__(params, sample_period)
+
+    @classmethod
+    def feedthrough(cls) -> dict[str, tuple[str, ...]]:
+        """Direct input dependencies (same joint); k_hat is pure state."""
+        err = ("qd", "dqd", "q", "dq")
+        return {"tau": tuple(b for b, _, _ in INPUTS), "u": ("qd", "dqd", "ddqd", "q", "dq"), "s3": err,
+                "s4": err, "k_hat": (), "H_hat": ("tau_delayed", "ddq_delayed"), "u_bar": err,
+                "singular_term": ("dqd", "dq")}
+
+    def reset(self) -> None:
+        p = self.params
+        h = self.h
+        # Per-joint constants, precomputed as plain floats.
+        self._c = tuple(
+            (float(p.a_bar_1[i]), float(p.c_bar_1[i]), float(p.c_bar_1[i]) - 1.0, float(p.a_bar_1[i]) * float(p.c_bar_1[i]),
+             float(p.a_bar_2[i]), float(p.c_bar_2[i]), 2.0 - float(p.c_bar_2[i]), 1.0 - float(p.c_bar_2[i]),
+             1.0 / (float(p.a_bar_2[i]) * float(p.c_bar_2[i])),
+             1.0 / (float(p.a_bar_2[i]) * float(p.c_bar_2[i]) * float(p.K_d[i])),
+             float(p.K_p[i]), float(p.K_i[i]), float(p.K_d[i]), float(p.K_d[i]) / h,
+             float(p.k_bar_2[i]), h * float(p.eta_bar[i]), float(p.M_bar[i]))
+            for i in range(2))
+        self._guard = float(p.de_guard)
+        # Committed state (memory up to t_{k-1}), per joint.
+        self._k = 0
+        self._s3_prev = [0.0, 0.0]
+        self._int_s3 = [0.0, 0.0]          # h * sum_{j<k} s3_j
+        self._int_ksig = [0.0, 0.0]        # h * sum_{j<k} (k_hat_j + k_bar) sign(s4_j)
+        self._k_hat = [float(p.k_2_0[0]), float(p.k_2_0[1])]
+        self._pending: tuple | None = None
+
+    def evaluate(self, x) -> list[float]:
+        h = self.h
+        first = self._k == 0
+        guard = self._guard
+        out = [0.0] * 16
+        pend = []
+        for i in (0, 1):
+            (a1, c1, c1m1, a1c1, a2, c2, c2p, c2s, inv_a2c2, inv_a2c2kd,
+             kp, ki, kd, kd_h, kbar, h_eta, mbar) = self._c[i]
+            e = x[QD1 + i] - x[Q1 + i]
+            de = x[DQD1 + i] - x[DQ1 + i]
+            ae = abs(e)
+            ade = abs(de)
+            # sig(x)^y = |x|^y sign(x)
+            sig_e = ae ** c1
+            if e < 0.0:
+                sig_e = -sig_e
+            sig_de = ade ** c2
+            if de < 0.0:
+                sig_de = -sig_de
+            s3 = e + a1 * sig_e + a2 * sig_de                       # (17)
+            int_s3 = self._int_s3[i] + h * s3
+            ds3 = 0.0 if first else (s3 - self._s3_prev[i])
+            s4 = kp * s3 + ki * int_s3 + kd_h * ds3                  # (18), backward difference
+            k_hat = self._k_hat[i]
+            sgn4 = (s4 > 0.0) - (s4 < 0.0)
+            int_ksig = self._int_ksig[i] + h * (k_hat + kbar) * sgn4
+            singular = (ade if de != 0.0 else guard) ** c2s         # |de|^(1-c2), guarded only at de == 0.0
+            sig_de2 = ade ** c2p                                     # sig(de)^(2-c2), not singular
+            if de < 0.0:
+                sig_de2 = -sig_de2
+            u_bar = inv_a2c2kd * singular * (kp * s3 + ki * int_s3 + int_ksig)   # (34), integral form
+            u = x[DDQD1 + i] + inv_a2c2 * sig_de2 * (1.0 + a1c1 * ae ** c1m1) + u_bar
+            H_hat = x[TAUL1 + i] - mbar * x[DDQL1 + i]               # (15)
+            out[i] = mbar * u + H_hat                               # (22)
+            out[2 + i] = u
+            out[4 + i] = s3
+            out[6 + i] = s4
+            out[8 + i] = k_hat
+            out[10 + i] = H_hat
+            out[12 + i] = u_bar
+            out[14 + i] = singular
+            pend.append((s3, int_s3, int_ksig, k_hat + h_eta * abs(s4)))
+        self._pending = pend
+        return out
+
+    def commit(self) -> None:
+        pend = self._pending
+        if pend is None:
+            raise RuntimeError("commit() called before evaluate()")
+        (s3a, ia, ka, kha), (s3b, ib, kb, khb) = pend
+        self._s3_prev = [s3a, s3b]
+        self._int_s3 = [ia, ib]
+        self._int_ksig = [ka, kb]
+        self._k_hat = [kha, khb]   # forward Euler of (21): k_hat + h eta |s4| >= k_hat
+        self._k += 1
+        self._pending = None

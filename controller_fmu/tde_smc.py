@@ -1,0 +1,92 @@
+"""Traditional TDE-based sliding-mode control, eq. (33), FMI-free.
+
+Per joint, with e = qd - q, de = dqd - dq::
+
+    s     = de + lambda_1 e
+    u     = ddqd + lambda_1 de + K sat(s / phi)
+    H_hat = tau(t-L) - M_bar ddq(t-L)                       (15)
+    tau   = M_bar u + H_hat                                 (33)
+
+sat(z) = min(1, max(-1, z)): the paper replaces (33)'s sign(s) by "the
+saturation function with a boundary phi" to suppress chattering, so K sat(s/phi)
+is linear, K s / phi, inside the boundary layer |s| < phi and +-K outside.
+Sign check: with ddq = u (perfect TDE), dde = ddqd - u = -lambda_1 de - K sat,
+so ds = -K sat(s / phi), which drives s to the layer.
+
+Table 1 (row 5): lambda_1 = diag(2, 2) (= a_1 + a_2), K = diag(1, 1),
+phi = diag(0.1, 0.05), "others remain the same as ours": M_bar = diag(0.15, 0.15).
+
+The law is static (no memory): commit() only checks the call order.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from plant_fmu.paramspec import param, validate_fields
+
+from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, INPUTS, ControlLaw
+
+Pair = tuple[float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class TdeSmcParams:
+    """Parameters of the TDE-based SM control (Table 1, row 5)."""
+
+    lambda_1: Pair = param((2.0, 2.0), "sliding-surface slope lambda_1 of s = de + lambda_1 e, eq. (33)", "1/s", "pos")
+    K: Pair = param((1.0, 1.0), "switching gain K of K sat(s/phi), eq. (33)", "rad/s2", "pos")
+    phi: Pair = param((0.1, 0.05), "boundary-layer width phi of sat(s/phi) replacing sign(s) in eq. (33)", "rad/s", "pos")
+    M_bar: Pair = param((0.15, 0.15), "TDE constant inertia M_bar, eqs. (15), (33)", "kg.m2", "pos")
+
+    def __post_init__(self) -> None:
+        validate_fields(self, "controller")
+
+
+class TdeSmc(ControlLaw):
+    """tau = M_bar (ddqd + lambda_1 de + K sat(s/phi)) + tau(t-L) - M_bar ddq(t-L), eq. (33)."""
+
+    name = "tde_smc"
+    OUTPUTS = (
+        ("tau", "motor torque tau = M_bar u + H_hat, eq. (33)", "N.m"),
+        ("u", "desired-acceleration control u = ddqd + lambda_1 de + K sat(s/phi), eq. (33)", "rad/s2"),
+        ("s", "sliding surface s = de + lambda_1 e, eq. (33)", "rad/s"),
+        ("H_hat", "TDE estimate H_hat = tau(t-L) - M_bar ddq(t-L), eq. (15)", "N.m"),
+    )
+    Params = TdeSmcParams
+
+    def __init__(self, params: TdeSmcParams | None = None, sample_period: float = 1e-3) -> None:
+        super().__init__(params, sample_period)
+
+    @classmethod
+    def feedthrough(cls) -> dict[str, tuple[str, ...]]:
+        """Direct input dependencies (same joint)."""
+        return {"tau": tuple(b for b, _, _ in INPUTS), "u": ("qd", "dqd", "ddqd", "q", "dq"),
+                "s": ("qd", "dqd", "q", "dq"), "H_hat": ("tau_delayed", "ddq_delayed")}
+
+    def reset(self) -> None:
+        p = self.params
+        self._c = tuple((float(p.lambda_1[i]), float(p.K[i]), 1.0 / float(p.phi[i]), float(p.M_bar[i]))
+                        for i in range(2))
+        self._evaluated = False
+
+    def evaluate(self, x) -> list[float]:
+        out = [0.0] * 8
+        for i in (0, 1):
+            lam, k, inv_phi, mbar = self._c[i]
+            de = x[DQD1 + i] - x[DQ1 + i]
+            s = de + lam * (x[QD1 + i] - x[Q1 + i])
+            z = s * inv_phi
+            sat = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
+            u = x[DDQD1 + i] + lam * de + k * sat
+            H_hat = x[TAUL1 + i] - mbar * x[DDQL1 + i]
+            out[i] = mbar * u + H_hat
+            out[2 + i] = u
+            out[4 + i] = s
+            out[6 + i] = H_hat
+        self._evaluated = True
+        return out
+
+    def commit(self) -> None:
+        if not self._evaluated:
+            raise RuntimeError("commit() called before evaluate()")
+        self._evaluated = False
