@@ -67,8 +67,12 @@ def cmd_run(args) -> int:
         print(f"  {kind:5s} {p}")
     if len(result.data):
         m = tracking_metrics(result)
-        print(f"  RMS tracking error, steady phase t > 2 s: joint 1 {m['rms_e_steady[1]']:.4e} rad, "
-              f"joint 2 {m['rms_e_steady[2]']:.4e} rad")
+        if m["rms_e_steady[1]"] is None:
+            print("  RMS tracking error: the run ends before the steady phase (t > 2 s); whole run: "
+                  f"joint 1 {m['rms_e_all[1]']:.4e} rad, joint 2 {m['rms_e_all[2]']:.4e} rad")
+        else:
+            print(f"  RMS tracking error, steady phase t > 2 s: joint 1 {m['rms_e_steady[1]']:.4e} rad, "
+                  f"joint 2 {m['rms_e_steady[2]']:.4e} rad")
         print(f"  max |tau|: joint 1 {m['max_abs_tau[1]']:.4g} N.m, joint 2 {m['max_abs_tau[2]']:.4g} N.m")
     print(f"  wall time {result.wall_time:.2f} s, real-time factor {sim / result.wall_time:.1f}x")
     if not result.ok:

@@ -48,7 +48,7 @@ class FmuInstance:
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self._component = self.fmu.component
         self._do_step = self.fmu._functions["fmi2DoStep"]
         self._get_real = self.fmu._functions["fmi2GetReal"]

@@ -50,7 +50,10 @@ def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
 
 
 def read_csv(path: Path):
+    """Read a results CSV into a DataFrame, every float exactly as written."""
     import pandas as pd
+    if int(pd.__version__.split(".")[0]) >= 3:  # pandas 3 parses round-trip by default
+        return pd.read_csv(path)
     return pd.read_csv(path, float_precision="round_trip")
 
 
@@ -65,17 +68,22 @@ def versions() -> dict[str, str]:
 
 
 def tracking_metrics(result) -> dict[str, Any]:
-    """RMS of e = qd - q per joint over the steady phase and the whole run; torque peaks."""
+    """RMS of e = qd - q per joint over the steady phase and the whole run; torque peaks.
+
+    A metric over an empty stretch (e.g. the steady phase of a run shorter than
+    2 s) is None, so that the JSON sidecar stays strict JSON.
+    """
     t = result.column("time")
     out: dict[str, Any] = {}
     steady = t > STEADY_FROM
     for i in (1, 2):
         e = result.column(f"reference.qd[{i}]") - result.column(f"plant.q[{i}]")
         tau = result.column(f"controller.tau[{i}]")
-        out[f"rms_e_steady[{i}]"] = float(np.sqrt(np.mean(e[steady] ** 2))) if steady.any() else float("nan")
-        out[f"rms_e_all[{i}]"] = float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")
-        out[f"max_abs_e_steady[{i}]"] = float(np.max(np.abs(e[steady]))) if steady.any() else float("nan")
-        out[f"max_abs_tau[{i}]"] = float(np.max(np.abs(tau))) if len(tau) else float("nan")
+        es = e[steady]
+        out[f"rms_e_steady[{i}]"] = float(np.sqrt(np.mean(es ** 2))) if es.size else None
+        out[f"rms_e_all[{i}]"] = float(np.sqrt(np.mean(e ** 2))) if e.size else None
+        out[f"max_abs_e_steady[{i}]"] = float(np.max(np.abs(es))) if es.size else None
+        out[f"max_abs_tau[{i}]"] = float(np.max(np.abs(tau))) if tau.size else None
     return out
 
 
@@ -102,6 +110,17 @@ def sidecar(result, csv_name: str) -> dict[str, Any]:
     }
 
 
+def strict_json(obj: Any) -> Any:
+    """Replace non-finite floats (NaN, inf from a diverged run) by None, recursively."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj
+
+
 def write_run(result, out_dir: Path | str, stem: str | None = None, plot: bool = True) -> dict[str, Path]:
     """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths."""
     out_dir = Path(out_dir)
@@ -109,8 +128,8 @@ def write_run(result, out_dir: Path | str, stem: str | None = None, plot: bool =
     stem = stem or f"{rc.scenario}_{rc.controller}"
     paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json"}
     write_csv(paths["csv"], result.columns, result.data)
-    meta = sidecar(result, paths["csv"].name)
-    atomic_write(paths["json"], lambda f: json.dump(meta, f, indent=2, default=str))
+    meta = strict_json(sidecar(result, paths["csv"].name))
+    atomic_write(paths["json"], lambda f: json.dump(meta, f, indent=2, default=str, allow_nan=False))
     if plot and len(result.data) > 1:
         paths["png"] = out_dir / f"{stem}_tracking_error.png"
         plot_tracking_error(result, paths["png"])

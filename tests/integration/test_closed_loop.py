@@ -1,0 +1,166 @@
+"""The real FMUs (built with PythonFMU) run through the fmpy master."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from controller_fmu.base import INPUT_NAMES
+from controller_fmu.pid_fontsm import PidFontsm
+from master.cosim import RunConfig, run
+from master.results import read_csv, tracking_metrics, write_run
+from plant_fmu.dynamics import CablePlant
+from plant_fmu.params import PlantParams
+
+pytestmark = pytest.mark.fmu
+H = 1e-3
+
+
+@pytest.fixture(scope="module")
+def gs_run(fmu_dir):
+    return run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False))
+
+
+@pytest.fixture(scope="module")
+def jacobi_run(fmu_dir):
+    return run(RunConfig(stop_time=0.5, coupling="jacobi", fmu_dir=str(fmu_dir), progress=False))
+
+
+def state_rows(res):
+    cols = [f"plant.{b}[{i}]" for b in ("q", "dq", "theta", "dtheta") for i in (1, 2)]
+    # CablePlant.state order: q1 q2 dq1 dq2 th1 th2 dth1 dth2
+    return np.column_stack([res.column(c) for c in cols])
+
+
+def inputs_rows(res):
+    names = []
+    for n in INPUT_NAMES:
+        comp = "reference" if n.startswith(("qd", "dqd", "ddqd")) else ("tde" if "delayed" in n else "plant")
+        names.append(f"{comp}.{n}")
+    return np.column_stack([res.column(c) for c in names])
+
+
+def test_full_closed_loop_runs_and_tracks(gs_run):
+    res = gs_run
+    assert res.ok, res.message
+    assert res.data.shape[0] == 2001  # t = 0 .. 2 s, one row per 1 ms step, t = 0 included
+    assert np.array_equal(res.column("time"), np.arange(2001) * H)  # integer step counter
+    assert np.isfinite(res.data).all()
+    # the paper's initial state: q(0) = -5 deg, dq(0) = 60 deg/s
+    assert res.column("plant.q[1]")[0] == pytest.approx(-5 * math.pi / 180, abs=1e-15)
+    assert res.column("plant.dq[2]")[0] == pytest.approx(60 * math.pi / 180, abs=1e-15)
+    e = res.column("reference.qd[1]") - res.column("plant.q[1]")
+    assert abs(e[0]) > 0.08  # starts 5 deg off
+    assert np.max(np.abs(e[res.column("time") > 1.5])) < 5e-3  # and converges
+    k_hat = res.column("controller.k_hat[1]")
+    assert k_hat.min() >= 1.0 and k_hat.max() <= 10.0
+
+
+def test_plant_fmu_steps_the_recorded_torque_over_the_same_step(gs_run):
+    """Gauss-Seidel: row k+1's plant state is row k's state stepped with row k's tau (zero-order hold)."""
+    res = gs_run
+    x = state_rows(res)
+    tau = np.column_stack([res.column("controller.tau[1]"), res.column("controller.tau[2]")])
+    plant = CablePlant(PlantParams())
+    for k in (0, 1, 7, 500, 1999):
+        plant.state = list(x[k])
+        plant.step(k * H, H, tau[k, 0], tau[k, 1])
+        np.testing.assert_allclose(plant.state, x[k + 1], rtol=0, atol=1e-12)
+
+
+def test_gauss_seidel_controller_uses_the_sample_of_the_same_instant(gs_run):
+    """Replaying the FMI-free law on the recorded inputs reproduces the FMU's outputs at the same k."""
+    res = gs_run
+    u = inputs_rows(res)
+    law = PidFontsm(sample_period=H)
+    names = [f"controller.{n}" for n in PidFontsm.output_names()]
+    out = np.column_stack([res.column(c) for c in names])
+    for k in range(len(u)):
+        y = law.evaluate(list(u[k]))
+        law.commit()
+        if k in (0, 1, 2, 100, 2000):
+            np.testing.assert_array_equal(y, out[k])
+
+
+def test_jacobi_controller_output_is_one_step_late(jacobi_run):
+    res = jacobi_run
+    assert res.ok, res.message
+    u = inputs_rows(res)
+    names = [f"controller.{n}" for n in PidFontsm.output_names()]
+    out = np.column_stack([res.column(c) for c in names])
+    law = PidFontsm(sample_period=H)
+    # before its first sample the controller has only its (zero) start inputs: tau = 0
+    assert out[0, 0] == 0.0 and out[0, 1] == 0.0
+    for k in range(len(u) - 1):
+        y = law.evaluate(list(u[k]))
+        law.commit()
+        np.testing.assert_array_equal(y, out[k + 1])
+    # and the plant received what was read at the same exchange
+    x = state_rows(res)
+    plant = CablePlant(PlantParams())
+    for k in (0, 1, 250):
+        plant.state = list(x[k])
+        plant.step(k * H, H, out[k, 0], out[k, 1])
+        np.testing.assert_allclose(plant.state, x[k + 1], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_tde_signals_delivered_to_the_controller(fmu_dir, n):
+    res = run(RunConfig(stop_time=0.05, tde_delay_steps=n, fmu_dir=str(fmu_dir), progress=False))
+    assert res.ok, res.message
+    tau = res.column("controller.tau[2]")
+    dq = res.column("plant.dq[2]")
+    td = res.column("tde.tau_delayed[2]")
+    ad = res.column("tde.ddq_delayed[2]")
+    for k in range(len(tau)):
+        j = k - n
+        if j < 0:
+            assert td[k] == 0.0 and ad[k] == 0.0
+        else:
+            assert td[k] == tau[j]
+            assert ad[k] == (dq[j + 1] - dq[j]) / H
+
+
+def test_csv_round_trip_and_sidecar(gs_run, tmp_path):
+    paths = write_run(gs_run, tmp_path)
+    df = read_csv(paths["csv"])
+    assert list(df.columns) == gs_run.columns
+    assert df.columns[0] == "time" and "plant.q[1]" in df.columns and "controller.tau[2]" in df.columns
+    assert "reference.qd[1]" in df.columns
+    np.testing.assert_array_equal(df.to_numpy(), gs_run.data)  # bit for bit
+    meta = json.loads(paths["json"].read_text())
+    assert meta["status"] == "ok" and meta["rows"] == 2001
+    assert meta["config"]["controller"] == "pid_fontsm" and meta["config"]["step"] == H
+    assert meta["parameters"]["controller"]["K_p[1]"] == 60.0
+    assert meta["parameters"]["plant"]["k_p[1]"] == 2.0e4
+    assert meta["metrics"] == pytest.approx(tracking_metrics(gs_run))
+    assert paths["png"].stat().st_size > 10_000
+
+
+def test_set_overrides_reach_the_fmus(fmu_dir):
+    base = run(RunConfig(stop_time=0.02, fmu_dir=str(fmu_dir), progress=False))
+    mod = run(RunConfig(stop_time=0.02, fmu_dir=str(fmu_dir), progress=False,
+                        overrides={"plant.q_0[1]": 0.1, "controller.K_p[1]": 30.0, "plant.n_substeps": 2}))
+    assert mod.ok, mod.message
+    assert mod.column("plant.q[1]")[0] == 0.1
+    assert base.column("plant.q[1]")[0] != 0.1
+    # the controller's law with K_p[1] = 30 reproduces the FMU output at k = 0
+    law = PidFontsm(dataclasses.replace(PidFontsm.Params(), K_p=(30.0, 60.0)), H)
+    y = law.evaluate(list(inputs_rows(mod)[0]))
+    assert y[0] == mod.column("controller.tau[1]")[0]
+
+
+def test_divergence_stops_cleanly_and_keeps_the_rows(fmu_dir, tmp_path):
+    # M_bar far above the inertia makes TDE unstable (|I - M^-1 M_bar| > 1, appendix A7)
+    res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False, divergence_limit=10.0,
+                        overrides={"controller.M_bar[1]": 50.0, "controller.M_bar[2]": 50.0}))
+    assert res.status in ("diverged", "failed"), res.status
+    assert "t = " in res.message
+    assert 1 < len(res.data) < 2001
+    paths = write_run(res, tmp_path, plot=False)
+    df = read_csv(paths["csv"])
+    assert len(df) == len(res.data)
+    assert json.loads(paths["json"].read_text())["status"] == res.status

@@ -1,0 +1,126 @@
+"""The built FMUs: validity, units, model structure, stamps, and their own error handling."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy.validation import validate_fmu
+
+from master.build import FMUS, fmu_stamp, is_stale, source_hash
+from master.fmi import FmuError, FmuInstance
+
+pytestmark = pytest.mark.fmu
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def model_description(path):
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+@pytest.mark.parametrize("name", sorted(FMUS))
+def test_fmpy_validate_finds_no_problem(fmu_dir, name):
+    assert validate_fmu(str(fmu_dir / f"{name}.fmu")) == []
+
+
+@pytest.mark.parametrize("name", sorted(FMUS))
+def test_every_real_has_a_defined_unit_and_a_description(fmu_dir, name):
+    root = model_description(fmu_dir / f"{name}.fmu")
+    defined = {u.get("name") for u in root.find("UnitDefinitions")}
+    for sv in root.find("ModelVariables"):
+        assert sv.get("description"), sv.get("name")
+        real = sv.find("Real")
+        if real is not None:
+            assert real.get("unit") in defined, sv.get("name")
+    assert root.find("CoSimulation").get("needsExecutionTool") == "false"
+
+
+def _structure(root):
+    svs = list(root.find("ModelVariables"))
+    names = {str(i + 1): sv.get("name") for i, sv in enumerate(svs)}
+    outs = {}
+    for u in root.find("ModelStructure/Outputs"):
+        deps = u.get("dependencies")
+        outs[names[u.get("index")]] = sorted(names[d] for d in deps.split()) if deps else []
+    init = {names[u.get("index")] for u in root.find("ModelStructure/InitialUnknowns")}
+    return outs, init
+
+
+def test_plant_outputs_have_no_direct_feedthrough(fmu_dir):
+    outs, init = _structure(model_description(fmu_dir / "CablePlant.fmu"))
+    assert set(outs) == {f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2)}
+    assert all(deps == [] for deps in outs.values())
+    assert init == set(outs)
+
+
+def test_controller_torque_depends_on_its_own_joint_inputs(fmu_dir):
+    outs, init = _structure(model_description(fmu_dir / "PidFontsm.fmu"))
+    expected = sorted(f"{b}[1]" for b in ("qd", "dqd", "ddqd", "q", "dq", "tau_delayed", "ddq_delayed"))
+    assert outs["tau[1]"] == expected
+    assert all(name.endswith("[2]") for name in outs["tau[2]"])
+    assert init == set(outs)
+
+
+def test_fmu_scripts_have_distinct_module_names(fmu_dir):
+    mods = []
+    for name in FMUS:
+        with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+            mods.append(z.read("resources/slavemodule.txt").decode().strip())
+    assert len(set(mods)) == len(mods)
+
+
+def test_build_stamp_detects_stale_fmus(fmu_dir, tmp_path):
+    path = fmu_dir / "CablePlant.fmu"
+    assert fmu_stamp(path)["source_hash"] == source_hash()
+    assert not is_stale(path)
+    assert is_stale(path, digest="0" * 64)
+    assert is_stale(tmp_path / "missing.fmu")
+
+
+def test_plant_fmu_rejects_bad_parameters_itself(fmu_dir):
+    """Used without our master, the FMU still validates its parameters and reports why."""
+    inst = FmuInstance(fmu_dir / "CablePlant.fmu", "plant")
+    try:
+        with pytest.raises(FmuError, match=r"m2 = -1.0 is not allowed"):
+            inst.initialize(0.0, 1.0, {"m2": -1.0})
+        assert any("logStatusError" in m for m in inst.messages)
+    finally:
+        inst.close()
+
+
+def test_controller_fmu_rejects_a_step_that_is_not_its_sample_period(fmu_dir):
+    inst = FmuInstance(fmu_dir / "PidFontsm.fmu", "controller")
+    try:
+        inst.initialize(0.0, 1.0, {})
+        with pytest.raises(FmuError, match=r"communication step 0.002 s differs from the controller's sample_period"):
+            inst.do_step(0.0, 0.002)
+    finally:
+        inst.close()
+
+
+def test_math_packages_never_import_fmi_libraries():
+    """The math imports neither fmpy nor pythonfmu: only the *_fmu.py wrappers and *slave* modules do."""
+    code = ("import sys, plant_fmu.dynamics, plant_fmu.params, controller_fmu.pid_fontsm, controller_fmu.pid_nftsm, "
+            "controller_fmu.pid, controller_fmu.tde_smc, controller_fmu.fractional, controller_fmu.adaptive; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('fmpy', 'pythonfmu')]; print(bad); "
+            "sys.exit(1 if bad else 0)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for pkg in ("plant_fmu", "controller_fmu"):
+        for f in (ROOT / pkg).glob("*.py"):
+            if f.name.endswith("_fmu.py") or "slave" in f.name:
+                continue
+            text = f.read_text()
+            assert "import fmpy" not in text and "from fmpy" not in text, f
+            assert "import pythonfmu" not in text and "from pythonfmu" not in text, f
+
+
+def test_info_lists_variables_with_units(fmu_dir, capsys):
+    from master.cli import main
+    assert main(["info", str(fmu_dir / "PidFontsm.fmu")]) == 0
+    out = capsys.readouterr().out
+    assert "K_p[1]" in out and "tau[2]" in out and "N.m" in out and "60" in out
