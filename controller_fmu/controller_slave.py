@@ -55,7 +55,8 @@ def setup(slave, law_cls) -> None:
     register_inputs(slave, INPUTS, slave._x, on_set)
     register_outputs(slave, law_cls.OUTPUTS, get_output,
                      lambda base, i: [f"{b}[{i}]" for b in feed[base]])
-    slave.description = law_cls.__doc__.strip().splitlines()[0] if law_cls.__doc__ else law_cls.name
+    title = law_cls.__doc__.strip().splitlines()[0] if law_cls.__doc__ else law_cls.name
+    slave.description = title.split("; see ")[0]
 
 
 def _evaluate(slave) -> None:

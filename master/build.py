@@ -53,6 +53,9 @@ class FmuSpec:
 FMUS: dict[str, FmuSpec] = {
     "CablePlant": FmuSpec("CablePlant", PLANT_DIR / "cable_plant_fmu.py", True),
     "PidFontsm": FmuSpec("PidFontsm", CONTROLLER_DIR / "pid_fontsm_fmu.py", False),
+    "PidNftsm": FmuSpec("PidNftsm", CONTROLLER_DIR / "pid_nftsm_fmu.py", False),
+    "Pid": FmuSpec("Pid", CONTROLLER_DIR / "pid_fmu.py", False),
+    "TdeSmc": FmuSpec("TdeSmc", CONTROLLER_DIR / "tde_smc_fmu.py", False),
 }
 
 # --------------------------------------------------------------------- units
@@ -63,11 +66,13 @@ _BASE = {  # symbol -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
 
 
 def base_unit(unit: str) -> dict[str, int]:
-    """Exponents of a unit written as 'N.m.s/rad', 'rad/s2', 'kg.m2', '1', '1/s'."""
+    """Exponents of a unit written as 'N.m.s/rad', 'rad/s2', 'kg.m2', '1', '1/s', 'N.m/(rad.s)'."""
     exps: dict[str, int] = {}
     parts = unit.split("/")
     for n, part in enumerate(parts):
         sign = 1 if n == 0 else -1
+        if n > 0 and part.startswith("(") and part.endswith(")"):
+            part = part[1:-1]
         for token in part.split("."):
             if token == "1":
                 continue

@@ -38,6 +38,11 @@ CONTROLLERS: dict[str, ControllerEntry] = {
     e.name: e for e in (
         ControllerEntry("pid_fontsm", "PidFontsm", "controller_fmu.pid_fontsm:PidFontsm",
                         "proposed TDE adaptive PID-FONTSM"),
+        ControllerEntry("pid_nftsm", "PidNftsm", "controller_fmu.pid_nftsm:PidNftsm",
+                        "Van's TDE adaptive PID-NFTSM"),
+        ControllerEntry("pid1", "Pid", "controller_fmu.pid:Pid", "PID 1", preset="pid1"),
+        ControllerEntry("pid2", "Pid", "controller_fmu.pid:Pid", "PID 2", preset="pid2"),
+        ControllerEntry("tde_smc", "TdeSmc", "controller_fmu.tde_smc:TdeSmc", "TDE-based SMC"),
     )
 }
 

@@ -1,0 +1,116 @@
+"""Benchmark: real-time factor of the closed loop through FMI, and where the time goes.
+
+Run:  python benchmarks/closed_loop.py [--controller pid_fontsm] [--stop-time 20] [--repeat 3]
+
+It prints, per 1 ms step:
+- the whole co-simulation loop through fmpy and the two PythonFMU FMUs;
+- the plant's math alone (the same RK4 steps with the recorded torques);
+- the controller's law alone (evaluate + commit on the recorded inputs);
+- the difference: master + FMI + PythonFMU overhead;
+- an in-process loop without FMI (plant + law + TDE buffer in one interpreter).
+Best of --repeat runs (the machine has 2 cores and other work: treat the figures
+as +-10 %).
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import numpy as np
+
+from controller_fmu.base import INPUT_NAMES
+from master.build import build_all
+from master.controllers import get_controller
+from master.cosim import RunConfig, run
+from master.tde import TdeBuffer
+from plant_fmu.dynamics import CablePlant
+
+
+def inputs_matrix(res):
+    cols = []
+    for n in INPUT_NAMES:
+        comp = "reference" if n.startswith(("qd", "dqd", "ddqd")) else ("tde" if "delayed" in n else "plant")
+        cols.append(res.column(f"{comp}.{n}"))
+    return np.column_stack(cols)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--controller", default="pid_fontsm")
+    ap.add_argument("--scenario", default="sine")
+    ap.add_argument("--stop-time", type=float, default=20.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+
+    entry = get_controller(args.controller)
+    with tempfile.TemporaryDirectory() as tmp:
+        build_all(tmp, names={"CablePlant", entry.fmu}, log=None)
+        cfg = RunConfig(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time,
+                        fmu_dir=tmp, progress=False)
+        n = cfg.n_steps()
+        loops, walls = [], []
+        res = None
+        for _ in range(args.repeat):
+            res = run(cfg)
+            assert res.ok, res.message
+            loops.append(res.timing["loop_s"])
+            walls.append(res.wall_time)
+    h = cfg.step
+    loop = min(loops)
+    tau = np.column_stack([res.column("controller.tau[1]"), res.column("controller.tau[2]")]).tolist()
+    x_in = inputs_matrix(res)
+    params = cfg.validate()
+
+    def time_plant():
+        plant = CablePlant(params.plant)
+        t0 = time.perf_counter()
+        for k in range(n):
+            plant.step(k * h, h, tau[k][0], tau[k][1])
+        return time.perf_counter() - t0
+
+    def time_law():
+        law = entry.law(params.controller, h)
+        rows = x_in[:n].tolist()
+        t0 = time.perf_counter()
+        for r in rows:
+            law.evaluate(r)
+            law.commit()
+        return time.perf_counter() - t0
+
+    def time_in_process():
+        plant = CablePlant(params.plant)
+        law = entry.law(params.controller, h)
+        tde = TdeBuffer(cfg.tde_delay_steps, h)
+        ref = params.reference.evaluate(np.arange(n + 1) * h).tolist()
+        t0 = time.perf_counter()
+        for k in range(n):
+            s = plant.state
+            tde.push_dq(k, s[2], s[3])
+            y = law.evaluate(ref[k] + [s[0], s[1], s[2], s[3]] + list(tde.delayed(k)))
+            law.commit()
+            tde.push_tau(k, y[0], y[1])
+            plant.step(k * h, h, y[0], y[1])
+        return time.perf_counter() - t0
+
+    plant_s = min(time_plant() for _ in range(args.repeat))
+    law_s = min(time_law() for _ in range(args.repeat))
+    inproc_s = min(time_in_process() for _ in range(args.repeat))
+    us = lambda s: 1e6 * s / n  # noqa: E731
+    sim = args.stop_time
+    print(f"closed loop: {entry.label}, {args.scenario}, {sim:g} s at h = {h * 1e3:g} ms ({n} steps), "
+          f"plant n_substeps = {params.plant.n_substeps}")
+    print(f"  {'through FMI (fmpy + PythonFMU), loop only':44s} {us(loop):7.1f} us/step   "
+          f"real-time factor {sim / loop:6.1f}x")
+    print(f"  {'  whole run incl. FMU load and setup':44s} {us(min(walls)):7.1f} us/step   "
+          f"real-time factor {sim / min(walls):6.1f}x")
+    print(f"  {'  plant math (RK4 sub-steps)':44s} {us(plant_s):7.1f} us/step   {100 * plant_s / loop:5.1f} %")
+    print(f"  {'  controller law (evaluate + commit)':44s} {us(law_s):7.1f} us/step   {100 * law_s / loop:5.1f} %")
+    over = loop - plant_s - law_s
+    print(f"  {'  master + FMI + PythonFMU overhead':44s} {us(over):7.1f} us/step   {100 * over / loop:5.1f} %")
+    print(f"  {'in-process loop, no FMI':44s} {us(inproc_s):7.1f} us/step   "
+          f"real-time factor {sim / inproc_s:6.1f}x")
+
+
+if __name__ == "__main__":
+    main()
