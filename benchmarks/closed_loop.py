@@ -23,7 +23,7 @@ from controller_fmu.base import INPUT_NAMES
 from master.build import build_all
 from master.controllers import get_controller
 from master.cosim import RunConfig, run
-from master.tde import TdeBuffer
+from controller_fmu.tde_buffer import TdeBuffer
 from plant_fmu.dynamics import CablePlant
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .controllers import CONTROLLERS
 from .cosim import COUPLINGS, ConfigError, RunConfig
-from .reference import SCENARIOS
+from controller_fmu.reference import SCENARIOS
 
 DEFAULTS = RunConfig()
 

@@ -38,8 +38,8 @@ from plant_fmu.params import PlantParams
 from plant_fmu.paramspec import ParameterError, flat_dict, flatten, replace_flat
 
 from .controllers import ControllerEntry, get_controller
-from .reference import REFERENCE_OUTPUTS, SCENARIOS
-from .tde import TdeBuffer
+from controller_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
+from controller_fmu.tde_buffer import TdeBuffer
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")

@@ -1,4 +1,4 @@
-"""The delayed-signal buffer of time-delay estimation (TDE), held by the master.
+"""The delayed-signal buffer of time-delay estimation (TDE), held by the master (FMI-free).
 
 TDE (paper eq. 15) needs tau(t - L) and the link acceleration at t - L, with
 L = n_L h (n_L >= 1 communication steps). The master provides both so that the
