@@ -113,4 +113,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from master.fmi import hard_exit
     main()
+    hard_exit(0)  # PythonFMU 0.7.0 double free at exit: see master.fmi.hard_exit

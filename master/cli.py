@@ -82,6 +82,22 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from .compare import compare
+
+    summary = compare(out_dir=args.out, stop_time=args.stop_time, step=args.step,
+                      tde_delay_steps=args.tde_delay_steps, coupling=args.coupling, fmu_dir=args.fmu_dir,
+                      jobs=args.jobs, figures=not args.no_plot, log=lambda m: print(m, file=sys.stderr))
+    failed = [r for r in summary["runs"] if r["status"] != "ok"]
+    print(f"comparison of {len(summary['runs'])} runs written to {args.out} in {summary['wall_s']:.1f} s "
+          f"({summary['jobs']} processes)")
+    print(f"  report  {summary['report']}")
+    print(f"  metrics {Path(args.out) / 'metrics.csv'} and metrics.md; {len(summary['figures'])} figures")
+    for r in failed:
+        print(f"error: {r['scenario']} {r['controller']}: {r['status']}: {r['message']}", file=sys.stderr)
+    return 2 if failed else 0
+
+
 def cmd_info(args) -> int:
     from fmpy import read_model_description
 
@@ -137,6 +153,18 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plot", action="store_true", help="do not write the tracking-error PNG")
     r.set_defaults(func=cmd_run)
 
+    c = sub.add_parser("compare", formatter_class=fmt,
+                       help="run the five controllers on both references (section 4): CSVs, metrics, figures, report")
+    c.add_argument("--stop-time", type=float, default=DEFAULTS.stop_time, help="simulated time per run [s]")
+    c.add_argument("--step", type=float, default=DEFAULTS.step, help="communication step h [s]")
+    c.add_argument("--tde-delay-steps", type=int, default=DEFAULTS.tde_delay_steps, help="TDE delay L in steps")
+    c.add_argument("--coupling", default=DEFAULTS.coupling, choices=COUPLINGS, help="coupling order")
+    c.add_argument("--out", default="results/compare", help="output folder")
+    c.add_argument("--fmu-dir", default=DEFAULTS.fmu_dir, help="folder of the FMUs (built there if missing/stale)")
+    c.add_argument("--jobs", type=int, default=None, help="parallel processes (default: one per core)")
+    c.add_argument("--no-plot", action="store_true", help="skip the figures")
+    c.set_defaults(func=cmd_compare)
+
     i = sub.add_parser("info", formatter_class=fmt, help="list an FMU's variables with units and defaults")
     i.add_argument("fmu", help="path to an .fmu file")
     i.set_defaults(func=cmd_info)
@@ -153,5 +181,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def entry() -> None:
+    """Console-script entry point: see :func:`master.fmi.hard_exit` for why it ends with os._exit."""
+    try:
+        code = main()
+    except SystemExit as exc:  # argparse's --help and usage errors
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+        if not isinstance(exc.code, int) and exc.code is not None:
+            print(exc.code, file=sys.stderr)
+    from .fmi import hard_exit
+    hard_exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -9,8 +9,11 @@ reported with the FMU's own explanation.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
+import os
 import shutil
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -20,6 +23,31 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, 
 from fmpy.fmi2 import fmi2Integer, fmi2True
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+def hard_exit(code: int):
+    """End the process after Python's own clean-up but before the C-level exit handlers.
+
+    PythonFMU 0.7.0's binaries keep a static ``std::shared_ptr`` to their
+    interpreter state and also reset it from a library destructor. At process
+    exit the C++ static destructor runs first (``__run_exit_handlers``), then
+    the library destructor (``_dl_fini``) releases the same control block a
+    second time: valgrind shows the invalid access in
+    ``finalizePythonInterpreter``, and glibc aborts now and then with
+    "corrupted double-linked list" (exit status 134) in any process that
+    loaded a PythonFMU FMU. The libraries cannot be unloaded earlier (they
+    hold STB_GNU_UNIQUE symbols), so processes that ran FMUs end here: Python's
+    atexit functions run, streams are flushed, then ``os._exit``.
+    """
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:
+                pass
+        os._exit(int(code))
 
 
 class FmuError(RuntimeError):

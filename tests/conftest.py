@@ -12,3 +12,27 @@ def fmu_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmus")
     build_all(out, force=True, log=None)
     return out
+
+
+_EXIT: dict[str, int] = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT["status"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Leave the test process without PythonFMU 0.7.0's double free at exit.
+
+    The FMU binaries loaded by the tests release a static shared_ptr twice when
+    the process exits (see master.fmi.hard_exit), which makes glibc abort now
+    and then and would turn a green run red. After pytest has printed its
+    summary and every plugin has unconfigured, end the process with the
+    session's own exit status. Set CABLE_COSIM_NORMAL_EXIT=1 to exit normally.
+    """
+    import os
+
+    if "status" in _EXIT and os.environ.get("CABLE_COSIM_NORMAL_EXIT") != "1":
+        from master.fmi import hard_exit
+        hard_exit(_EXIT["status"])

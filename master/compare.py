@@ -1,0 +1,387 @@
+"""``cable-cosim compare``: the paper's comparison (section 4) through the FMUs.
+
+Runs the five controllers on both simulations, in parallel processes, and
+writes into the output folder:
+
+- ``<scenario>_<controller>.csv`` (+ ``.json`` sidecar) for every run;
+- ``metrics.csv`` and ``metrics.md``: the metrics of :mod:`master.metrics` per
+  scenario, controller and joint;
+- the figures that correspond to the paper's Figures 3-16 (``fig03_...png``);
+- ``REPORT.md``: the paper's claims of section 4.2, one by one, against what
+  this simulation shows (verdicts computed from the metrics, with numbers).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controllers import CONTROLLERS
+from .cosim import RunConfig
+from .metrics import METRIC_COLUMNS, run_metrics
+from .results import atomic_write, read_csv
+
+SCENARIOS_ORDER = ("sine", "triangle")
+CONTROLLERS_ORDER = ("pid_fontsm", "pid_nftsm", "pid1", "pid2", "tde_smc")
+# the paper's line styles (Figure 3 caption)
+STYLE = {"pid_fontsm": ("k", "-"), "pid_nftsm": ("r", "-"), "pid1": ("b", "-."), "pid2": ("g", "--"),
+         "tde_smc": ("c", "-")}
+FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, van, van zoom)
+    "sine": (3, 4, 5, 6, 7, 8, 9),
+    "triangle": (10, 11, 12, 13, 14, 15, 16),
+}
+
+
+def _run_command(cfg: RunConfig, out_dir: Path) -> list[str]:
+    return [sys.executable, "-m", "master.cli", "run", "--controller", cfg.controller, "--scenario", cfg.scenario,
+            "--stop-time", repr(cfg.stop_time), "--step", repr(cfg.step), "--tde-delay-steps",
+            str(cfg.tde_delay_steps), "--coupling", cfg.coupling, "--fmu-dir", str(cfg.fmu_dir), "--out",
+            str(out_dir), "--no-plot", "--progress", "off"]
+
+
+def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, step: float = 1e-3,
+            tde_delay_steps: int = 1, coupling: str = "gauss-seidel", fmu_dir: str = "fmus",
+            controllers=CONTROLLERS_ORDER, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
+            figures: bool = True, log=print) -> dict[str, Any]:
+    """Run every (scenario, controller) as its own ``cable-cosim run`` process, then analyse the CSVs.
+
+    Separate processes use both cores, and a run that crashes (or a PythonFMU
+    fault) cannot take the others down; each run's CSV and sidecar are
+    written by the run itself, atomically.
+    """
+    from .build import build_all
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    configs = [RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
+                         coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
+               for s in scenarios for c in controllers]
+    for cfg in configs:
+        cfg.validate()
+    build_all(fmu_dir, names={"CablePlant"} | {CONTROLLERS[c].fmu for c in controllers},
+              log=(lambda m: log(m)) if log else None)
+    jobs = jobs or max(1, min(len(configs), os.cpu_count() or 1))
+    if jobs < 1:
+        raise ValueError(f"jobs = {jobs!r} is not allowed: must be >= 1")
+    t0 = time.perf_counter()
+    runs: list[dict] = []
+    pending = list(configs)
+    running: dict[subprocess.Popen, tuple[RunConfig, float]] = {}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    while pending or running:
+        while pending and len(running) < jobs:
+            cfg = pending.pop(0)
+            proc = subprocess.Popen(_run_command(cfg, out_dir), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                    text=True, env=env)
+            running[proc] = (cfg, time.perf_counter())
+        done = [p for p in running if p.poll() is not None]
+        if not done:
+            time.sleep(0.05)
+            continue
+        for proc in done:
+            cfg, started = running.pop(proc)
+            output = proc.stdout.read() if proc.stdout else ""
+            proc.stdout.close()
+            stem = f"{cfg.scenario}_{cfg.controller}"
+            meta_path = out_dir / f"{stem}.json"
+            r = {"controller": cfg.controller, "scenario": cfg.scenario, "wall_s": time.perf_counter() - started,
+                 "csv": str(out_dir / f"{stem}.csv"), "json": str(meta_path), "returncode": proc.returncode}
+            try:
+                meta = json.loads(meta_path.read_text())
+                r.update(status=meta["status"], message=meta["message"], rows=meta["rows"])
+            except (OSError, ValueError, KeyError):
+                r.update(status="failed", rows=0, csv=None,
+                         message=f"the run process exited with {proc.returncode}: {output.strip()[-500:]}")
+            if proc.returncode not in (0, 2) and r["status"] == "ok":
+                r.update(status="failed", message=f"the run process exited with {proc.returncode}")
+            runs.append(r)
+            if log:
+                log(f"  [{len(runs):2d}/{len(configs)}] {r['scenario']:8s} {r['controller']:10s} {r['status']:8s} "
+                    f"{r['wall_s']:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
+                    + (f"  {r['message']}" if r["status"] != "ok" else ""))
+    wall = time.perf_counter() - t0
+    tables = {}
+    for r in runs:
+        if r["csv"] and r["rows"]:
+            tables[(r["scenario"], r["controller"])] = (read_csv(r["csv"]), json.loads(Path(r["json"]).read_text()))
+    rows = metrics_rows(tables)
+    write_metrics(rows, out_dir)
+    fig_paths = make_figures(tables, out_dir) if figures else []
+    report = write_report(rows, tables, out_dir, stop_time, wall, jobs)
+    summary = {"runs": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall, "jobs": jobs,
+               "figures": [str(p) for p in fig_paths], "report": str(report)}
+    atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
+    return summary
+
+
+# -------------------------------------------------------------------- metrics
+def metrics_rows(tables) -> list[dict[str, Any]]:
+    rows = []
+    for s in SCENARIOS_ORDER:
+        for c in CONTROLLERS_ORDER:
+            if (s, c) not in tables:
+                continue
+            df, meta = tables[(s, c)]
+            for joint, m in run_metrics(df, meta["parameters"]["controller"]).items():
+                rows.append({"scenario": s, "controller": c, "joint": joint, **{k: m.get(k) for k in METRIC_COLUMNS}})
+    return rows
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, int):
+        return str(v)
+    return f"{v:.4g}"
+
+
+def write_metrics(rows, out_dir: Path) -> None:
+    cols = ["scenario", "controller", "joint", *METRIC_COLUMNS]
+
+    def csv_writer(f):
+        f.write(",".join(cols) + "\n")
+        for r in rows:
+            f.write(",".join("" if r[c] is None else (repr(r[c]) if isinstance(r[c], float) else str(r[c]))
+                             for c in cols) + "\n")
+    atomic_write(out_dir / "metrics.csv", csv_writer)
+    atomic_write(out_dir / "metrics.md", lambda f: f.write(markdown_table(rows)))
+
+
+def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_reach", "rms_tau", "max_abs_tau",
+                               "chattering", "k_hat_final", "k_hat_max", "tde_err_max", "tde_err_rms_steady",
+                               "singular_max", "singular_gt_10", "singular_gt_100")) -> str:
+    head = ["scenario", "controller", "joint", *cols]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        lines.append("| " + " | ".join([r["scenario"], r["controller"], str(r["joint"])]
+                                       + [_fmt(r[c]) for c in cols]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# -------------------------------------------------------------------- figures
+def make_figures(tables, out_dir: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+
+    def save(fig, name):
+        p = out_dir / name
+        tmp = out_dir / f".{name}.tmp.png"
+        fig.tight_layout()
+        fig.savefig(tmp, dpi=100)
+        plt.close(fig)
+        os.replace(tmp, p)
+        paths.append(p)
+
+    for s, nums in FIGURES.items():
+        present = [c for c in CONTROLLERS_ORDER if (s, c) in tables]
+        if not present:
+            continue
+        f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = nums
+
+        def per_joint(title, ylabel, series, fname, controllers=present, ref=False, ylim_steady=False):
+            fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+            for j, ax in zip((1, 2), axes):
+                if ref:
+                    df0 = tables[(s, present[0])][0]
+                    ax.plot(df0["time"], df0[f"reference.qd[{j}]"], "k-.", lw=1.2, label="reference")
+                for c in controllers:
+                    df = tables[(s, c)][0]
+                    y = series(df, j, c)
+                    if y is None:
+                        continue
+                    col, ls = STYLE[c]
+                    ax.plot(df["time"], y, color=col, ls=ls, lw=0.9, label=CONTROLLERS[c].label)
+                if ylim_steady:
+                    vals = [np.abs(series(tables[(s, c)][0], j, c))[tables[(s, c)][0]["time"] > 2.0]
+                            for c in controllers]
+                    vals = [v for v in vals if v is not None and len(v)]
+                    if vals:
+                        lim = 1.3 * max(float(np.max(v)) for v in vals)
+                        ax.set_ylim(-lim, lim)
+                ax.set_ylabel(f"{ylabel}, joint {j}")
+                ax.grid(True, alpha=0.3)
+            axes[0].legend(fontsize=7, loc="upper right")
+            axes[1].set_xlabel("time [s]")
+            fig.suptitle(title, fontsize=10)
+            save(fig, fname)
+
+        label = "sinusoidal" if s == "sine" else "triangular wave"
+        per_joint(f"Fig. {f_track}: trajectory tracking, {label} reference", "q [rad]",
+                  lambda df, j, c: df[f"plant.q[{j}]"], f"fig{f_track:02d}_{s}_tracking.png", ref=True)
+        per_joint(f"Fig. {f_err}: tracking error e = qd - q, {label} (y-range: steady phase t > 2 s)", "e [rad]",
+                  lambda df, j, c: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"],
+                  f"fig{f_err:02d}_{s}_tracking_error.png", ylim_steady=True)
+        per_joint(f"Fig. {f_tau}: control effort, {label}", "tau [N.m]",
+                  lambda df, j, c: df[f"controller.tau[{j}]"], f"fig{f_tau:02d}_{s}_control.png")
+        adaptive = [c for c in present if c in ("pid_fontsm", "pid_nftsm")]
+        if adaptive:
+            per_joint(f"Fig. {f_khat}: adaptive gain k_hat, {label}", "k_hat",
+                      lambda df, j, c: df[f"controller.k_hat[{j}]"], f"fig{f_khat:02d}_{s}_k_hat.png",
+                      controllers=adaptive)
+        tde = [c for c in present if c in ("pid_fontsm", "pid_nftsm", "tde_smc")]
+        if tde:
+            def tde_err(df, j, c):
+                m_bar = tables[(s, c)][1]["parameters"]["controller"][f"M_bar[{j}]"]
+                return df[f"controller.tau[{j}]"] - m_bar * df[f"plant.ddq[{j}]"] - df[f"controller.H_hat[{j}]"]
+            per_joint(f"Fig. {f_tde}: TDE error H - H_hat, {label} (y-range: steady phase)", "H - H_hat [N.m]",
+                      tde_err, f"fig{f_tde:02d}_{s}_tde_error.png", controllers=tde, ylim_steady=True)
+        if "pid_nftsm" in present:
+            df, meta = tables[(s, "pid_nftsm")]
+            for num, zoom in ((f_van, False), (f_zoom, True)):
+                fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+                t = df["time"].to_numpy()
+                for j, ax in zip((1, 2), axes):
+                    de = (df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy()
+                    ub = df[f"controller.u_bar[{j}]"].to_numpy()
+                    sg = df[f"controller.singular_term[{j}]"].to_numpy()
+                    if zoom:  # around the largest spike of the singular element in the steady phase
+                        idx = np.flatnonzero(t > 2.0)
+                        kmax = idx[np.argmax(sg[idx])] if idx.size else int(np.argmax(sg))
+                        sel = (t > t[kmax] - 0.05) & (t < t[kmax] + 0.05)
+                    else:
+                        sel = slice(None)
+                    ax.plot(t[sel], de[sel], "k-", lw=0.9, label="de = dqd - dq [rad/s]")
+                    ax.plot(t[sel], ub[sel], "r-.", lw=0.9, label="u_bar (eq. 34) [rad/s2]")
+                    ax2 = ax.twinx()
+                    ax2.plot(t[sel], sg[sel], "b-.", lw=0.8, label="|de|^(1 - c_bar_2)")
+                    ax2.set_ylabel("|de|^(1-c2)", color="b")
+                    if not zoom:
+                        lim = 1.5 * max(np.max(np.abs(de[t > 2.0])), np.max(np.abs(ub[t > 2.0])))
+                        ax.set_ylim(-lim, lim)
+                    ax.set_ylabel(f"joint {j}")
+                    ax.grid(True, alpha=0.3)
+                    if j == 1:
+                        ax.legend(fontsize=7, loc="upper left")
+                        ax2.legend(fontsize=7, loc="upper right")
+                axes[1].set_xlabel("time [s]")
+                what = "zoom on the largest steady-phase spike" if zoom else "whole run (left axis: steady-phase range)"
+                fig.suptitle(f"Fig. {num}: Van's control, {label}: de, u_bar and |de|^(1-c_bar_2); {what}",
+                             fontsize=9)
+                save(fig, f"fig{num:02d}_{s}_van_singular{'_zoom' if zoom else ''}.png")
+    return paths
+
+
+# -------------------------------------------------------------------- report
+def _get(rows, s, c, j, key):
+    for r in rows:
+        if r["scenario"] == s and r["controller"] == c and r["joint"] == j:
+            return r[key]
+    return None
+
+
+def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, jobs: int) -> Path:
+    L = []
+    L.append("# The paper's comparison (section 4), reproduced through the FMUs\n")
+    L.append(f"Generated by `cable-cosim compare`: {stop_time:g} s per run, h = 1 ms, L = 1 step, "
+             f"Gauss-Seidel coupling, Table 1 parameters unchanged. Wall time of the whole comparison: "
+             f"{wall:.1f} s with {jobs} parallel process(es). Metrics: `metrics.csv` / `metrics.md`; their "
+             f"definitions: `master/metrics.py`. Verdicts below are computed from the metrics.\n")
+    names = {c: CONTROLLERS[c].label for c in CONTROLLERS_ORDER}
+    present = sorted({c for (_, c) in tables})
+    for s in SCENARIOS_ORDER:
+        if not any((s, c) in tables for c in CONTROLLERS_ORDER):
+            continue
+        L.append(f"\n## Simulation {'one (sine)' if s == 'sine' else 'two (triangle)'}\n")
+        # claim 1
+        L.append("**Claim: the proposed control gives the smallest steady-phase tracking error.**\n")
+        for j in (1, 2):
+            vals = {c: _get(rows, s, c, j, "rms_e_steady") for c in CONTROLLERS_ORDER if (s, c) in tables}
+            vals = {c: v for c, v in vals.items() if v is not None}
+            if not vals:
+                L.append(f"- joint {j}: no steady phase in this run (t <= 2 s).\n")
+                continue
+            order = sorted(vals, key=vals.get)
+            rank = ", ".join(f"{names[c]} {vals[c]:.3g} rad" for c in order)
+            verdict = "holds" if order[0] == "pid_fontsm" else f"does NOT hold: smallest is {names[order[0]]}"
+            L.append(f"- joint {j}, steady RMS of e (ascending): {rank}. The claim {verdict}.\n")
+        # claim 2: PIDs fastest at start, oscillating, worst in steady phase
+        L.append("\n**Claim: the PIDs converge fastest at the start but oscillate there, and are the worst in the "
+                 "steady phase.**\n")
+        for j in (1, 2):
+            reach = {c: _get(rows, s, c, j, "t_reach") for c in CONTROLLERS_ORDER if (s, c) in tables}
+            steady = {c: _get(rows, s, c, j, "rms_e_steady") for c in CONTROLLERS_ORDER if (s, c) in tables}
+            if not reach:
+                continue
+            rtxt = ", ".join(f"{names[c]} {reach[c]:.3g} s" if reach[c] is not None else f"{names[c]} never"
+                             for c in reach)
+            fastest = min((c for c in reach if reach[c] is not None), key=lambda c: reach[c], default=None)
+            pids = [c for c in ("pid1", "pid2") if c in reach]
+            fast_ok = fastest in pids
+            st = {c: v for c, v in steady.items() if v is not None}
+            worst2 = sorted(st, key=st.get)[-2:] if len(st) >= 2 else []
+            worst_ok = bool(pids) and set(worst2) == set(pids)
+            L.append(f"- joint {j}, first time |e| < 0.01 rad: {rtxt}. Fastest: "
+                     f"{names[fastest] if fastest else 'none'} -> fastest-start part "
+                     f"{'holds' if fast_ok else 'does NOT hold'}; the two worst steady RMS are "
+                     f"{', '.join(names[c] for c in worst2)} -> worst-steady part "
+                     f"{'holds' if worst_ok else 'does NOT hold'}.\n")
+        for c in ("pid1", "pid2"):
+            if (s, c) in tables:
+                df = tables[(s, c)][0]
+                t = df["time"].to_numpy()
+                e = (df["reference.qd[1]"] - df["plant.q[1]"]).to_numpy()
+                early = t < 2.0
+                sign_changes = int(np.count_nonzero(np.diff(np.sign(e[early])) != 0))
+                L.append(f"- {names[c]}, joint 1, t < 2 s: e changes sign {sign_changes} times, "
+                         f"min e {e[early].min():.3g} rad (overshoot below zero), peak |tau| "
+                         f"{_get(rows, s, c, 1, 'max_abs_tau'):.4g} N.m.\n")
+        # claim 3: Van's k_hat grows
+        if (s, "pid_nftsm") in tables:
+            df = tables[(s, "pid_nftsm")][0]
+            L.append("\n**Claim: Van's adaptive gain never decreases and keeps growing (over-estimation).**\n")
+            for j in (1, 2):
+                k = df[f"controller.k_hat[{j}]"].to_numpy()
+                t = df["time"].to_numpy()
+                nondecr = bool(np.all(np.diff(k) >= 0))
+                half = t >= t[-1] / 2
+                slope = (k[-1] - k[half][0]) / (t[-1] - t[half][0]) if half.sum() > 1 else float("nan")
+                L.append(f"- joint {j}: k_hat from {k[0]:.4g} to {k[-1]:.4g} (max {k.max():.4g}); non-decreasing: "
+                         f"{'yes' if nondecr else 'NO'}; mean growth rate over the second half of the run "
+                         f"{slope:.3g} 1/s.\n")
+            L.append("\n**Claim: Van's singular element |de|^(1-c_bar_2) spikes when de crosses zero.**\n")
+            for j in (1, 2):
+                de = (df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy()
+                sg = df[f"controller.singular_term[{j}]"].to_numpy()
+                crossings = np.flatnonzero(np.diff(np.sign(de)) != 0)
+                at_cross = np.maximum(sg[crossings], sg[crossings + 1]) if crossings.size else np.array([])
+                med = float(np.median(sg))
+                L.append(f"- joint {j}: de crosses zero {crossings.size} times; |de|^(1-c2) max "
+                         f"{sg.max():.4g}, median {med:.3g}, median at a crossing "
+                         f"{(float(np.median(at_cross)) if at_cross.size else float('nan')):.3g}; steps above 10: "
+                         f"{_get(rows, s, 'pid_nftsm', j, 'singular_gt_10')}, above 100: "
+                         f"{_get(rows, s, 'pid_nftsm', j, 'singular_gt_100')}.\n")
+        # claim 5: proposed k_hat
+        if (s, "pid_fontsm") in tables:
+            df, meta = tables[(s, "pid_fontsm")]
+            L.append("\n**Claim: the proposed k_hat rises when |s2| is large and falls quickly when |s2| < Phi.**\n")
+            for j in (1, 2):
+                k = df[f"controller.k_hat[{j}]"].to_numpy()
+                s2 = np.abs(df[f"controller.s2[{j}]"].to_numpy())
+                phi = meta["parameters"]["controller"][f"Phi[{j}]"]
+                dk = np.diff(k)
+                big, small = s2[:-1] >= phi, s2[:-1] < phi
+                inside = (k[:-1] > meta["parameters"]["controller"][f"k_1_min[{j}]"]) & \
+                    (k[:-1] < meta["parameters"]["controller"][f"k_1_max[{j}]"])
+                up = np.mean(dk[big] > 0) if big.any() else float("nan")
+                down = np.mean(dk[small & inside] < 0) if (small & inside).any() else float("nan")
+                L.append(f"- joint {j}: steps with |s2| >= Phi: {int(big.sum())}, k_hat rose in {100 * up:.0f} % "
+                         f"of them; steps with |s2| < Phi strictly inside the bounds: {int((small & inside).sum())}, "
+                         f"k_hat fell in {100 * down:.0f} % of them; k_hat range [{k.min():.4g}, {k.max():.4g}], "
+                         f"final {k[-1]:.4g}.\n")
+    L.append("\n## Metrics\n\n")
+    L.append(markdown_table(rows))
+    if present:
+        L.append("\nControllers: " + "; ".join(f"`{c}` = {names[c]}" for c in CONTROLLERS_ORDER if c in present)
+                 + ".\n")
+    p = out_dir / "REPORT.md"
+    atomic_write(p, lambda f: f.write("".join(L)))
+    return p
