@@ -22,8 +22,8 @@ from __future__ import annotations
 import math
 
 from plant_fmu.paramspec import replace_flat
-from plant_fmu.slave_support import (init_support, register_inputs, register_outputs, register_parameters,
-                                     register_scalar_parameter, report_error)
+from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
+                                     register_parameters, register_scalar_parameter, report_error)
 
 from .base import INPUTS
 
@@ -55,6 +55,7 @@ def setup(slave, law_cls) -> None:
     register_inputs(slave, INPUTS, slave._x, on_set)
     register_outputs(slave, law_cls.OUTPUTS, get_output,
                      lambda base, i: [f"{b}[{i}]" for b in feed[base]])
+    install_fast_access(slave)
     title = law_cls.__doc__.strip().splitlines()[0] if law_cls.__doc__ else law_cls.name
     slave.description = title.split("; see ")[0]
 

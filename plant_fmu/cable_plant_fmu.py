@@ -10,7 +10,8 @@ from pythonfmu import Fmi2Slave
 from plant_fmu.dynamics import CablePlant as _Plant
 from plant_fmu.params import PlantParams
 from plant_fmu.paramspec import replace_flat
-from plant_fmu.slave_support import init_support, register_inputs, register_outputs, register_parameters, report_error
+from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
+                                     register_parameters, report_error)
 
 INPUT_SPECS = (("tau", "motor torque, held constant over the communication step", "N.m"),)
 OUTPUT_SPECS = (
@@ -39,6 +40,7 @@ class CablePlant(Fmi2Slave):
         self._t = 0.0
         self._y = self._plant.outputs(0.0)
         register_outputs(self, OUTPUT_SPECS, self._y.__getitem__, lambda base, i: [])
+        install_fast_access(self)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t = float(start_time)

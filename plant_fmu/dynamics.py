@@ -58,7 +58,7 @@ class CablePlant:
         self._C = p.l2 * p.l2 * p.m2
         self._g1 = p.l1 * (p.m1 + p.m2) * p.g
         self._g2 = p.l2 * p.m2 * p.g
-        self._rk4 = _make_rk4(self)
+        self._rk4, self._accel = _make_rk4(self)
         self.reset()
 
     def reset(self) -> None:
@@ -135,14 +135,14 @@ class CablePlant:
     def step(self, t: float, h: float, tau1: float, tau2: float) -> None:
         """Advance the state from t to t + h with tau held constant (RK4, n_substeps)."""
         x = self._rk4(t, h, tau1, tau2, self.state, self.params.n_substeps)
-        if not all(math.isfinite(v) for v in x):
+        if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + x[6] + x[7]):  # inf - inf is nan too
             raise PlantDiverged(f"plant state is not finite after the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r})")
         self.state = x
 
     def outputs(self, t: float) -> list[float]:
         """[q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at time t."""
         x = self.state
-        ddq1, ddq2 = self.link_acceleration(t)
+        ddq1, ddq2 = self._accel(t, x)
         tj1, tj2 = self.joint_torque(x)
         return [x[0], x[1], x[2], x[3], ddq1, ddq2, x[4], x[5], x[6], x[7], tj1, tj2]
 
@@ -157,7 +157,7 @@ def _make_rk4(plant: CablePlant):
     out with every constant bound to a local name: this loop is the hot path of
     a run (4 sub-steps x 4 stages = 16 evaluations per 1 ms step), and the
     attribute look-ups would otherwise cost more than the arithmetic.
-    ``tests/plant`` checks that both agree to the last bit.
+    ``tests/plant`` checks that both agree to rounding.
     """
     p = plant.params
     A, B, C, g1, g2 = plant._A, plant._B, plant._C, plant._g1, plant._g2
@@ -189,6 +189,10 @@ def _make_rk4(plant: CablePlant):
         return ((C * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det,
                 (tau1 - dm1 * dth1 - tj1) * ij1, (tau2 - dm2 * dth2 - tj2) * ij2)
 
+    def accel(t, x):
+        """Exact link acceleration ddq at state x and time t (independent of the motor torque)."""
+        return f(t, *x, 0.0, 0.0)[:2]
+
     def rk4(t, h, tau1, tau2, x, n):
         q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
         dt = h / n
@@ -218,4 +222,4 @@ def _make_rk4(plant: CablePlant):
             dth2 += s6 * (a4 + 2.0 * b4 + 2.0 * c4_ + d4)
         return [q1, q2, dq1, dq2, th1, th2, dth1, dth2]
 
-    return rk4
+    return rk4, accel

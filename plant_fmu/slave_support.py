@@ -109,6 +109,34 @@ def register_outputs(slave: Fmi2Slave, specs: Sequence[tuple[str, str, str]], ge
             k += 1
 
 
+def install_fast_access(slave: Fmi2Slave) -> None:
+    """Replace PythonFMU's per-variable get_real/set_real loops by dictionary look-ups.
+
+    PythonFMU's default looks each variable up, checks its type and calls its
+    getter in a Python loop; at 1 ms steps that bookkeeping costs about as much
+    as the model. Call this at the end of the wrapper's constructor, once every
+    variable is registered. A value reference that is not a Real still raises.
+    """
+    getters = {vr: v.getter for vr, v in slave.vars.items() if isinstance(v, Real)}
+    setters = {vr: v.setter for vr, v in slave.vars.items() if isinstance(v, Real) and v.setter is not None}
+
+    def get_real(vrs):
+        try:
+            return [getters[vr]() for vr in vrs]
+        except KeyError as exc:
+            raise TypeError(f"variable with valueReference={exc.args[0]} is not a Real") from None
+
+    def set_real(vrs, values):
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except KeyError as exc:
+            raise TypeError(f"variable with valueReference={exc.args[0]} is not a settable Real") from None
+
+    slave.get_real = get_real
+    slave.set_real = set_real
+
+
 def report_error(slave: Fmi2Slave, where: str, exc: BaseException) -> bool:
     """Log ``exc`` with the error category, remember it, and return False (error status)."""
     msg = f"{slave.instance_name}: {where}: {type(exc).__name__}: {exc}"
