@@ -170,15 +170,17 @@ def _make_rk4(plant: CablePlant):
     amp, omega = p.tau_d_amplitude, p.tau_d_frequency
     sin, cos = math.sin, math.cos
 
-    def f(t, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2):
+    B2 = 2.0 * B
+
+    def f(td, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2):
+        """Accelerations (ddq1, ddq2, ddth1, ddth2); td is the disturbance at the stage time."""
         s2 = sin(q2)
         c2 = cos(q2)
         c12 = cos(q1 + q2)
-        m11 = A + 2.0 * B * c2
+        m11 = A + B2 * c2
         m12 = C + B * c2
         tj1 = kp1 * (th1 - q1) + kd1 * (dth1 - dq1)
         tj2 = kp2 * (th2 - q2) + kd2 * (dth2 - dq2)
-        td = amp * sin(omega * t)
         bs2 = B * s2
         gc12 = g2 * c12
         f1 = fv1 * dq1 + (fc1 if dq1 > 0.0 else (-fc1 if dq1 < 0.0 else 0.0))
@@ -191,26 +193,29 @@ def _make_rk4(plant: CablePlant):
 
     def accel(t, x):
         """Exact link acceleration ddq at state x and time t (independent of the motor torque)."""
-        return f(t, *x, 0.0, 0.0)[:2]
+        return f(amp * sin(omega * t), *x, 0.0, 0.0)[:2]
 
     def rk4(t, h, tau1, tau2, x, n):
         q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
         dt = h / n
         hd = 0.5 * dt
         s6 = dt / 6.0
+        td1 = amp * sin(omega * t)
         for j in range(n):
             t0 = t + j * dt
-            tm = t0 + hd
-            a1, a2, a3, a4 = f(t0, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2)
+            td0 = td1  # the disturbance at t0 (the previous sub-step's end)
+            tdm = amp * sin(omega * (t0 + hd))
+            td1 = amp * sin(omega * (t0 + dt))
+            a1, a2, a3, a4 = f(td0, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2)
             # stage 2: x + dt/2 k1 (velocities of k1 are the state's own)
             v1, v2, v3, v4 = dq1 + hd * a1, dq2 + hd * a2, dth1 + hd * a3, dth2 + hd * a4
-            b1, b2, b3, b4 = f(tm, q1 + hd * dq1, q2 + hd * dq2, v1, v2,
+            b1, b2, b3, b4 = f(tdm, q1 + hd * dq1, q2 + hd * dq2, v1, v2,
                                th1 + hd * dth1, th2 + hd * dth2, v3, v4, tau1, tau2)
             w1, w2, w3, w4 = dq1 + hd * b1, dq2 + hd * b2, dth1 + hd * b3, dth2 + hd * b4
-            c1_, c2_, c3_, c4_ = f(tm, q1 + hd * v1, q2 + hd * v2, w1, w2,
+            c1_, c2_, c3_, c4_ = f(tdm, q1 + hd * v1, q2 + hd * v2, w1, w2,
                                    th1 + hd * v3, th2 + hd * v4, w3, w4, tau1, tau2)
             z1, z2, z3, z4 = dq1 + dt * c1_, dq2 + dt * c2_, dth1 + dt * c3_, dth2 + dt * c4_
-            d1, d2, d3, d4 = f(t0 + dt, q1 + dt * w1, q2 + dt * w2, z1, z2,
+            d1, d2, d3, d4 = f(td1, q1 + dt * w1, q2 + dt * w2, z1, z2,
                                th1 + dt * w3, th2 + dt * w4, z3, z4, tau1, tau2)
             q1 += s6 * (dq1 + 2.0 * v1 + 2.0 * w1 + z1)
             q2 += s6 * (dq2 + 2.0 * v2 + 2.0 * w2 + z2)
