@@ -142,6 +142,9 @@ class PidNftsmParams:
     de_guard: float = param(DE_GUARD_DEFAULT,
                             "|de| substituted in the singular element |de|^(1-c_bar_2) of eq. (22) only when de == 0.0 "
                             "exactly (literal division by zero)", "rad/s", "pos")
+    printed_form: int = param(0, "1: eqs. (22) and (34) exactly as printed, i.e. |de|^(2-c_bar_2) without the sign "
+                                 "of de and (k_hat_2 + k_bar_2) times the integral of sign(s4); 0: the law derived "
+                                 "from (18)-(20) (see the module docstring)", "1", "int01")
 
     def __post_init__(self) -> None:
         validate_fields(self, "controller")
@@ -193,11 +196,13 @@ class PidNftsm(ControlLaw):
              float(p.k_bar_2[i]), h * float(p.eta_bar[i]), float(p.M_bar[i]))
             for i in range(2))
         self._guard = float(p.de_guard)
+        self._printed = bool(p.printed_form)
         # Committed state (memory up to t_{k-1}), per joint.
         self._k = 0
         self._s3_prev = [0.0, 0.0]
         self._int_s3 = [0.0, 0.0]          # h * sum_{j<k} s3_j
         self._int_ksig = [0.0, 0.0]        # h * sum_{j<k} (k_hat_j + k_bar) sign(s4_j)
+        self._int_sgn = [0.0, 0.0]         # h * sum_{j<k} sign(s4_j) (printed form of (22) only)
         self._k_hat = [float(p.k_2_0[0]), float(p.k_2_0[1])]
         self._pending: tuple | None = None
 
@@ -205,6 +210,7 @@ class PidNftsm(ControlLaw):
         h = self.h
         first = self._k == 0
         guard = self._guard
+        printed = self._printed
         out = [0.0] * 16
         pend = []
         for i in (0, 1):
@@ -228,11 +234,13 @@ class PidNftsm(ControlLaw):
             k_hat = self._k_hat[i]
             sgn4 = (s4 > 0.0) - (s4 < 0.0)
             int_ksig = self._int_ksig[i] + h * (k_hat + kbar) * sgn4
+            int_sgn = self._int_sgn[i] + h * sgn4
             singular = (ade if de != 0.0 else guard) ** c2s         # |de|^(1-c2), guarded only at de == 0.0
             sig_de2 = ade ** c2p                                     # sig(de)^(2-c2), not singular
-            if de < 0.0:
+            if de < 0.0 and not printed:
                 sig_de2 = -sig_de2
-            u_bar = inv_a2c2kd * singular * (kp * s3 + ki * int_s3 + int_ksig)   # (34), integral form
+            switching = (k_hat + kbar) * int_sgn if printed else int_ksig
+            u_bar = inv_a2c2kd * singular * (kp * s3 + ki * int_s3 + switching)   # (34)
             u = x[DDQD1 + i] + inv_a2c2 * sig_de2 * (1.0 + a1c1 * ae ** c1m1) + u_bar
             H_hat = x[TAUL1 + i] - mbar * x[DDQL1 + i]               # (15)
             out[i] = mbar * u + H_hat                               # (22)
@@ -243,7 +251,7 @@ class PidNftsm(ControlLaw):
             out[10 + i] = H_hat
             out[12 + i] = u_bar
             out[14 + i] = singular
-            pend.append((s3, int_s3, int_ksig, k_hat + h_eta * abs(s4)))
+            pend.append((s3, int_s3, int_ksig, int_sgn, k_hat + h_eta * abs(s4)))
         self._pending = pend
         return out
 
@@ -251,10 +259,11 @@ class PidNftsm(ControlLaw):
         pend = self._pending
         if pend is None:
             raise RuntimeError("commit() called before evaluate()")
-        (s3a, ia, ka, kha), (s3b, ib, kb, khb) = pend
+        (s3a, ia, ka, sa, kha), (s3b, ib, kb, sb, khb) = pend
         self._s3_prev = [s3a, s3b]
         self._int_s3 = [ia, ib]
         self._int_ksig = [ka, kb]
+        self._int_sgn = [sa, sb]
         self._k_hat = [kha, khb]   # forward Euler of (21): k_hat + h eta |s4| >= k_hat
         self._k += 1
         self._pending = None

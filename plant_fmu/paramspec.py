@@ -25,6 +25,7 @@ _CHECKS = {
     "open12": (lambda v: 1.0 < v < 2.0, "in the open interval (1, 2)"),
     "gt1": (lambda v: v > 1.0, "> 1"),
     "int_pos": (lambda v: v >= 1, "an integer >= 1"),
+    "int01": (lambda v: v in (0, 1), "the integer 0 or 1"),
 }
 
 
@@ -65,7 +66,7 @@ def check_value(owner: str, name: str, value: Any, check: str) -> None:
     ok, allowed = _CHECKS[check]
     if isinstance(value, bool):
         raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be a number, {allowed}")
-    if check == "int_pos":
+    if check in ("int_pos", "int01"):
         if not isinstance(value, int) or not ok(value):
             raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be {allowed}")
         return
@@ -107,7 +108,7 @@ def flatten(obj: Any) -> Iterator[FlatParam]:
                 yield FlatParam(f"{f.name}[{i + 1}]", f.name, i, float(v), md["description"] + f" (joint {i + 1})",
                                 md["unit"], md["check"], False)
         else:
-            is_int = md["check"] == "int_pos"
+            is_int = md["check"] in ("int_pos", "int01")
             yield FlatParam(f.name, f.name, None, int(value) if is_int else float(value), md["description"],
                             md["unit"], md["check"], is_int)
 

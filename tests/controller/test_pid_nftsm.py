@@ -304,3 +304,45 @@ def check_feedthrough(law_cls, x):
 
 def test_feedthrough_is_truthful():
     check_feedthrough(PidNftsm, [0.01 * (k + 1) * (-1) ** k for k in range(14)])
+
+
+def test_printed_form_of_eq22_by_hand():
+    """printed_form = 1: |de|^(2-c2) without sign(de), and (k_hat + k_bar) outside the integral of sign(s4)."""
+    params = dataclasses.replace(PidNftsmParams(), printed_form=1)
+    x0 = inputs(qd=(0.0, 0.0), dqd=(0.9163, 0.9163), ddqd=(0.0, 0.0), q=(0.0873, -0.0873),
+                dq=(1.0472, 0.5), taul=(0.0, 0.0), ddql=(0.0, 0.0))
+    x1 = inputs(qd=(0.001, 0.001), dqd=(0.9163, 0.9163), ddqd=(-0.01, -0.01), q=(0.0883, -0.0868),
+                dq=(0.9, 0.95), taul=(1.2, -0.7), ddql=(3.0, -2.0))
+    law = PidNftsm(params, sample_period=H)
+    got0 = out_dict(law, law.evaluate(x0))
+    law.commit()
+    got1 = out_dict(law, law.evaluate(x1))
+    for j in (0, 1):
+        n = f"[{j + 1}]"
+        e0, de0 = 0.0 - (0.0873, -0.0873)[j], 0.9163 - (1.0472, 0.5)[j]
+        s3_0 = e0 + A1 * sig(e0, C1) + A2 * sig(de0, C2)
+        I3 = H * s3_0
+        s4_0 = KP[j] * s3_0 + KI[j] * I3
+        Isgn = H * sgn(s4_0)
+        ubar0 = abs(de0) ** (1 - C2) / (A2 * C2 * KD[j]) * (KP[j] * s3_0 + KI[j] * I3 + (K0 + KBAR) * Isgn)
+        u0 = abs(de0) ** (2 - C2) / (A2 * C2) * (1 + A1 * C1 * abs(e0) ** (C1 - 1)) + ubar0
+        assert got0["u_bar" + n] == pytest.approx(ubar0, rel=1e-12)
+        assert got0["u" + n] == pytest.approx(u0, rel=1e-12)
+        e1, de1 = 0.001 - (0.0883, -0.0868)[j], 0.9163 - (0.9, 0.95)[j]
+        s3_1 = e1 + A1 * sig(e1, C1) + A2 * sig(de1, C2)
+        I3 += H * s3_1
+        s4_1 = KP[j] * s3_1 + KI[j] * I3 + KD[j] * (s3_1 - s3_0) / H
+        khat1 = K0 + H * ETA * abs(s4_0)
+        Isgn += H * sgn(s4_1)
+        ubar1 = abs(de1) ** (1 - C2) / (A2 * C2 * KD[j]) * (KP[j] * s3_1 + KI[j] * I3 + (khat1 + KBAR) * Isgn)
+        u1 = -0.01 + abs(de1) ** (2 - C2) / (A2 * C2) * (1 + A1 * C1 * abs(e1) ** (C1 - 1)) + ubar1
+        assert got1["u_bar" + n] == pytest.approx(ubar1, rel=1e-12)
+        assert got1["u" + n] == pytest.approx(u1, rel=1e-12)
+    # joint 1 has de < 0 at k = 0: the two forms differ there
+    derived = PidNftsm(sample_period=H)
+    assert derived.evaluate(x0)[2] != pytest.approx(got0["u[1]"], rel=1e-6)
+
+
+def test_printed_form_accepts_only_0_or_1():
+    with pytest.raises(ParameterError, match=r"printed_form = 2 is not allowed: must be the integer 0 or 1"):
+        PidNftsmParams(printed_form=2)
