@@ -25,7 +25,7 @@ from plant_fmu.paramspec import replace_flat
 from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
                                      register_parameters, register_scalar_parameter, report_error)
 
-from .base import INPUTS
+from .base import INPUT_NAMES, INPUTS
 
 
 def setup(slave, law_cls) -> None:
@@ -62,6 +62,14 @@ def setup(slave, law_cls) -> None:
 
 def _evaluate(slave) -> None:
     if slave.fmi_error is not None:
+        return
+    x = slave._x
+    if not all(map(math.isfinite, x)):
+        bad = [f"{n} = {v!r}" for n, v in zip(INPUT_NAMES, x) if not math.isfinite(v)]
+        report_error(slave, "evaluating the control law", ValueError(
+            f"input {', '.join(bad)} is not allowed: inputs must be finite"))
+        slave._dirty = False
+        slave._pending = False
         return
     try:
         slave._y[:] = slave._law.evaluate(slave._x)

@@ -5,6 +5,8 @@ code here. Inputs ``tau[i]`` are held constant over each communication step
 (zero-order hold). Outputs are functions of the state and time only (no direct
 feedthrough from ``tau``): after ``doStep(t, h)`` they are the values at t + h.
 """
+import math
+
 from pythonfmu import Fmi2Slave
 
 from plant_fmu.dynamics import CablePlant as _Plant
@@ -55,8 +57,12 @@ class CablePlant(Fmi2Slave):
     def do_step(self, current_time, step_size):
         if self.fmi_error is not None:
             return False
+        tau1, tau2 = self._tau
+        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+            return report_error(self, f"doStep at t = {current_time!r} s", ValueError(
+                f"input tau = ({tau1!r}, {tau2!r}) N.m is not allowed: must be finite"))
         try:
-            self._plant.step(current_time, step_size, self._tau[0], self._tau[1])
+            self._plant.step(current_time, step_size, tau1, tau2)
             self._t = current_time + step_size
             self._y[:] = self._plant.outputs(self._t)
         except Exception as exc:

@@ -124,3 +124,29 @@ def test_info_lists_variables_with_units(fmu_dir, capsys):
     assert main(["info", str(fmu_dir / "PidFontsm.fmu")]) == 0
     out = capsys.readouterr().out
     assert "K_p[1]" in out and "tau[2]" in out and "N.m" in out and "60" in out
+
+
+def test_controller_fmu_rejects_non_finite_inputs(fmu_dir):
+    inst = FmuInstance(fmu_dir / "PidFontsm.fmu", "controller")
+    try:
+        inst.initialize(0.0, 1.0, {})
+        port = inst.real_port(["q[2]"])
+        port.values[0] = float("nan")
+        port.write()
+        with pytest.raises(FmuError, match=r"input q\[2\] = nan is not allowed: inputs must be finite"):
+            inst.do_step(0.0, 1e-3)
+    finally:
+        inst.close()
+
+
+def test_plant_fmu_rejects_a_non_finite_torque(fmu_dir):
+    inst = FmuInstance(fmu_dir / "CablePlant.fmu", "plant")
+    try:
+        inst.initialize(0.0, 1.0, {})
+        port = inst.real_port(["tau[1]"])
+        port.values[0] = float("inf")
+        port.write()
+        with pytest.raises(FmuError, match=r"input tau = \(inf, 0.0\) N.m is not allowed: must be finite"):
+            inst.do_step(0.0, 1e-3)
+    finally:
+        inst.close()
