@@ -89,31 +89,6 @@ def test_interface():
         PidFontsm().commit()
 
 
-def test_feedthrough_is_truthful():
-    """Perturbing input b of joint j changes exactly the declared outputs of joint j (here and at k = 0)."""
-    from controller_fmu.base import INPUTS
-    ft = PidFontsm.feedthrough()
-    bases = [o[0] for o in PidFontsm.OUTPUTS]
-    assert set(ft) == set(bases)
-    assert set(ft["tau"]) == {b for b, _, _ in INPUTS}
-    x = [0.01 * (k + 1) * (-1) ** k for k in range(14)]
-    for warmup in (0, 3):
-        law = PidFontsm()
-        for _ in range(warmup):
-            law.evaluate([0.5 * v for v in x])
-            law.commit()
-        ref = law.evaluate(x)
-        for bi, (b, _, _) in enumerate(INPUTS):
-            for j in (0, 1):
-                y = list(x)
-                y[2 * bi + j] += 1e-3
-                got = law.evaluate(y)
-                for oi, o in enumerate(bases):
-                    for i in (0, 1):
-                        changed = got[2 * oi + i] != ref[2 * oi + i]
-                        assert changed == (i == j and b in ft[o]), (warmup, o, i, b, j)
-
-
 def sig(x, c):
     return math.copysign(abs(x) ** c, x) if x != 0 else 0.0
 

@@ -281,31 +281,6 @@ def test_guard_only_at_exact_zero():
     assert _with_de(law2, 0.0, 0.0)["singular_term[1]"] == pytest.approx(1e2, rel=1e-12)
 
 
-def check_feedthrough(law_cls, x):
-    """Perturbing input base b of joint j changes exactly the declared outputs of joint j."""
-    from controller_fmu.base import INPUTS
-    ft = law_cls.feedthrough()
-    bases = [o[0] for o in law_cls.OUTPUTS]
-    assert set(ft) == set(bases)
-    law = law_cls()
-    law.evaluate([0.5 * v for v in x])
-    law.commit()
-    ref = law.evaluate(x)
-    for bi, (b, _, _) in enumerate(INPUTS):
-        for j in (0, 1):
-            y = list(x)
-            y[2 * bi + j] += 1e-3
-            got = law.evaluate(y)
-            for oi, o in enumerate(bases):
-                for i in (0, 1):
-                    changed = got[2 * oi + i] != ref[2 * oi + i]
-                    assert changed == (i == j and b in ft[o]), (o, i, b, j)
-
-
-def test_feedthrough_is_truthful():
-    check_feedthrough(PidNftsm, [0.01 * (k + 1) * (-1) ** k for k in range(14)])
-
-
 def test_printed_form_of_eq22_by_hand():
     """printed_form = 1: |de|^(2-c2) without sign(de), and (k_hat + k_bar) outside the integral of sign(s4)."""
     params = dataclasses.replace(PidNftsmParams(), printed_form=1)

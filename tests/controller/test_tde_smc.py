@@ -102,28 +102,3 @@ def test_stateless_and_idempotent():
         a.commit()
     with pytest.raises(RuntimeError):
         a.commit()
-
-
-def check_feedthrough(law_cls, x):
-    """Perturbing input base b of joint j changes exactly the declared outputs of joint j."""
-    from controller_fmu.base import INPUTS
-    ft = law_cls.feedthrough()
-    bases = [o[0] for o in law_cls.OUTPUTS]
-    assert set(ft) == set(bases)
-    law = law_cls()
-    law.evaluate([0.5 * v for v in x])
-    law.commit()
-    ref = law.evaluate(x)
-    for bi, (b, _, _) in enumerate(INPUTS):
-        for j in (0, 1):
-            y = list(x)
-            y[2 * bi + j] += 1e-3
-            got = law.evaluate(y)
-            for oi, o in enumerate(bases):
-                for i in (0, 1):
-                    changed = got[2 * oi + i] != ref[2 * oi + i]
-                    assert changed == (i == j and b in ft[o]), (o, i, b, j)
-
-
-def test_feedthrough_is_truthful():
-    check_feedthrough(TdeSmc, [0.001 * (k + 1) * (-1) ** k for k in range(14)])

@@ -1,0 +1,44 @@
+"""The ControlLaw contract every law keeps: truthful feedthrough declarations (they become the
+FMUs' ModelStructure), evaluate() without side effects, commit() only after evaluate()."""
+from __future__ import annotations
+
+import pytest
+
+from controller_fmu.base import INPUTS
+from controller_fmu.pid import Pid
+from controller_fmu.pid_fontsm import PidFontsm
+from controller_fmu.pid_nftsm import PidNftsm
+from controller_fmu.tde_smc import TdeSmc
+
+# small alternating inputs, scaled per law so no output saturates (TDE-SMC's sat() is flat outside phi)
+LAWS = [(PidFontsm, 0.01), (PidNftsm, 0.01), (Pid, 0.01), (TdeSmc, 0.001)]
+
+
+@pytest.mark.parametrize("law_cls, scale", LAWS, ids=lambda v: getattr(v, "name", str(v)))
+@pytest.mark.parametrize("warmup", [0, 3])
+def test_feedthrough_is_truthful(law_cls, scale, warmup):
+    """Perturbing input b of joint j changes exactly the outputs of joint j that declare b (at k = 0 and later)."""
+    ft = law_cls.feedthrough()
+    bases = [o[0] for o in law_cls.OUTPUTS]
+    assert set(ft) == set(bases) and bases[0] == "tau"
+    x = [scale * (k + 1) * (-1) ** k for k in range(14)]
+    law = law_cls()
+    for _ in range(warmup):
+        law.evaluate([0.5 * v for v in x])
+        law.commit()
+    ref = law.evaluate(x)
+    for bi, (b, _, _) in enumerate(INPUTS):
+        for j in (0, 1):
+            y = list(x)
+            y[2 * bi + j] += 1e-3
+            got = law.evaluate(y)
+            for oi, o in enumerate(bases):
+                for i in (0, 1):
+                    changed = got[2 * oi + i] != ref[2 * oi + i]
+                    assert changed == (i == j and b in ft[o]), (o, i, b, j)
+
+
+@pytest.mark.parametrize("law_cls, scale", LAWS, ids=lambda v: getattr(v, "name", str(v)))
+def test_commit_requires_evaluate(law_cls, scale):
+    with pytest.raises(RuntimeError):
+        law_cls().commit()
