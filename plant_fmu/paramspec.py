@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import Any, Iterator, Mapping
 
 # Allowed ranges, by the short code used in field metadata.
@@ -78,18 +79,44 @@ def check_value(owner: str, name: str, value: Any, check: str) -> None:
         raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be finite and {allowed}")
 
 
+def _is_real(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
 def validate_fields(obj: Any, owner: str) -> None:
-    """Check every field of a parameter dataclass against its metadata."""
+    """Check every field of a parameter dataclass against its metadata, and normalise it.
+
+    A field whose default is a pair must be a sequence of two real numbers (it
+    is stored as a tuple of floats); a scalar field must be one real number
+    (stored as float, or int for the integer checks). Shape and type errors are
+    reported like range errors: naming the parameter, its value and what is
+    allowed.
+    """
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         check = f.metadata["check"]
-        if isinstance(value, tuple):
-            if len(value) != 2:
-                raise ParameterError(f"{owner} parameter {f.name} = {value!r} is not allowed: must have 2 elements (one per joint)")
+        is_pair = isinstance(f.default, tuple)
+        if is_pair:
+            if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)) or len(value) != 2:
+                raise ParameterError(f"{owner} parameter {f.name} = {value!r} is not allowed: must have 2 elements "
+                                     f"(one value per joint), each {_CHECKS[check][1]}")
             for i, v in enumerate(value):
+                if not _is_real(v):
+                    raise ParameterError(f"{owner} parameter {f.name}[{i + 1}] = {v!r} is not allowed: "
+                                         f"must be a number, {_CHECKS[check][1]}")
                 check_value(owner, f"{f.name}[{i + 1}]", v, check)
+            object.__setattr__(obj, f.name, (float(value[0]), float(value[1])))
         else:
+            if check in ("int_pos", "int01"):
+                if not isinstance(value, numbers.Integral) or isinstance(value, bool):
+                    raise ParameterError(f"{owner} parameter {f.name} = {value!r} is not allowed: "
+                                         f"must be {_CHECKS[check][1]}")
+                value = int(value)
+            elif not _is_real(value):
+                raise ParameterError(f"{owner} parameter {f.name} = {value!r} is not allowed: must be a number, "
+                                     f"{_CHECKS[check][1]}")
             check_value(owner, f.name, value, check)
+            object.__setattr__(obj, f.name, value if check in ("int_pos", "int01") else float(value))
 
 
 def require(condition: bool, owner: str, message: str) -> None:

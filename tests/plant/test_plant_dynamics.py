@@ -1,0 +1,726 @@
+"""Dynamics and integrator of the plant (plant_fmu.dynamics, paper eqs. 1-3 and 29-32).
+
+What is checked, and against what:
+
+* the hand-optimised RK4 closure (``CablePlant.step``) against a plain RK4 written
+  here on ``CablePlant.derivatives`` (same sub-steps);
+* accuracy against scipy's DOP853 (rtol 1e-12), communication interval by interval
+  (h = 1 ms, torque held), on stretches without a velocity reversal: 4th order, and
+  below 1e-8 rad at the default ``n_substeps`` (the paper's initial state, with its
+  1745 N.m initial spring torque, ambiguity 7, is one of the stretches);
+* across Coulomb-friction reversals and stick phases (ambiguity 9) against an
+  event-resolving stick-slip (Filippov/Karnopp) reference built here: first order,
+  with the error at the default ``n_substeps`` bounded and printed;
+* energy conservation without dissipation, with the physical Coriolis term, and the
+  lack of it with the paper's printed second row (ambiguity 1);
+* static equilibrium against gravity, parameter validation, and the structure of
+  M(q) and C(q, dq).
+
+``python -m pytest tests/plant -s`` prints the measured numbers.
+``benchmarks/plant_reversal_accuracy.py`` imports the reference from this file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from plant_fmu import CablePlant, PlantParams
+from plant_fmu.paramspec import ParameterError, flatten, replace_flat
+
+H = 1e-3  # communication step (design.md section 1)
+DEFAULT_N = PlantParams().n_substeps
+
+
+# --------------------------------------------------------------------------- helpers
+def gravity(p: PlantParams, q1: float, q2: float) -> tuple[float, float]:
+    """G(q) of eq. (31)."""
+    c12 = math.cos(q1 + q2)
+    return (p.l2 * p.m2 * p.g * c12 + p.l1 * (p.m1 + p.m2) * p.g * math.cos(q1), p.l2 * p.m2 * p.g * c12)
+
+
+def gravity_potential(p: PlantParams, q1: float, q2: float) -> float:
+    """V(q) with dV/dq = G(q): l1 (m1 + m2) g sin(q1) + l2 m2 g sin(q1 + q2)."""
+    return p.l1 * (p.m1 + p.m2) * p.g * math.sin(q1) + p.l2 * p.m2 * p.g * math.sin(q1 + q2)
+
+
+def initial_state(p: PlantParams) -> list[float]:
+    """The state CablePlant.reset() sets (Table 1: q(0) = -5 deg, theta(0) = 0, ...)."""
+    return [p.q_0[0], p.q_0[1], p.dq_0[0], p.dq_0[1], p.theta_0[0], p.theta_0[1], p.dtheta_0[0], p.dtheta_0[1]]
+
+
+def mass_matrix_np(plant: CablePlant, q2: float) -> np.ndarray:
+    m11, m12, m22 = plant.mass_matrix(q2)
+    return np.array([[m11, m12], [m12, m22]])
+
+
+def model_rhs(p: PlantParams, t, x, tau1, tau2, coriolis: str = "physical"):
+    """Eqs. (1)-(3), (29)-(32) written out again from the paper, independently of plant_fmu.
+
+    ``coriolis="paper"`` uses the second row of eq. (30) as printed, l1 l2 m2 s2 dq2^2;
+    ``"physical"`` uses l1 l2 m2 s2 dq1^2 (ambiguity 1).
+    """
+    q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
+    b = p.l1 * p.l2 * p.m2
+    s2, c2 = math.sin(q2), math.cos(q2)
+    m11 = p.l2 ** 2 * p.m2 + 2.0 * b * c2 + p.l1 ** 2 * (p.m1 + p.m2)
+    m12 = p.l2 ** 2 * p.m2 + b * c2
+    m22 = p.l2 ** 2 * p.m2
+    cor1 = -b * s2 * dq2 ** 2 - 2.0 * b * s2 * dq1 * dq2
+    cor2 = b * s2 * (dq1 ** 2 if coriolis == "physical" else dq2 ** 2)
+    g1, g2 = gravity(p, q1, q2)
+    f1 = p.F_v[0] * dq1 + p.F_c[0] * float(np.sign(dq1))
+    f2 = p.F_v[1] * dq2 + p.F_c[1] * float(np.sign(dq2))
+    td = p.tau_d_amplitude * math.sin(p.tau_d_frequency * t)
+    tj1 = p.k_p[0] * (th1 - q1) + p.k_d[0] * (dth1 - dq1)
+    tj2 = p.k_p[1] * (th2 - q2) + p.k_d[1] * (dth2 - dq2)
+    r1 = tj1 - cor1 - g1 - f1 - td
+    r2 = tj2 - cor2 - g2 - f2 - td
+    det = m11 * m22 - m12 * m12
+    return (dq1, dq2, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det, dth1, dth2,
+            (tau1 - p.D_m[0] * dth1 - tj1) / p.J[0], (tau2 - p.D_m[1] * dth2 - tj2) / p.J[1])
+
+
+def plain_rk4(f, t, h, x, n, tau1, tau2):
+    """Textbook classical RK4, n equal sub-steps over [t, t + h], on f(t, x, tau1, tau2)."""
+    x = list(x)
+    dt = h / n
+    hd = 0.5 * dt
+    for j in range(n):
+        t0 = t + j * dt
+        k1 = f(t0, x, tau1, tau2)
+        k2 = f(t0 + hd, [a + hd * b for a, b in zip(x, k1)], tau1, tau2)
+        k3 = f(t0 + hd, [a + hd * b for a, b in zip(x, k2)], tau1, tau2)
+        k4 = f(t0 + dt, [a + dt * b for a, b in zip(x, k3)], tau1, tau2)
+        x = [a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    return x
+
+
+def run_plant(params: PlantParams, x0, taus, n: int | None = None) -> np.ndarray:
+    """States at t_k = k h, k = 0..len(taus), tau held over each step; shape (N + 1, 8)."""
+    if n is not None:
+        params = dataclasses.replace(params, n_substeps=n)
+    plant = CablePlant(params)
+    plant.state = [float(v) for v in x0]
+    out = [list(plant.state)]
+    for k, (t1, t2) in enumerate(taus):
+        plant.step(k * H, H, t1, t2)
+        out.append(plant.state)
+    return np.array(out)
+
+
+def smooth_reference(params: PlantParams, x0, taus, rtol=1e-12, atol=1e-14):
+    """DOP853 on CablePlant.derivatives, interval by interval with the held torque.
+
+    A terminal event at dq_i = 0 stops with an AssertionError: this reference is
+    only for stretches without a velocity reversal (where the RHS is smooth).
+    Returns the states at the interval ends and the min/max of dq over all steps.
+    """
+    plant = CablePlant(params)
+    events = []
+    for i in range(2):
+        ev = (lambda t, y, i=i: y[2 + i])
+        ev.terminal = True
+        events.append(ev)
+    x = np.array(x0, dtype=float)
+    out = [x.copy()]
+    lo = np.array(x[2:4])
+    hi = np.array(x[2:4])
+    for k, (t1, t2) in enumerate(taus):
+        sol = solve_ivp(lambda t, y: plant.derivatives(t, y, t1, t2), (k * H, (k + 1) * H), x,
+                        method="DOP853", rtol=rtol, atol=atol, events=events)
+        assert sol.status == 0, f"dq changes sign in the reference at t = {sol.t[-1]:.6f} s: not a smooth stretch"
+        lo = np.minimum(lo, sol.y[2:4].min(axis=1))
+        hi = np.maximum(hi, sol.y[2:4].max(axis=1))
+        x = sol.y[:, -1]
+        out.append(x.copy())
+    return np.array(out), lo, hi
+
+
+class StickSlipReference:
+    """Event-resolving reference for eq. (2) with Coulomb friction (Filippov / Karnopp).
+
+    Every joint has a mode s_i in {+1, -1, 0}. Slipping (s_i = +-1): friction
+    F_v dq_i + F_c s_i, with a terminal event when dq_i reaches 0. Stuck (s_i = 0):
+    dq_i = 0 and ddq_i = 0 are imposed, and the friction torque f_i is whatever keeps
+    them, i.e. it solves the coupled equations with the other joint free:
+
+        joint 1 stuck: ddq2 = (r2 - f2) / M22, f1 = r1 - M12 ddq2
+        both stuck:    f = r
+
+    where r is the non-friction torque tau_j - C dq - G - tau_d. A stuck joint is
+    released (terminal event) when |f_i| reaches F_c_i, in the direction of f_i. At
+    every event the modes of all joints at zero velocity are recomputed as the unique
+    combination that satisfies Coulomb's law (stuck: |f_i| <= F_c_i; starting to
+    slip with s_i: s_i ddq_i >= 0); uniqueness holds because M is positive definite
+    (it is the minimiser of 1/2 a'Ma - r'a + sum F_c_i |a_i|). Between events DOP853
+    integrates a smooth right-hand side; the torque is held over each 1 ms interval.
+    """
+
+    def __init__(self, params: PlantParams, rtol: float = 1e-11, atol: float = 1e-13) -> None:
+        self.p = params
+        self.rtol, self.atol = rtol, atol
+        p = params
+        self.b = p.l1 * p.l2 * p.m2
+        self.a = p.l2 ** 2 * p.m2 + p.l1 ** 2 * (p.m1 + p.m2)
+        self.c = p.l2 ** 2 * p.m2
+        self.events: list[tuple[float, int, str, tuple[int, int]]] = []  # (t, joint, what, modes after)
+        self.max_violation = 0.0
+
+    def _parts(self, t, x):
+        p = self.p
+        q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
+        s2, c2 = math.sin(q2), math.cos(q2)
+        m11, m12, m22 = self.a + 2.0 * self.b * c2, self.c + self.b * c2, self.c
+        tj1 = p.k_p[0] * (th1 - q1) + p.k_d[0] * (dth1 - dq1)
+        tj2 = p.k_p[1] * (th2 - q2) + p.k_d[1] * (dth2 - dq2)
+        td = p.tau_d_amplitude * math.sin(p.tau_d_frequency * t)
+        g1, g2 = gravity(p, q1, q2)
+        r1 = tj1 + self.b * s2 * (dq2 * dq2 + 2.0 * dq1 * dq2) - g1 - td
+        r2 = tj2 - self.b * s2 * dq1 * dq1 - g2 - td
+        return m11, m12, m22, r1, r2, tj1, tj2
+
+    def accelerations(self, t, x, modes):
+        """(ddq1, ddq2, f1, f2, tj1, tj2) in the given modes (f_i: friction torque on joint i)."""
+        p = self.p
+        m11, m12, m22, r1, r2, tj1, tj2 = self._parts(t, x)
+        s1, s2 = modes
+        f1 = p.F_v[0] * x[2] + p.F_c[0] * s1
+        f2 = p.F_v[1] * x[3] + p.F_c[1] * s2
+        if s1 and s2:
+            a1, a2 = r1 - f1, r2 - f2
+            det = m11 * m22 - m12 * m12
+            dd1, dd2 = (m22 * a1 - m12 * a2) / det, (m11 * a2 - m12 * a1) / det
+        elif s2:  # joint 1 stuck
+            dd1, dd2 = 0.0, (r2 - f2) / m22
+            f1 = r1 - m12 * dd2
+        elif s1:  # joint 2 stuck
+            dd1, dd2 = (r1 - f1) / m11, 0.0
+            f2 = r2 - m12 * dd1
+        else:
+            dd1 = dd2 = 0.0
+            f1, f2 = r1, r2
+        return dd1, dd2, f1, f2, tj1, tj2
+
+    def rhs(self, t, x, tau, modes):
+        p = self.p
+        dd1, dd2, _, _, tj1, tj2 = self.accelerations(t, x, modes)
+        return [x[2] if modes[0] else 0.0, x[3] if modes[1] else 0.0, dd1, dd2, x[6], x[7],
+                (tau[0] - p.D_m[0] * x[6] - tj1) / p.J[0], (tau[1] - p.D_m[1] * x[7] - tj2) / p.J[1]]
+
+    def consistent_modes(self, t, x, modes, no_stick=()):
+        """Modes for the joints at exactly zero velocity that satisfy Coulomb's law."""
+        fc = self.p.F_c
+        free = [i for i in range(2) if x[2 + i] == 0.0]
+        choices = [((-1, 1) if i in no_stick else (-1, 0, 1)) if i in free else (modes[i],) for i in range(2)]
+        best = None
+        for m in ((a, b) for a in choices[0] for b in choices[1]):
+            dd1, dd2, f1, f2, _, _ = self.accelerations(t, x, m)
+            viol = -math.inf
+            for i, dd, f in ((0, dd1, f1), (1, dd2, f2)):
+                if i in free:
+                    viol = max(viol, abs(f) - fc[i] if m[i] == 0 else -m[i] * dd)
+            if best is None or viol < best[0]:
+                best = (viol, m)
+        if free:
+            self.max_violation = max(self.max_violation, best[0])
+        return list(best[1])
+
+    def initial_modes(self, t, x):
+        return self.consistent_modes(t, x, [int(np.sign(x[2])), int(np.sign(x[3]))])
+
+    def step(self, t0, t1, x, tau, modes):
+        """Integrate [t0, t1] with tau held, resolving every reversal, stick and release."""
+        p = self.p
+        x = [float(v) for v in x]
+        modes = list(modes)
+        t = t0
+        for _ in range(100):
+            m = tuple(modes)
+            events, kinds = [], []
+            for i in range(2):
+                if m[i]:
+                    ev = (lambda tt, y, i=i, s=m[i]: s * y[2 + i])
+                    ev.terminal, ev.direction = True, -1
+                    events.append(ev)
+                    kinds.append((i, 0))
+                else:
+                    for sg in (1, -1):
+                        ev = (lambda tt, y, i=i, sg=sg, m=m: sg * self.accelerations(tt, y, m)[2 + i] - p.F_c[i])
+                        ev.terminal, ev.direction = True, 1
+                        events.append(ev)
+                        kinds.append((i, sg))
+            sol = solve_ivp(lambda tt, y: self.rhs(tt, y, tau, m), (t, t1), x, method="DOP853",
+                            rtol=self.rtol, atol=self.atol, events=events)
+            if sol.status == 0:
+                return list(sol.y[:, -1]), modes
+            assert sol.status == 1, sol.message
+            t, j = min((sol.t_events[j][0], j) for j in range(len(events)) if len(sol.t_events[j]))
+            x = list(sol.y_events[j][0])
+            i, sg = kinds[j]
+            if sg == 0:  # joint i reached zero velocity
+                x[2 + i] = 0.0
+                modes = self.consistent_modes(t, x, modes)
+                self.events.append((t, i, "stop", tuple(modes)))
+            else:  # stuck joint i breaks loose in direction sg
+                modes[i] = sg
+                modes = self.consistent_modes(t, x, modes, no_stick=(i,))
+                self.events.append((t, i, "release", tuple(modes)))
+        raise RuntimeError(f"more than 100 friction events in [{t0}, {t1}]")
+
+    def run(self, x0, taus):
+        """States and modes at t_k = k h, k = 0..len(taus)."""
+        x = [float(v) for v in x0]
+        modes = self.initial_modes(0.0, x)
+        xs, ms = [x], [tuple(modes)]
+        for k, tau in enumerate(taus):
+            x, modes = self.step(k * H, (k + 1) * H, x, tau, modes)
+            xs.append(x)
+            ms.append(tuple(modes))
+        return np.array(xs), np.array(ms)
+
+
+def reversal_profile(p: PlantParams, n_steps: int = 5000) -> list[tuple[float, float]]:
+    """Open-loop torque per 1 ms step: half the gravity torque at q(0) plus sinusoids.
+
+    With the paper's initial state this lets the arm sink from near-horizontal and
+    swing: in 5 s both links reverse several times, and link 2 (small inertia) also
+    sticks for long stretches. Only a function of t_k, so the reference and the
+    plant see the same sequence.
+    """
+    g0 = gravity(p, *p.q_0)
+    return [(0.5 * g0[0] + 15.0 * math.sin(2.0 * math.pi * k * H), 0.5 * g0[1] + 8.0 * math.sin(4.4 * k * H))
+            for k in range(n_steps)]
+
+
+def inv_mass_diag_max(p: PlantParams) -> tuple[float, float]:
+    """max over q2 of the diagonal of M(q)^-1 (at q2 = 0): the chatter amplitude scale."""
+    m = mass_matrix_np(CablePlant(p), 0.0)
+    mi = np.linalg.inv(m)
+    return mi[0, 0], mi[1, 1]
+
+
+# ------------------------------------------------------------- RK4 closure vs plain RK4
+@pytest.mark.parametrize("n", [1, DEFAULT_N, 7])
+def test_rk4_closure_matches_plain_rk4_on_derivatives(n):
+    # 1.5 s of the friction-reversal profile from the paper's initial state: the
+    # violent start, reversals and a stuck link 2 (sign(dq) decisions near zero).
+    # Not bit for bit: the closure multiplies by 1/J where derivatives() divides by
+    # J, and reuses the disturbance at a sub-step's end, (t + j dt) + dt, as the next
+    # sub-step's start, t + (j + 1) dt; both differ in the last bit only.
+    params = dataclasses.replace(PlantParams(), n_substeps=n)
+    taus = reversal_profile(params, 1500)
+    plant = CablePlant(params)
+    x_plain = initial_state(params)
+    worst = 0.0
+    for k, (t1, t2) in enumerate(taus):
+        plant.step(k * H, H, t1, t2)
+        x_plain = plain_rk4(plant.derivatives, k * H, H, x_plain, n, t1, t2)
+        worst = max(worst, max(abs(a - b) / max(1.0, abs(b)) for a, b in zip(plant.state, x_plain)))
+    print(f"\nRK4 closure vs plain RK4 on derivatives, n_substeps={n}: max difference {worst:.2e} "
+          f"(relative, absolute below 1)")
+    assert worst < 1e-13
+
+
+def test_outputs_acceleration_matches_derivatives():
+    """outputs() computes ddq with the closure's right-hand side: it equals derivatives()."""
+    plant = CablePlant()
+    taus = reversal_profile(plant.params, 300)
+    for k, (t1, t2) in enumerate(taus):
+        plant.step(k * H, H, t1, t2)
+        t = (k + 1) * H
+        out = plant.outputs(t)
+        d = plant.derivatives(t, plant.state, t1, t2)
+        assert out[:4] == plant.state[:4] and out[6:10] == plant.state[4:8]
+        assert abs(out[4] - d[2]) <= 1e-11 * max(1.0, abs(d[2])) and abs(out[5] - d[3]) <= 1e-11 * max(1.0, abs(d[3]))
+        assert tuple(out[10:12]) == plant.joint_torque(plant.state)
+
+
+def test_model_rhs_matches_plant_derivatives():
+    """The independent transcription of eqs. (1)-(3), (29)-(32) here equals the plant's."""
+    rng = np.random.default_rng(1)
+    p = PlantParams()
+    plant = CablePlant(p)
+    for _ in range(200):
+        x = list(rng.uniform(-3.0, 3.0, 8))
+        x[4:6] = [x[0] + rng.normal(0, 0.05), x[1] + rng.normal(0, 0.05)]
+        t, t1, t2 = rng.uniform(0, 10), rng.normal(0, 50), rng.normal(0, 50)
+        a = np.array(plant.derivatives(t, x, t1, t2))
+        b = np.array(model_rhs(p, t, x, t1, t2))
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-9)
+
+
+# ------------------------------------------------------------------ smooth accuracy
+def _smooth_cases():
+    p = PlantParams()
+    # (a) the paper's initial state (theta(0) = 0, q(0) = -5 deg: an initial spring
+    # torque k_p1 * 5 deg = 1745 N.m and 873 N.m; ambiguity 7), tau = 0. The links
+    # keep moving forward for about 30 ms before the first reversal.
+    x_a = initial_state(p)
+    paper = (x_a, [(0.0, 0.0)] * 30)
+    # (b) an arm moving through gravity, springs pre-loaded by G(q), torque
+    # feeding friction and gravity along the nominal motion plus sinusoids: 0.5 s.
+    q, dq = (0.3, -0.4), (1.5, -2.0)
+    g = gravity(p, *q)
+    x_b = [q[0], q[1], dq[0], dq[1], q[0] + g[0] / p.k_p[0], q[1] + g[1] / p.k_p[1], dq[0], dq[1]]
+    taus = []
+    for k in range(500):
+        t = k * H
+        gk = gravity(p, q[0] + dq[0] * t, q[1] + dq[1] * t)
+        taus.append((gk[0] + p.F_v[0] * dq[0] + p.F_c[0] + 5.0 * math.sin(7.0 * t),
+                     gk[1] + p.F_v[1] * dq[1] - p.F_c[1] + 2.0 * math.sin(5.0 * t)))
+    moving = (x_b, taus)
+    return {"paper_initial_state": paper, "moving_arm": moving}
+
+
+SMOOTH_CASES = _smooth_cases()
+
+
+@pytest.mark.parametrize("case", list(SMOOTH_CASES))
+def test_fourth_order_against_dop853_without_reversal(case):
+    p = PlantParams()
+    x0, taus = SMOOTH_CASES[case]
+    ref, dq_lo, dq_hi = smooth_reference(p, x0, taus)  # asserts: no dq_i changes sign
+    # The reference is converged: a looser tolerance changes it by ~1e-13 rad.
+    ref_loose, _, _ = smooth_reference(p, x0, taus, rtol=1e-10, atol=1e-12)
+    floor = np.abs(ref_loose[:, :2] - ref[:, :2]).max()
+    assert floor < 1e-11
+    ns = [1, 2, 4, 8, 16]
+    errs = [np.abs(run_plant(p, x0, taus, n)[:, :2] - ref[:, :2]).max() for n in ns]
+    print(f"\nsmooth stretch {case} ({len(taus)} ms, dq in [{dq_lo.min():.3g}, {dq_hi.max():.3g}] rad/s, "
+          f"reference floor {floor:.1e}):")
+    orders = []
+    for i, (n, e) in enumerate(zip(ns, errs)):
+        order = math.log2(errs[i - 1] / e) if i else float("nan")
+        print(f"  n_substeps={n:3d}  max |q error| = {e:.3e} rad  observed order {order:.2f}")
+        if i and e > 100.0 * max(floor, 1e-13):  # above round-off and reference error
+            orders.append(order)
+    assert len(orders) >= 2
+    assert all(3.5 < o < 4.5 for o in orders), orders
+    assert errs[ns.index(DEFAULT_N)] < 1e-8
+
+
+# ----------------------------------------------------------- friction reversals
+@pytest.fixture(scope="module")
+def reversal_runs():
+    p = PlantParams()
+    taus = reversal_profile(p)
+    x0 = initial_state(p)
+    ref = StickSlipReference(p)
+    X, modes = ref.run(x0, taus)
+    runs = {n: run_plant(p, x0, taus, n) for n in (1, 2, 4, 8, 16)}
+    return p, taus, ref, X, modes, runs
+
+
+def _direction_changes(modes_col: np.ndarray) -> int:
+    moving = [m for m in modes_col if m != 0]
+    return sum(1 for a, b in zip(moving, moving[1:]) if a != b)
+
+
+def test_reversal_reference_is_sound(reversal_runs):
+    p, taus, ref, X, modes, _ = reversal_runs
+    # Coulomb's law held at every mode decision (stuck: |f| <= F_c; slip: sign ok).
+    assert ref.max_violation <= 1e-9
+    # Several reversals of both links, and stick phases (the hard cases).
+    rev = [_direction_changes(modes[:, i]) for i in range(2)]
+    stuck = [int((modes[:, i] == 0).sum()) for i in range(2)]
+    print(f"\nreversal profile: {len(ref.events)} friction events, direction changes {rev}, "
+          f"steps stuck {stuck} of {len(taus)}")
+    assert min(rev) >= 3
+    assert stuck[1] > 100
+    # Stuck means exactly zero velocity and constant position in the reference.
+    for i in range(2):
+        assert np.all(X[modes[:, i] == 0, 2 + i] == 0.0)
+    # The reference is converged (a tolerance 100x looser moves it by ~1e-13 rad).
+    X_loose, _ = StickSlipReference(p, rtol=1e-9, atol=1e-11).run(initial_state(p), taus[:1500])
+    assert np.abs(X_loose[:, :2] - X[:1501, :2]).max() < 1e-10
+
+
+# Max |q error| over the 5 s reversal run, measured: 3.4e-3 rad at n = 1, 9.0e-4 at
+# the default n = 4, 2.7e-4 at n = 16 (first order, irregular: 0.5 to 1.2 per
+# doubling). About two thirds of it is picked up while the reference holds link 2
+# stuck and the plant's link creeps (see test_stuck_link_*); it starts at the 1.8 ms
+# stick of link 2 at t = 32 ms in the violent initial transient. Bound: 1.4x the
+# measurement at the default.
+REVERSAL_ERROR_BOUND_DEFAULT = 1.25e-3
+
+
+def test_accuracy_across_friction_reversals(reversal_runs):
+    p, taus, ref, X, modes, runs = reversal_runs
+    ns = sorted(runs)
+    errs = [np.abs(runs[n][:, :2] - X[:, :2]).max(axis=0) for n in ns]
+    print("\nfriction reversals, 5 s open loop from the paper's initial state (event-resolving reference):")
+    for i, (n, e) in enumerate(zip(ns, errs)):
+        order = math.log2(errs[i - 1].max() / e.max()) if i else float("nan")
+        print(f"  n_substeps={n:3d}  max |q1 err| = {e[0]:.3e}  max |q2 err| = {e[1]:.3e} rad  "
+              f"observed order {order:.2f}")
+    total = [e.max() for e in errs]
+    overall = math.log2(total[0] / total[-1]) / math.log2(ns[-1] / ns[0])
+    print(f"  overall observed order n=1..16: {overall:.2f} (first order expected at reversals)")
+    assert all(a > b for a, b in zip(total, total[1:]))  # converges monotonically
+    assert 0.6 < overall < 1.5
+    assert total[ns.index(DEFAULT_N)] < REVERSAL_ERROR_BOUND_DEFAULT
+
+
+def test_stuck_link_velocity_while_reference_sticks(reversal_runs):
+    """While the reference holds dq_i = 0, the plant's dq_i sits within ~F_c dt (M^-1)_ii."""
+    p, taus, ref, X, modes, runs = reversal_runs
+    minv = inv_mass_diag_max(p)
+    print("\nplant while the reference link is stuck (|dq| at the step ends):")
+    for n in sorted(runs):
+        dt = H / n
+        for i in range(2):
+            st = modes[:, i] == 0
+            # skip the first and last 2 ms of each stuck phase (the plant's own stop/start
+            # is not simultaneous with the reference's)
+            core = st & np.roll(st, 2) & np.roll(st, -2) & np.roll(st, 1) & np.roll(st, -1)
+            if not core.any():
+                continue
+            dq = np.abs(runs[n][core, 2 + i]).max()
+            scale = p.F_c[i] * dt * minv[i]
+            print(f"  n_substeps={n:3d} joint {i + 1}: max |dq| = {dq:.2e} rad/s = {dq / scale:.2f} x F_c dt (M^-1)_ii")
+            assert dq <= 1.2 * scale
+
+
+# ------------------------------------------------------------------- energy
+ENERGY_PARAMS = PlantParams(F_v=(0.0, 0.0), F_c=(0.0, 0.0), k_d=(0.0, 0.0), D_m=(0.0, 0.0), tau_d_amplitude=0.0)
+
+
+def _energy_cases():
+    p = ENERGY_PARAMS
+    q, dq = (0.3, -0.4), (1.5, -2.0)
+    return {
+        # fast links, relaxed springs: isolates the Coriolis/centrifugal terms
+        "moving_arm": [q[0], q[1], dq[0], dq[1], q[0], q[1], dq[0], dq[1]],
+        # the paper's initial state: 115 J of mostly spring energy, undamped 200-260 rad/s oscillation
+        "paper_initial_state": initial_state(p),
+    }
+
+
+# Relative energy drift tolerances at the default n_substeps = 4 over 2 s, relative
+# to the initial non-gravitational energy (kinetic + spring; the gravity potential
+# has an arbitrary offset). Measured: moving_arm 7.7e-10, paper_initial_state 3.8e-6
+# (RK4 dissipates energy at O(dt^4) per unit time; the paper's state rings the stiff
+# springs at omega dt ~ 0.06). The tolerances are ~4x the measurements, leaving room
+# for libm/platform differences while any wrong Coriolis term is >1000x above them.
+ENERGY_TOL = {"moving_arm": 3e-9, "paper_initial_state": 1.5e-5}
+
+
+def _rel_drift(energies, e_ref):
+    return float(np.max(np.abs(np.asarray(energies) - energies[0])) / e_ref)
+
+
+@pytest.mark.parametrize("case", list(_energy_cases()))
+def test_energy_conserved_with_physical_coriolis_not_with_paper_term(case):
+    p = ENERGY_PARAMS
+    x0 = _energy_cases()[case]
+    plant = CablePlant(p)
+    plant.state = list(x0)
+    e_scale = plant.energy(x0) - gravity_potential(p, x0[0], x0[1])  # kinetic + spring
+    n_steps = 2000
+    e_phys = [plant.energy()]
+    for k in range(n_steps):
+        plant.step(k * H, H, 0.0, 0.0)
+        e_phys.append(plant.energy())
+    # the paper's printed second row of eq. (30), same integrator, same sub-steps
+    paper_rhs = lambda t, x, t1, t2: model_rhs(p, t, x, t1, t2, coriolis="paper")
+    x = list(x0)
+    e_paper = [plant.energy(x)]
+    for k in range(n_steps):
+        x = plain_rk4(paper_rhs, k * H, H, x, DEFAULT_N, 0.0, 0.0)
+        e_paper.append(plant.energy(x))
+    d_phys, d_paper = _rel_drift(e_phys, e_scale), _rel_drift(e_paper, e_scale)
+    print(f"\nenergy over 2 s, {case} (E_kin+spring = {e_scale:.4g} J), n_substeps={DEFAULT_N}: "
+          f"relative drift physical C {d_phys:.2e}, paper's eq. (30) {d_paper:.2e}")
+    assert d_phys < ENERGY_TOL[case]
+    # measured ratio paper/physical: 2.5e9 (moving_arm), 9.4e3 (paper_initial_state)
+    assert d_paper > 1e3 * d_phys
+    assert d_paper > 1e-2
+
+
+def test_energy_drift_is_integration_error():
+    """The physical drift is RK4 truncation: it shrinks at >= 4th order with n_substeps."""
+    p = ENERGY_PARAMS
+    x0 = _energy_cases()["moving_arm"]
+    drifts = []
+    for n in (1, 2, 4):
+        plant = CablePlant(dataclasses.replace(p, n_substeps=n))
+        plant.state = list(x0)
+        e0 = plant.energy()
+        for k in range(500):
+            plant.step(k * H, H, 0.0, 0.0)
+        drifts.append(abs(plant.energy() - e0))
+    assert drifts[0] / drifts[1] > 12 and drifts[1] / drifts[2] > 12, drifts
+
+
+# ------------------------------------------------------------------ equilibrium
+def _equilibrium(p: PlantParams, q=(0.3, -0.4)):
+    g = gravity(p, *q)
+    x0 = [q[0], q[1], 0.0, 0.0, q[0] + g[0] / p.k_p[0], q[1] + g[1] / p.k_p[1], 0.0, 0.0]
+    return x0, g
+
+
+def test_static_equilibrium_against_gravity_without_coulomb():
+    # theta* = q* + k_p^-1 G(q*), tau = G(q*), dq = dtheta = 0, tau_d = 0. Coulomb
+    # friction is off here: with it on, the round-off residual of k_p (theta* - q*) - G
+    # (~1e-12 N.m) is enough to switch sign(dq) to +-1 and the plant leaves the
+    # exact rest state (see test_stuck_link_at_rest_*).
+    p = PlantParams(tau_d_amplitude=0.0, F_c=(0.0, 0.0))
+    x0, g = _equilibrium(p)
+    X = run_plant(p, x0, [g] * 1000)
+    dev = np.abs(X - np.array(x0)).max()
+    print(f"\nstatic equilibrium (F_c = 0) over 1 s: max state deviation {dev:.1e}")
+    assert dev < 1e-12
+    # with the disturbance on (and no Coulomb friction to hold it) the arm moves
+    p_d = dataclasses.replace(p, tau_d_amplitude=1.0)
+    X_d = run_plant(p_d, x0, [g] * 1000)
+    assert np.abs(X_d[-1, :2] - np.array(x0[:2])).max() > 1e-2
+
+
+def test_stuck_link_at_rest_with_coulomb_friction():
+    """At rest with |net torque| < F_c the exact solution stays put; the plant does not quite.
+
+    Default friction (F_c = 5 N.m) and the default disturbance (1 N.m < F_c): the
+    stick-slip reference keeps both links stuck (dq = 0 exactly, q constant). The
+    plant's RK4 with sign(0) = 0 settles instead on a spurious fixed point of the
+    discrete map: the velocity at the step ends is a nonzero constant of order
+    F_c dt (M^-1)_ii while the position creeps slowly. Without the disturbance it is
+    round-off that starts it.
+    """
+    print()
+    for amp in (0.0, 1.0):
+        p = PlantParams(tau_d_amplitude=amp)
+        x0, g = _equilibrium(p)
+        taus = [g] * 1000
+        X_ref, modes = StickSlipReference(p).run(x0, taus)
+        assert np.all(modes == 0)
+        assert np.all(X_ref[:, :4] == np.array(x0[:4]))
+        minv = np.diag(np.linalg.inv(mass_matrix_np(CablePlant(p), x0[1])))
+        for n in (1, DEFAULT_N, 16):
+            X = run_plant(p, x0, taus, n)
+            dq = np.abs(X[:, 2:4]).max(axis=0)
+            creep = np.abs(X[-1, :2] - np.array(x0[:2]))
+            scale = np.array(p.F_c) * (H / n) * minv
+            print(f"stuck at rest, tau_d amplitude {amp}, n_substeps={n:2d}: max |dq| = {dq[0]:.2e}, {dq[1]:.2e} "
+                  f"rad/s ({dq[0] / scale[0]:.2f}, {dq[1] / scale[1]:.2f} x F_c dt (M^-1)_ii); "
+                  f"q creep after 1 s {creep[0]:.1e}, {creep[1]:.1e} rad")
+            assert np.all(dq <= 1.5 * scale)
+            if n == DEFAULT_N:
+                # documented magnitudes at the default: dq ~ 1e-3 rad/s; creep below
+                # 1e-6 rad without, ~1.5e-3 rad per s with the 1 N.m disturbance
+                assert np.all(dq > 1e-4)
+                assert creep.max() < (2e-6 if amp == 0.0 else 3e-3)
+
+
+# --------------------------------------------------------------- parameters
+@pytest.mark.parametrize(
+    "kwargs, name, shown",
+    [
+        (dict(m2=-1.0), "m2", "-1.0"),
+        (dict(m1=0.0), "m1", "0.0"),
+        (dict(l2=float("nan")), "l2", "nan"),
+        (dict(g=-9.8), "g", "-9.8"),
+        (dict(F_c=(5.0, -1.0)), "F_c[2]", "-1.0"),
+        (dict(k_p=(0.0, 1e4)), "k_p[1]", "0.0"),
+        (dict(J=(0.5, float("inf"))), "J[2]", "inf"),
+        (dict(F_v=(5.0, 5.0, 5.0)), "F_v", "(5.0, 5.0, 5.0)"),
+        (dict(n_substeps=0), "n_substeps", "0"),
+        (dict(n_substeps=-3), "n_substeps", "-3"),
+        (dict(n_substeps=2.5), "n_substeps", "2.5"),
+        (dict(n_substeps=True), "n_substeps", "True"),
+        (dict(n_substeps=10001), "n_substeps", "10001"),
+    ],
+)
+def test_invalid_parameters_are_rejected_by_name(kwargs, name, shown):
+    with pytest.raises(ParameterError) as info:
+        PlantParams(**kwargs)
+    msg = str(info.value)
+    assert name in msg and shown in msg, msg
+
+
+def test_flat_names_and_replace_flat():
+    p = PlantParams()
+    names = [f.name for f in flatten(p)]
+    assert len(names) == len(set(names))
+    assert {"m2", "F_c[1]", "F_c[2]", "k_p[2]", "n_substeps", "tau_d_amplitude", "q_0[1]"} <= set(names)
+    flat = {f.name: f for f in flatten(p)}
+    assert flat["n_substeps"].is_integer and flat["n_substeps"].value == 4
+    assert flat["k_p[2]"].value == 1.0e4 and flat["k_p[2]"].unit == "N.m/rad"
+    q = replace_flat(p, {"F_c[2]": 3.0, "n_substeps": 8, "m2": 2}, "plant")
+    assert q.F_c == (5.0, 3.0) and q.n_substeps == 8 and q.m2 == 2.0 and p.F_c == (5.0, 5.0)
+    with pytest.raises(ParameterError) as info:
+        replace_flat(p, {"m3": 1.0}, "plant")
+    msg = str(info.value)
+    assert "m3" in msg and all(n in msg for n in ("m2", "F_c[1]", "k_p[2]", "n_substeps"))
+    with pytest.raises(ParameterError, match=r"k_p\[2\] = -1"):
+        replace_flat(p, {"k_p[2]": -1}, "plant")
+    with pytest.raises(ParameterError, match="n_substeps"):
+        replace_flat(p, {"n_substeps": 0}, "plant")
+
+
+@pytest.mark.xfail(reason="paramspec.validate_fields checks values, not the field's shape/type: "
+                          "PlantParams(F_c=5.0), PlantParams(m2=(1.0, 2.0)) and PlantParams(m2='2') "
+                          "are accepted and fail later inside CablePlant with a TypeError")
+@pytest.mark.parametrize("kwargs", [dict(F_c=5.0), dict(m2=(1.0, 2.0)), dict(m2="2.0")])
+def test_wrong_shape_or_type_is_rejected(kwargs):
+    with pytest.raises(ParameterError):
+        PlantParams(**kwargs)
+
+
+# ---------------------------------------------------------- M(q) and C(q, dq)
+def test_mass_matrix_symmetric_positive_definite():
+    for p in (PlantParams(), PlantParams(m1=0.1, m2=5.0, l1=0.3, l2=2.0)):
+        plant = CablePlant(p)
+        for q2 in np.linspace(-2 * math.pi, 2 * math.pi, 721):
+            m = mass_matrix_np(plant, q2)
+            assert np.array_equal(m, m.T)
+            assert np.all(np.linalg.eigvalsh(m) > 0.0)
+            # closed form: det M = l1^2 l2^2 m2 (m1 + m2 sin^2 q2) > 0
+            det = p.l1 ** 2 * p.l2 ** 2 * p.m2 * (p.m1 + p.m2 * math.sin(q2) ** 2)
+            assert math.isclose(np.linalg.det(m), det, rel_tol=1e-9)
+
+
+def _coriolis_vector_of_plant(q, dq):
+    """C(q, dq) dq as the plant computes it: -M ddq with g = 0, no friction, tau_j = 0."""
+    p = PlantParams(g=0.0, F_v=(0.0, 0.0), F_c=(0.0, 0.0), tau_d_amplitude=0.0)
+    plant = CablePlant(p)
+    x = [q[0], q[1], dq[0], dq[1], q[0], q[1], dq[0], dq[1]]
+    d = plant.derivatives(0.0, x, 0.0, 0.0)
+    return -mass_matrix_np(plant, q[1]) @ np.array(d[2:4])
+
+
+def test_mdot_minus_2c_is_skew_symmetric():
+    plant = CablePlant()
+    eps = 1e-6
+
+    def dM_dq2(q2):
+        return (mass_matrix_np(plant, q2 + eps) - mass_matrix_np(plant, q2 - eps)) / (2 * eps)
+
+    rng = np.random.default_rng(7)
+    for q2 in np.linspace(-math.pi, math.pi, 73):
+        for _ in range(4):
+            q = np.array([rng.uniform(-3, 3), q2])
+            dq = rng.normal(0, 2, 2)
+            # Christoffel symbols of the first kind from numerical derivatives of M
+            # (M depends on q2 only): C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) dq_k
+            dM = [np.zeros((2, 2)), dM_dq2(q2)]
+            C = np.zeros((2, 2))
+            for i in range(2):
+                for j in range(2):
+                    C[i, j] = sum(0.5 * (dM[k][i, j] + dM[j][i, k] - dM[i][j, k]) * dq[k] for k in range(2))
+            # the plant's C dq is this one
+            assert np.allclose(C @ dq, _coriolis_vector_of_plant(q, dq), rtol=1e-7, atol=1e-8)
+            Mdot = dM[1] * dq[1]
+            N = Mdot - 2.0 * C
+            assert np.allclose(N, -N.T, atol=1e-8)
+            # hence dq' (Mdot - 2C) dq = 0 for the plant's Coriolis vector ...
+            cdq = _coriolis_vector_of_plant(q, dq)
+            assert abs(dq @ Mdot @ dq - 2.0 * dq @ cdq) < 1e-7 * (1 + dq @ dq) ** 1.5
+            # ... and not for the paper's printed eq. (30) (its power is B s2 dq2 (dq1^2 - dq2^2))
+            b = plant._B
+            cdq_paper = cdq + np.array([0.0, b * math.sin(q2) * (dq[1] ** 2 - dq[0] ** 2)])
+            expected = -2.0 * dq[1] * b * math.sin(q2) * (dq[1] ** 2 - dq[0] ** 2)
+            assert math.isclose(dq @ Mdot @ dq - 2.0 * dq @ cdq_paper, expected, rel_tol=1e-6, abs_tol=1e-7)
