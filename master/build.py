@@ -56,6 +56,8 @@ FMUS: dict[str, FmuSpec] = {
     "PidNftsm": FmuSpec("PidNftsm", CONTROLLER_DIR / "pid_nftsm_fmu.py", False),
     "Pid": FmuSpec("Pid", CONTROLLER_DIR / "pid_fmu.py", False),
     "TdeSmc": FmuSpec("TdeSmc", CONTROLLER_DIR / "tde_smc_fmu.py", False),
+    "Reference": FmuSpec("Reference", CONTROLLER_DIR / "reference_fmu.py", True),
+    "TdeDelay": FmuSpec("TdeDelay", CONTROLLER_DIR / "tde_delay_fmu.py", False),
 }
 
 # --------------------------------------------------------------------- units

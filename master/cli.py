@@ -168,6 +168,7 @@ def make_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", formatter_class=fmt, help="list an FMU's variables with units and defaults")
     i.add_argument("fmu", help="path to an .fmu file")
     i.set_defaults(func=cmd_info)
+    from .portable import register_commands; register_commands(sub)  # export-ssp, export-container, env
     return p
 
 

@@ -11,11 +11,23 @@ Gauss-Seidel (default, the paper's sampled-data controller, no extra delay)::
     controller.doStep(t_k, h)            # commits its memory with the sample t_k
     plant.tau = tau_k; plant.doStep(t_k, h)   # tau_k held over [t_k, t_k + h]
 
-Jacobi (what most third-party masters do): at every t_k all outputs are read
-first, then all inputs are set from them and every FMU steps. The controller's
-torque read at t_k is the one it computed at t_{k-1}, so actuation is one step
-late; over the first step the plant receives the controller's output for its
-start inputs (all zero inputs give tau = 0 for every law here).
+Jacobi (what third-party masters do): exactly the FMU graph Reference ->
+controller <- TdeDelay, controller -> plant and TdeDelay (see master.portable)
+stepped by a fixed-step Jacobi engine such as libcosim or a container FMU
+(tests/integration/test_third_party.py compares them with this loop, signal by
+signal). At every t_k all outputs are read first (the values after every FMU's
+step at t_{k-1}), then all inputs are set from them and every FMU steps::
+
+    y_k   = plant outputs at t_k; r_k = reference at t_k (a function of time)
+    d     = delayed(k - 1): the TdeDelay FMU's output after its step at t_{k-1},
+            so the TDE signals arrive one exchange late (L + h); 0 at t_0
+    tau   = controller output read at t_k: tau_{k-1}, held since its step at t_{k-1}
+    controller.doStep(t_k, h) on (r_k, y_k, d); plant.doStep(t_k, h) on tau
+
+with an initial exchange at t_0 (the engines' initialization mode): the
+controller gets (r_0, y_0, 0) before anything steps, so tau read at t_0 is
+tau_0, which the plant then applies over the first two steps. Actuation is
+one step late; the TDE buffer is fed with the torque the plant applies.
 
 Row k of the recorded table holds the values at t_k: reference, plant outputs,
 the TDE signals delivered at t_k, and the controller outputs read at t_k (with
@@ -281,7 +293,19 @@ def _loop(coupling, n, h, t_grid, ref, data, P0, T0, C0, plant, ctrl, p_out, p_i
                 c_in.write()
                 u = c_out.read()
             else:
-                u = c_out.read()
+                # Jacobi, as an FMI engine runs the FMU graph (Reference, TdeDelay, controller, plant):
+                # the TDE signals reach the controller one exchange late, delayed(k - 1) (the TdeDelay
+                # FMU's output after its step at t_{k-1}); at t_0 an initial exchange (the engines'
+                # initialization mode) gives the controller its inputs at t_0 and 0 for the TDE signals.
+                if k == 0:
+                    d_next, d = d, (0.0, 0.0, 0.0, 0.0)
+                    cin[0:6] = ref_list[0]
+                    cin[6:10] = y[0:4]
+                    cin[10:14] = d
+                    c_in.write()
+                else:
+                    d, d_next = d_next, d
+                u = c_out.read()  # k >= 1: held since the controller's step at t_{k-1}
             row = data[k]
             row[P0:T0] = y
             row[T0:C0] = d

@@ -12,8 +12,8 @@ from pythonfmu import Fmi2Slave
 from plant_fmu.dynamics import CablePlant as _Plant
 from plant_fmu.params import PlantParams
 from plant_fmu.paramspec import replace_flat
-from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
-                                     register_parameters, report_error)
+from plant_fmu.slave_support import (CommunicationGrid, init_support, install_fast_access, register_inputs,
+                                     register_outputs, register_parameters, report_error)
 
 INPUT_SPECS = (("tau", "motor torque, held constant over the communication step", "N.m"),)
 OUTPUT_SPECS = (
@@ -41,13 +41,25 @@ class CablePlant(Fmi2Slave):
         self._plant = _Plant(self._defaults)
         self._t = 0.0
         self._y = self._plant.outputs(0.0)
-        register_outputs(self, OUTPUT_SPECS, self._y.__getitem__, lambda base, i: [])
+        self._grid = CommunicationGrid(0.0)
+        self._initializing = True  # until exitInitializationMode the outputs follow the parameters
+        register_outputs(self, OUTPUT_SPECS, self._output, lambda base, i: [])
         install_fast_access(self)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t = float(start_time)
+        self._grid = CommunicationGrid(self._t)
+
+    def _output(self, k):
+        if self._initializing:  # initial outputs (InitialUnknowns) from the parameters as set so far
+            try:
+                self._y[:] = _Plant(replace_flat(self._defaults, self._par, "plant")).outputs(self._t)
+            except Exception:  # a bad value is reported by exitInitializationMode
+                pass
+        return self._y[k]
 
     def exit_initialization_mode(self):
+        self._initializing = False
         try:
             self._plant = _Plant(replace_flat(self._defaults, self._par, "plant"))
             self._y[:] = self._plant.outputs(self._t)
@@ -62,6 +74,8 @@ class CablePlant(Fmi2Slave):
             return report_error(self, f"doStep at t = {current_time!r} s", ValueError(
                 f"input tau = ({tau1!r}, {tau2!r}) N.m is not allowed: must be finite"))
         try:
+            # an importer's clock (libcosim: integer ns; fmpy's SSP runner: t += h) snapped to the run's grid
+            current_time, step_size = self._grid.snap(current_time, step_size)
             self._plant.step(current_time, step_size, tau1, tau2)
             self._t = current_time + step_size
             self._y[:] = self._plant.outputs(self._t)

@@ -137,6 +137,43 @@ def install_fast_access(slave: Fmi2Slave) -> None:
     slave.set_real = set_real
 
 
+class CommunicationGrid:
+    """The fixed-step grid t0 + k h0 of a run, recovered from an importer's communication points.
+
+    ``t0`` is the start time, ``h0`` the first step size. :meth:`snap` returns
+    (t0 + k h0, h0) for a step (t, h) whose start and size are within 1e-7 h0 of the grid
+    (rounding of the importer's time bookkeeping), else (t, h) unchanged (a genuinely
+    variable step).
+    """
+
+    TOLERANCE = 1e-7  # in steps: far above rounding errors, far below any real offset
+
+    def __init__(self, start_time: float = 0.0) -> None:
+        self.t0 = float(start_time)
+        self.h0: float | None = None
+
+    def index(self, t: float, h: float) -> int | None:
+        """k when the step (t, h) is the grid's step from t0 + k h0 (within the tolerance), else None."""
+        if self.h0 is None:
+            self.h0 = float(h)
+        h0 = self.h0
+        tol = self.TOLERANCE * h0
+        if h0 > 0.0 and abs(h - h0) <= tol:
+            k = round((t - self.t0) / h0)
+            if abs(t - (self.t0 + k * h0)) <= tol:
+                return k
+        return None
+
+    def snap(self, t: float, h: float) -> tuple[float, float]:
+        k = self.index(t, h)
+        return (t, h) if k is None else (self.t0 + k * self.h0, self.h0)
+
+    def end_of_step(self, t: float, h: float) -> float:
+        """The communication point after the step (t, h): t0 + (k + 1) h0 on the grid, else t + h."""
+        k = self.index(t, h)
+        return t + h if k is None else self.t0 + (k + 1) * self.h0
+
+
 def report_error(slave: Fmi2Slave, where: str, exc: BaseException) -> bool:
     """Log ``exc`` with the error category, remember it, and return False (error status)."""
     msg = f"{slave.instance_name}: {where}: {type(exc).__name__}: {exc}"

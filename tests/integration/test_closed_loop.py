@@ -86,25 +86,38 @@ def test_gauss_seidel_controller_uses_the_sample_of_the_same_instant(gs_run):
 
 
 def test_jacobi_controller_output_is_one_step_late(jacobi_run):
+    """Jacobi as an FMI engine runs the FMU graph: initial exchange, then everything one exchange late."""
     res = jacobi_run
     assert res.ok, res.message
     u = inputs_rows(res)
     names = [f"controller.{n}" for n in PidFontsm.output_names()]
     out = np.column_stack([res.column(c) for c in names])
     law = PidFontsm(sample_period=H)
-    # before its first sample the controller has only its (zero) start inputs: tau = 0
-    assert out[0, 0] == 0.0 and out[0, 1] == 0.0
+    # the initial exchange gives the controller its inputs at t_0 (TDE signals 0): row 0 is its sample 0
+    assert not u[0, 10:].any()
+    np.testing.assert_array_equal(law.evaluate(list(u[0])), out[0])
+    # replaying the FMI-free law on the recorded inputs: the output read at t_{k+1} is the one of sample k
     for k in range(len(u) - 1):
         y = law.evaluate(list(u[k]))
         law.commit()
         np.testing.assert_array_equal(y, out[k + 1])
-    # and the plant received what was read at the same exchange
+    # the plant received what was read at the same exchange (tau_0 over the first two steps)
     x = state_rows(res)
     plant = CablePlant(PlantParams())
     for k in (0, 1, 250):
         plant.state = list(x[k])
         plant.step(k * H, H, out[k, 0], out[k, 1])
         np.testing.assert_allclose(plant.state, x[k + 1], rtol=0, atol=1e-12)
+    # the TDE signals of the applied torque arrive one exchange late: delayed(k - 1) at t_k
+    tau, dq = out[:, 0], res.column("plant.dq[1]")
+    td, ad = res.column("tde.tau_delayed[1]"), res.column("tde.ddq_delayed[1]")
+    for k in range(len(u)):
+        j = k - 2  # n_L = 1, one more step for the exchange
+        if j < 0:
+            assert td[k] == 0.0 and ad[k] == 0.0
+        else:
+            assert td[k] == tau[j]
+            assert ad[k] == (dq[j + 1] - dq[j]) / H
 
 
 @pytest.mark.parametrize("n", [1, 3])
