@@ -140,7 +140,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help="TDE delay L as a number of steps (L = n h, n >= 1)")
     r.add_argument("--coupling", default=DEFAULTS.coupling, choices=COUPLINGS,
                    help="gauss-seidel: the sampled controller's torque acts over the same step (the paper); "
-                        "jacobi: every FMU steps on the previous exchange (one step of actuation delay)")
+                        "jacobi: every FMU steps on the previous exchange, as third-party engines run the FMU graph "
+                        "(one step of actuation delay, TDE signals one step late, initial exchange at t = 0)")
     r.add_argument("--set", action="append", metavar="COMPONENT.NAME=VALUE",
                    help="override a parameter by its FMI name, e.g. --set controller.K_p[1]=50 --set plant.m2=1.5 "
                         "--set reference.period[1]=4 (repeatable; units as in 'cable-cosim info')")
