@@ -200,6 +200,21 @@ def test_libcosim_runs_the_ssp_like_our_jacobi_master(mixed_ssp, mixed_ours):
     assert_agree("libcosim", diffs)
 
 
+def test_libcosim_with_an_overridden_plant_initial_state(fmu_dir, tmp_path):
+    """libcosim reads outputs in initialization mode: the plant's must follow its initial-state parameters."""
+    from master.cli import main
+
+    overrides = {"plant.q_0[1]": 0.1, "plant.dq_0[2]": 0.5}
+    ssp = tmp_path / "loop.ssp"
+    argv = ["export-ssp", "--controller", "pid_fontsm", "--scenario", "sine", "--stop-time", repr(T), "--step",
+            repr(H), "--fmu-dir", str(fmu_dir), "--out", str(ssp)] + _set_args(overrides)
+    assert main(argv) == 0
+    columns, ours = our_jacobi_run(fmu_dir, tmp_path, overrides)
+    theirs = run_libcosim(ssp, columns)
+    assert theirs["plant.q[1]"][0] == 0.1
+    assert_agree("libcosim, overridden initial state", differences(columns, ours, theirs))
+
+
 # -------------------------------------------------------------- fmpy's SSP runner
 def run_fmpy_ssp(ssp: Path) -> np.ndarray:
     from fmpy.ssp.simulation import simulate_ssp
