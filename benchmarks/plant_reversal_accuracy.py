@@ -3,10 +3,20 @@
 Runs the 5 s open-loop friction-reversal case of tests/plant/test_plant_dynamics.py
 (the paper's initial state, half gravity torque plus sinusoids, tau held per 1 ms
 step) with the event-resolving stick-slip reference defined there, and prints, per
-n_substeps: the max |q error| over the run, the observed order between successive
-sub-step counts, the largest |dq| of a link while the reference holds it stuck, and
-the cost of one CablePlant.step. The same for a smooth stretch (the paper's initial
-state, 30 ms without reversal) shows the 4th order for comparison.
+n_substeps:
+
+* the max |q error| over the run and the observed order between successive
+  sub-step counts; the max error is in the violent smooth start (the 1745 N.m
+  initial spring torque), so the same is printed for the plant restarted from the
+  reference state at t = 0.1 s, which isolates the reversals and stick phases;
+* the largest |dq| of a link while the reference holds it stuck (0 means exact),
+  and the number of 1 ms steps whose friction modes differ from the reference's;
+* the plant's friction events and the average cost of one CablePlant.step.
+
+Then the cost per step by kind (smooth, with a stuck joint, with a stop or
+release), and the sticking behaviour at rest under gravity with the default
+friction (with and without the 1 N.m disturbance). A smooth stretch (the paper's
+initial state, 30 ms without reversal) shows the 4th order for comparison.
 
     python benchmarks/plant_reversal_accuracy.py [--seconds 5] [--max-n 256]
 """
@@ -31,6 +41,8 @@ _spec = importlib.util.spec_from_file_location("_plant_dynamics_tests", ROOT / "
 T = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(T)
 
+RESTART_STEP = 100  # t = 0.1 s: after the violent start, before link 2's long stick
+
 
 def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
     """Best-of-repeat wall time of one CablePlant.step (seconds)."""
@@ -42,6 +54,34 @@ def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
             plant.step(k * T.H, T.H, t1, t2)
         best = min(best, (time.perf_counter() - t0) / len(taus))
     return best
+
+
+def cost_by_kind(params: PlantParams, taus, repeat: int = 5) -> dict[str, tuple[float, int]]:
+    """Median wall time of one step by kind: smooth, a joint stuck (no event), a stop/release.
+
+    The kind of a step comes from the plant's friction_stats counters; each step's
+    time is the minimum over ``repeat`` runs (the runs are deterministic).
+    """
+    times = np.full(len(taus), math.inf)
+    kinds = np.zeros(len(taus), dtype=int)
+    perf = time.perf_counter
+    for r in range(repeat):
+        plant = CablePlant(params)
+        step, stats = plant.step, plant._stats
+        for k, (t1, t2) in enumerate(taus):
+            a0, e0 = stats[0], stats[1] + stats[2]
+            t0 = perf()
+            step(k * T.H, T.H, t1, t2)
+            dt = perf() - t0
+            if dt < times[k]:
+                times[k] = dt
+            if r == 0:
+                kinds[k] = 2 if stats[1] + stats[2] > e0 else (1 if stats[0] > a0 else 0)
+    out = {}
+    for code, name in enumerate(("smooth", "stuck joint, no event", "stop or release")):
+        sel = times[kinds == code]
+        out[name] = (float(np.median(sel)) if len(sel) else math.nan, int(len(sel)))
+    return out
 
 
 def main() -> None:
@@ -67,28 +107,54 @@ def main() -> None:
     if len(ref.events) > 8:
         print(f"   ... ({len(ref.events) - 8} more)")
 
-    minv = T.inv_mass_diag_max(p)
     ns = [2 ** k for k in range(int(math.log2(args.max_n)) + 1)]
+    k0 = RESTART_STEP
     print("\nfriction reversals: error of the plant against the event-resolving reference")
     print(f"{'n_substeps':>10} {'max|q1 err|':>12} {'max|q2 err|':>12} {'max|q err|':>11} {'order':>6} "
-          f"{'t of max':>9} {'|dq1| stuck':>12} {'|dq2| stuck':>12} {'/F_c dt Minv':>12} {'us/step':>8}")
-    prev = None
+          f"{'t of max':>9} {'from 0.1 s':>11} {'order':>6} {'|dq| stuck':>11} {'mode diff':>9} "
+          f"{'stops':>6} {'releases':>8} {'fallbacks':>9} {'us/step':>8}")
+    prev = prev_r = None
     for n in ns:
-        Y = T.run_plant(p, x0, taus, n)
+        pn = dataclasses.replace(p, n_substeps=n)
+        plant = CablePlant(pn)
+        Y, M = [list(plant.state)], []
+        for k, (t1, t2) in enumerate(taus):
+            plant.step(k * T.H, T.H, t1, t2)
+            Y.append(plant.state)
+            M.append(plant.friction_modes((k + 1) * T.H))
+        Y, M = np.array(Y), np.array(M)
+        st = dict(plant.friction_stats)
         e = np.abs(Y[:, :2] - X[:, :2])
         emax = e.max()
         order = math.log2(prev / emax) if prev else float("nan")
         prev = emax
         t_max = e.max(axis=1).argmax() * T.H
-        dq_st = []
-        for i in range(2):
-            st = modes[:, i] == 0
-            core = st & np.roll(st, 1) & np.roll(st, -1) & np.roll(st, 2) & np.roll(st, -2)
-            dq_st.append(np.abs(Y[core, 2 + i]).max() if core.any() else 0.0)
-        ratio = max(dq_st[i] / (p.F_c[i] * T.H / n * minv[i]) for i in range(2))
+        # restarted from the reference state at t_k0
+        Yr = T.run_plant(pn, X[k0], [(a, b) for a, b in taus[k0:]], k_offset=k0)
+        er = np.abs(Yr[:, :2] - X[k0:, :2]).max()
+        order_r = math.log2(prev_r / er) if prev_r else float("nan")
+        prev_r = er
+        dq_st = max((np.abs(Y[modes[:, i] == 0, 2 + i]).max() if (modes[:, i] == 0).any() else 0.0) for i in range(2))
+        mode_diff = int((M != modes[1:]).any(axis=1).sum())
         cost = cost_per_step(p, n, taus[:1000])
         print(f"{n:>10d} {e[:, 0].max():>12.3e} {e[:, 1].max():>12.3e} {emax:>11.3e} {order:>6.2f} "
-              f"{t_max:>9.3f} {dq_st[0]:>12.2e} {dq_st[1]:>12.2e} {ratio:>12.2f} {cost * 1e6:>8.1f}")
+              f"{t_max:>9.3f} {er:>11.3e} {order_r:>6.2f} {dq_st:>11.1e} {mode_diff:>9d} "
+              f"{st['stops']:>6d} {st['releases']:>8d} {st['fallbacks']:>9d} {cost * 1e6:>8.1f}")
+
+    print(f"\ncost per step by kind, n_substeps = {p.n_substeps} (median over the {n_steps} steps of the run)")
+    for name, (c, cnt) in cost_by_kind(p, taus).items():
+        print(f"  {name:24s} {c * 1e6:6.1f} us  ({cnt} steps)")
+
+    print("\nat rest under gravity, default friction (F_c = 5 N.m), q = (0.3, -0.4) rad, 1 s")
+    for amp in (0.0, 1.0):
+        pa = PlantParams(tau_d_amplitude=amp)
+        xe, g = T._equilibrium(pa)
+        for n in (1, p.n_substeps, 16):
+            Y = T.run_plant(pa, xe, [g] * 1000, n)
+            dq = np.abs(Y[:, 2:4]).max()
+            creep = np.abs(Y[:, :2] - np.array(xe[:2])).max()
+            print(f"  tau_d amplitude {amp:3.1f} N.m, n_substeps={n:2d}: max |dq| = {dq:.1e} rad/s, "
+                  f"max |q - q*| = {creep:.1e} rad")
 
     print("\nsmooth stretch for comparison (paper's initial state, 30 ms, tau = 0, no reversal)")
     xs, ts = T.SMOOTH_CASES["paper_initial_state"]

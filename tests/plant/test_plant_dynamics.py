@@ -3,14 +3,21 @@
 What is checked, and against what:
 
 * the hand-optimised RK4 closure (``CablePlant.step``) against a plain RK4 written
-  here on ``CablePlant.derivatives`` (same sub-steps);
+  here on ``CablePlant.derivatives`` (same sub-steps), on every step where no
+  velocity comes near zero (there the plant is the former smooth integrator);
 * accuracy against scipy's DOP853 (rtol 1e-12), communication interval by interval
   (h = 1 ms, torque held), on stretches without a velocity reversal: 4th order, and
   below 1e-8 rad at the default ``n_substeps`` (the paper's initial state, with its
   1745 N.m initial spring torque, ambiguity 7, is one of the stretches);
 * across Coulomb-friction reversals and stick phases (ambiguity 9) against an
-  event-resolving stick-slip (Filippov/Karnopp) reference built here: first order,
-  with the error at the default ``n_substeps`` bounded and printed;
+  event-resolving stick-slip (Filippov/Karnopp) reference built here: the plant
+  resolves stops and releases inside its sub-steps, so it is 4th order there too,
+  its friction modes equal the reference's at every step end, and a stuck link
+  has an exact zero velocity and a constant position;
+* sticking: static equilibrium under gravity with the default friction and a
+  disturbance below F_c holds exactly; release when the torque exceeds F_c, a
+  release caused by the other link's acceleration (coupling through M), both
+  links at zero velocity with one above its static limit;
 * energy conservation without dissipation, with the physical Coriolis term, and the
   lack of it with the paper's printed second row (ambiguity 1);
 * static equilibrium against gravity, parameter validation, and the structure of
@@ -99,17 +106,31 @@ def plain_rk4(f, t, h, x, n, tau1, tau2):
     return x
 
 
-def run_plant(params: PlantParams, x0, taus, n: int | None = None) -> np.ndarray:
-    """States at t_k = k h, k = 0..len(taus), tau held over each step; shape (N + 1, 8)."""
+def run_plant(params: PlantParams, x0, taus, n: int | None = None, k_offset: int = 0) -> np.ndarray:
+    """States at t_k = (k_offset + k) h, k = 0..len(taus), tau held over each step; shape (N + 1, 8)."""
     if n is not None:
         params = dataclasses.replace(params, n_substeps=n)
     plant = CablePlant(params)
     plant.state = [float(v) for v in x0]
     out = [list(plant.state)]
     for k, (t1, t2) in enumerate(taus):
-        plant.step(k * H, H, t1, t2)
+        plant.step((k_offset + k) * H, H, t1, t2)
         out.append(plant.state)
     return np.array(out)
+
+
+def run_plant_modes(params: PlantParams, x0, taus, n: int | None = None):
+    """(states, friction modes) at t_k = k h, and the plant (for its friction_stats)."""
+    if n is not None:
+        params = dataclasses.replace(params, n_substeps=n)
+    plant = CablePlant(params)
+    plant.state = [float(v) for v in x0]
+    xs, ms = [list(plant.state)], [plant.friction_modes(0.0)]
+    for k, (t1, t2) in enumerate(taus):
+        plant.step(k * H, H, t1, t2)
+        xs.append(plant.state)
+        ms.append(plant.friction_modes((k + 1) * H))
+    return np.array(xs), np.array(ms), plant
 
 
 def smooth_reference(params: PlantParams, x0, taus, rtol=1e-12, atol=1e-14):
@@ -296,47 +317,62 @@ def reversal_profile(p: PlantParams, n_steps: int = 5000) -> list[tuple[float, f
             for k in range(n_steps)]
 
 
-def inv_mass_diag_max(p: PlantParams) -> tuple[float, float]:
-    """max over q2 of the diagonal of M(q)^-1 (at q2 = 0): the chatter amplitude scale."""
-    m = mass_matrix_np(CablePlant(p), 0.0)
-    mi = np.linalg.inv(m)
-    return mi[0, 0], mi[1, 1]
-
-
 # ------------------------------------------------------------- RK4 closure vs plain RK4
 @pytest.mark.parametrize("n", [1, DEFAULT_N, 7])
-def test_rk4_closure_matches_plain_rk4_on_derivatives(n):
+def test_smooth_steps_are_plain_rk4_on_derivatives(n):
     # 1.5 s of the friction-reversal profile from the paper's initial state: the
-    # violent start, reversals and a stuck link 2 (sign(dq) decisions near zero).
-    # Not bit for bit: the closure multiplies by 1/J where derivatives() divides by
-    # J, and reuses the disturbance at a sub-step's end, (t + j dt) + dt, as the next
-    # sub-step's start, t + (j + 1) dt; both differ in the last bit only.
+    # violent start, reversals and stuck links. Every step on which the plant took
+    # no friction-event path (no stage or end velocity of a sub-step at or across
+    # zero) must be one plain RK4 step on derivatives(), the smooth model, from the
+    # same state: that is the former integrator. Not bit for bit: the closure
+    # multiplies by 1/J where derivatives() divides by J, and reuses the
+    # disturbance at a sub-step's end, (t + j dt) + dt, as the next sub-step's
+    # start, t + (j + 1) dt; both differ in the last bit only.
     params = dataclasses.replace(PlantParams(), n_substeps=n)
     taus = reversal_profile(params, 1500)
     plant = CablePlant(params)
-    x_plain = initial_state(params)
-    worst = 0.0
+    worst, smooth = 0.0, 0
     for k, (t1, t2) in enumerate(taus):
+        x = list(plant.state)
+        before = plant.friction_stats["event_path_substeps"]
         plant.step(k * H, H, t1, t2)
-        x_plain = plain_rk4(plant.derivatives, k * H, H, x_plain, n, t1, t2)
-        worst = max(worst, max(abs(a - b) / max(1.0, abs(b)) for a, b in zip(plant.state, x_plain)))
-    print(f"\nRK4 closure vs plain RK4 on derivatives, n_substeps={n}: max difference {worst:.2e} "
-          f"(relative, absolute below 1)")
+        if plant.friction_stats["event_path_substeps"] == before:
+            smooth += 1
+            x_plain = plain_rk4(plant.derivatives, k * H, H, x, n, t1, t2)
+            worst = max(worst, max(abs(a - b) / max(1.0, abs(b)) for a, b in zip(plant.state, x_plain)))
+    print(f"\nRK4 closure vs plain RK4 on derivatives, n_substeps={n}: {smooth} of {len(taus)} steps smooth, "
+          f"max difference {worst:.2e} (relative, absolute below 1)")
+    assert smooth > 0.6 * len(taus)  # the rest: ~420 steps with a stuck link, ~10 with an event
     assert worst < 1e-13
 
 
-def test_outputs_acceleration_matches_derivatives():
-    """outputs() computes ddq with the closure's right-hand side: it equals derivatives()."""
+def test_outputs_acceleration_is_the_stick_slip_acceleration():
+    """outputs() gives derivatives()'s ddq where both links move, the constrained one where one is at rest."""
     plant = CablePlant()
-    taus = reversal_profile(plant.params, 300)
+    p = plant.params
+    ref = StickSlipReference(p)
+    taus = reversal_profile(p, 300)
+    at_zero = 0
     for k, (t1, t2) in enumerate(taus):
         plant.step(k * H, H, t1, t2)
         t = (k + 1) * H
         out = plant.outputs(t)
-        d = plant.derivatives(t, plant.state, t1, t2)
-        assert out[:4] == plant.state[:4] and out[6:10] == plant.state[4:8]
-        assert abs(out[4] - d[2]) <= 1e-11 * max(1.0, abs(d[2])) and abs(out[5] - d[3]) <= 1e-11 * max(1.0, abs(d[3]))
-        assert tuple(out[10:12]) == plant.joint_torque(plant.state)
+        x = plant.state
+        assert out[:4] == x[:4] and out[6:10] == x[4:8]
+        assert tuple(out[10:12]) == plant.joint_torque(x)
+        modes = plant.friction_modes(t)
+        if x[2] != 0.0 and x[3] != 0.0:
+            assert modes == (int(np.sign(x[2])), int(np.sign(x[3])))
+            dd = plant.derivatives(t, x, t1, t2)[2:4]
+        else:  # a link at rest: the reference's constrained accelerations in the same modes
+            at_zero += 1
+            dd = ref.accelerations(t, x, modes)[:2]
+            for i in range(2):
+                if modes[i] == 0:  # stuck: exact zeros
+                    assert x[2 + i] == 0.0 and out[4 + i] == 0.0
+        for i in range(2):
+            assert abs(out[4 + i] - dd[i]) <= 1e-11 * max(1.0, abs(dd[i]))
+    assert at_zero > 100  # link 2 sticks from 0.11 s to 0.26 s
 
 
 def test_model_rhs_matches_plant_derivatives():
@@ -390,6 +426,8 @@ def test_fourth_order_against_dop853_without_reversal(case):
     assert floor < 1e-11
     ns = [1, 2, 4, 8, 16]
     errs = [np.abs(run_plant(p, x0, taus, n)[:, :2] - ref[:, :2]).max() for n in ns]
+    # no velocity comes near zero: the plant never leaves its smooth (former) arithmetic
+    assert run_plant_modes(p, x0, taus)[2].friction_stats["event_path_substeps"] == 0
     print(f"\nsmooth stretch {case} ({len(taus)} ms, dq in [{dq_lo.min():.3g}, {dq_hi.max():.3g}] rad/s, "
           f"reference floor {floor:.1e}):")
     orders = []
@@ -404,6 +442,10 @@ def test_fourth_order_against_dop853_without_reversal(case):
 
 
 # ----------------------------------------------------------- friction reversals
+REVERSAL_NS = (1, 2, 4, 8, 16)
+RESTART_STEP = 100  # t = 0.1 s: after the violent start, just before link 2's long stick
+
+
 @pytest.fixture(scope="module")
 def reversal_runs():
     p = PlantParams()
@@ -411,8 +453,13 @@ def reversal_runs():
     x0 = initial_state(p)
     ref = StickSlipReference(p)
     X, modes = ref.run(x0, taus)
-    runs = {n: run_plant(p, x0, taus, n) for n in (1, 2, 4, 8, 16)}
-    return p, taus, ref, X, modes, runs
+    runs, plant_modes, stats, restarts = {}, {}, {}, {}
+    for n in REVERSAL_NS:
+        runs[n], plant_modes[n], plant = run_plant_modes(p, x0, taus, n)
+        stats[n] = dict(plant.friction_stats)
+        # restarted from the reference state: the error made across the events themselves
+        restarts[n] = run_plant(p, X[RESTART_STEP], taus[RESTART_STEP:], n, k_offset=RESTART_STEP)
+    return p, taus, ref, X, modes, dict(runs=runs, modes=plant_modes, stats=stats, restarts=restarts)
 
 
 def _direction_changes(modes_col: np.ndarray) -> int:
@@ -439,50 +486,68 @@ def test_reversal_reference_is_sound(reversal_runs):
     assert np.abs(X_loose[:, :2] - X[:1501, :2]).max() < 1e-10
 
 
-# Max |q error| over the 5 s reversal run, measured: 3.4e-3 rad at n = 1, 9.0e-4 at
-# the default n = 4, 2.7e-4 at n = 16 (first order, irregular: 0.5 to 1.2 per
-# doubling). About two thirds of it is picked up while the reference holds link 2
-# stuck and the plant's link creeps (see test_stuck_link_*); it starts at the 1.8 ms
-# stick of link 2 at t = 32 ms in the violent initial transient. Bound: 1.4x the
-# measurement at the default.
-REVERSAL_ERROR_BOUND_DEFAULT = 1.25e-3
+# Max |q error| over the 5 s reversal run, measured (the plant resolves stops and
+# releases inside its sub-steps):
+#   n_substeps       1        2        4        8        16
+#   from t = 0     2.71e-6  1.54e-7  9.16e-9  5.58e-10 3.45e-11 rad  (order 4.1, 4.1, 4.0, 4.0)
+#   from t = 0.1 s 1.61e-8  2.03e-9  9.10e-11 3.96e-12 8.0e-13  rad  (order 3.0, 4.5, 4.5, floor)
+# The first row's maximum is in the smooth violent start (t = 5 ms, the 1745 N.m
+# initial spring torque: the same numbers as the smooth stretch below); the second
+# row restarts the plant from the reference state at t = 0.1 s, so it is made of the
+# 28 stops and releases and the slower motion between them. Before (fixed-step RK4
+# with sign(dq) in every stage): 3.4e-3, 1.7e-3, 9.0e-4, 3.9e-4, 2.7e-4 rad, first
+# order. Bounds: 1.4x the measurements at the default.
+REVERSAL_ERROR_BOUND_DEFAULT = 1.3e-8
+RESTART_ERROR_BOUND_DEFAULT = 1.3e-10
 
 
 def test_accuracy_across_friction_reversals(reversal_runs):
-    p, taus, ref, X, modes, runs = reversal_runs
-    ns = sorted(runs)
-    errs = [np.abs(runs[n][:, :2] - X[:, :2]).max(axis=0) for n in ns]
+    p, taus, ref, X, modes, r = reversal_runs
+    ns = list(REVERSAL_NS)
     print("\nfriction reversals, 5 s open loop from the paper's initial state (event-resolving reference):")
-    for i, (n, e) in enumerate(zip(ns, errs)):
-        order = math.log2(errs[i - 1].max() / e.max()) if i else float("nan")
-        print(f"  n_substeps={n:3d}  max |q1 err| = {e[0]:.3e}  max |q2 err| = {e[1]:.3e} rad  "
-              f"observed order {order:.2f}")
-    total = [e.max() for e in errs]
-    overall = math.log2(total[0] / total[-1]) / math.log2(ns[-1] / ns[0])
-    print(f"  overall observed order n=1..16: {overall:.2f} (first order expected at reversals)")
-    assert all(a > b for a, b in zip(total, total[1:]))  # converges monotonically
-    assert 0.6 < overall < 1.5
-    assert total[ns.index(DEFAULT_N)] < REVERSAL_ERROR_BOUND_DEFAULT
+    table = {}
+    for name, runs, X_ref in (("from t = 0", r["runs"], X), (f"from t = {RESTART_STEP * H:g} s", r["restarts"],
+                                                             X[RESTART_STEP:])):
+        errs = [np.abs(runs[n][:, :2] - X_ref[:, :2]).max(axis=0) for n in ns]
+        total = [e.max() for e in errs]
+        table[name] = total
+        for i, (n, e) in enumerate(zip(ns, errs)):
+            order = math.log2(total[i - 1] / total[i]) if i else float("nan")
+            st = r["stats"][n]
+            print(f"  {name:14s} n_substeps={n:3d}  max |q1 err| = {e[0]:.3e}  max |q2 err| = {e[1]:.3e} rad  "
+                  f"observed order {order:.2f}  (plant: {st['stops']} stops, {st['releases']} releases, "
+                  f"{st['fallbacks']} fallbacks)")
+    full, restart = table.values()
+    orders = [math.log2(a / b) for a, b in zip(full, full[1:])]
+    assert all(3.5 < o < 4.5 for o in orders), orders
+    assert full[ns.index(DEFAULT_N)] < REVERSAL_ERROR_BOUND_DEFAULT
+    # across the events alone: 4th order down to the reference's floor (~1e-12 rad)
+    assert all(a > b for a, b in zip(restart[:4], restart[1:4]))
+    assert math.log2(restart[0] / restart[2]) / 2.0 > 3.3
+    assert restart[ns.index(DEFAULT_N)] < RESTART_ERROR_BOUND_DEFAULT
+    # every event of the reference is resolved, none by the first-order fallback
+    n_events = sum(1 for e in ref.events if e[0] > 0.0)
+    for n in ns:
+        st = r["stats"][n]
+        assert st["stops"] + st["releases"] == n_events and st["fallbacks"] == 0, (n, st, n_events)
 
 
-def test_stuck_link_velocity_while_reference_sticks(reversal_runs):
-    """While the reference holds dq_i = 0, the plant's dq_i sits within ~F_c dt (M^-1)_ii."""
-    p, taus, ref, X, modes, runs = reversal_runs
-    minv = inv_mass_diag_max(p)
-    print("\nplant while the reference link is stuck (|dq| at the step ends):")
-    for n in sorted(runs):
-        dt = H / n
+def test_stuck_link_velocity_exactly_zero_while_reference_sticks(reversal_runs):
+    """The plant's friction modes are the reference's at every step end; stuck is dq = 0, q constant."""
+    p, taus, ref, X, modes, r = reversal_runs
+    print("\nplant while the reference link is stuck:")
+    for n in REVERSAL_NS:
+        Y, M = r["runs"][n], r["modes"][n]
+        mismatch = int((M != modes).any(axis=1).sum())
+        assert mismatch == 0, f"n_substeps={n}: friction modes differ from the reference at {mismatch} steps"
         for i in range(2):
             st = modes[:, i] == 0
-            # skip the first and last 2 ms of each stuck phase (the plant's own stop/start
-            # is not simultaneous with the reference's)
-            core = st & np.roll(st, 2) & np.roll(st, -2) & np.roll(st, 1) & np.roll(st, -1)
-            if not core.any():
-                continue
-            dq = np.abs(runs[n][core, 2 + i]).max()
-            scale = p.F_c[i] * dt * minv[i]
-            print(f"  n_substeps={n:3d} joint {i + 1}: max |dq| = {dq:.2e} rad/s = {dq / scale:.2f} x F_c dt (M^-1)_ii")
-            assert dq <= 1.2 * scale
+            dq = np.abs(Y[st, 2 + i]).max()
+            both = st[1:] & st[:-1]  # stuck at both ends of a step
+            creep = np.abs(Y[1:][both, i] - Y[:-1][both, i]).max()
+            print(f"  n_substeps={n:3d} joint {i + 1}: {int(st.sum())} steps stuck, max |dq| = {dq:.1e} rad/s, "
+                  f"max |q change| over a stuck step = {creep:.1e} rad")
+            assert dq == 0.0 and creep == 0.0
 
 
 # ------------------------------------------------------------------- energy
@@ -564,10 +629,9 @@ def _equilibrium(p: PlantParams, q=(0.3, -0.4)):
 
 
 def test_static_equilibrium_against_gravity_without_coulomb():
-    # theta* = q* + k_p^-1 G(q*), tau = G(q*), dq = dtheta = 0, tau_d = 0. Coulomb
-    # friction is off here: with it on, the round-off residual of k_p (theta* - q*) - G
-    # (~1e-12 N.m) is enough to switch sign(dq) to +-1 and the plant leaves the
-    # exact rest state (see test_stuck_link_at_rest_*).
+    # theta* = q* + k_p^-1 G(q*), tau = G(q*), dq = dtheta = 0, tau_d = 0, no Coulomb
+    # friction: the round-off residual of k_p (theta* - q*) - G (~1e-12 N.m) has
+    # nothing to hold it, so this checks the smooth model's rest state.
     p = PlantParams(tau_d_amplitude=0.0, F_c=(0.0, 0.0))
     x0, g = _equilibrium(p)
     X = run_plant(p, x0, [g] * 1000)
@@ -580,39 +644,110 @@ def test_static_equilibrium_against_gravity_without_coulomb():
     assert np.abs(X_d[-1, :2] - np.array(x0[:2])).max() > 1e-2
 
 
-def test_stuck_link_at_rest_with_coulomb_friction():
-    """At rest with |net torque| < F_c the exact solution stays put; the plant does not quite.
+@pytest.mark.parametrize("amp", [0.0, 1.0, 4.9])
+def test_static_equilibrium_with_default_friction_holds(amp):
+    """At rest with |net torque| <= F_c both links stay stuck: dq exactly 0, q exactly constant.
 
-    Default friction (F_c = 5 N.m) and the default disturbance (1 N.m < F_c): the
-    stick-slip reference keeps both links stuck (dq = 0 exactly, q constant). The
-    plant's RK4 with sign(0) = 0 settles instead on a spurious fixed point of the
-    discrete map: the velocity at the step ends is a nonzero constant of order
-    F_c dt (M^-1)_ii while the position creeps slowly. Without the disturbance it is
-    round-off that starts it.
+    Default friction (F_c = 5 N.m); the disturbance (default 1 N.m, and 4.9 N.m) acts on
+    both joints and stays below F_c, so the stick-slip reference keeps both links
+    stuck. Before, the plant's RK4 with sign(0) = 0 settled on a spurious fixed point
+    (round-off flipped the friction sign: dq ~ (5.9e-4, -1.6e-3) rad/s, and a creep of
+    1.5e-3 rad/s under the 1 N.m disturbance).
     """
-    print()
-    for amp in (0.0, 1.0):
-        p = PlantParams(tau_d_amplitude=amp)
-        x0, g = _equilibrium(p)
-        taus = [g] * 1000
-        X_ref, modes = StickSlipReference(p).run(x0, taus)
-        assert np.all(modes == 0)
-        assert np.all(X_ref[:, :4] == np.array(x0[:4]))
-        minv = np.diag(np.linalg.inv(mass_matrix_np(CablePlant(p), x0[1])))
+    p = PlantParams(tau_d_amplitude=amp)
+    x0, g = _equilibrium(p)
+    taus = [g] * 1000
+    X_ref, modes = StickSlipReference(p).run(x0, taus)
+    assert np.all(modes == 0)
+    assert np.all(X_ref[:, :4] == np.array(x0[:4]))
+    for n in (1, DEFAULT_N, 16):
+        X, M, plant = run_plant_modes(p, x0, taus, n)
+        assert np.all(M == 0)
+        assert np.all(X[:, :4] == np.array(x0[:4]))  # exact: no velocity, no creep
+        assert np.abs(X[:, 4:] - np.array(x0[4:])).max() < 1e-12  # the motors see only round-off
+        out = plant.outputs(len(taus) * H)
+        assert out[4] == 0.0 and out[5] == 0.0  # ddq of a stuck link
+        st = plant.friction_stats
+        assert st["stops"] == st["releases"] == st["fallbacks"] == 0
+    print(f"\nat rest, F_c = 5 N.m, tau_d amplitude {amp} N.m: both links stuck, dq = 0 and q constant exactly")
+
+
+def _preloaded(p: PlantParams, r=(0.0, 0.0), q=(0.3, -0.4)):
+    """At rest at q with the springs preloaded to hold G(q) + r: net non-friction torque r."""
+    g = gravity(p, *q)
+    return [q[0], q[1], 0.0, 0.0, q[0] + (g[0] + r[0]) / p.k_p[0], q[1] + (g[1] + r[1]) / p.k_p[1], 0.0, 0.0], g
+
+
+def test_release_when_torque_exceeds_static_limit_and_coupled_release():
+    """Link 2 is released when its net torque passes F_c; its acceleration then pulls link 1 loose.
+
+    Both links at rest under gravity, no disturbance; link 1 holds a net torque of
+    -4.5 N.m (within F_c = 5), the motor torque of joint 2 ramps at 10 N.m/s. The
+    reference releases link 2 at t = 0.5005 s (in the direction of its net torque),
+    and link 1 at 0.534 s: while link 2 accelerates, the friction that holds link 1
+    is r1 - M12 ddq2 (coupling through M), and it reaches -F_c. With the ramp capped
+    at 4.8 N.m nothing moves (the cable's overshoot at the cap stays below F_c).
+    """
+    p = PlantParams(tau_d_amplitude=0.0)
+    x0, g = _preloaded(p, (-4.5, 0.0))
+    for cap, expected in ((4.8, []), (100.0, [(1, (0, 1)), (0, (-1, 1))])):
+        taus = [(g[0] - 4.5, g[1] + min(10.0 * k * H, cap)) for k in range(1000)]
+        ref = StickSlipReference(p)
+        X_ref, modes = ref.run(x0, taus)
+        assert [(e[1], e[3]) for e in ref.events if e[2] == "release"] == expected
         for n in (1, DEFAULT_N, 16):
-            X = run_plant(p, x0, taus, n)
-            dq = np.abs(X[:, 2:4]).max(axis=0)
-            creep = np.abs(X[-1, :2] - np.array(x0[:2]))
-            scale = np.array(p.F_c) * (H / n) * minv
-            print(f"stuck at rest, tau_d amplitude {amp}, n_substeps={n:2d}: max |dq| = {dq[0]:.2e}, {dq[1]:.2e} "
-                  f"rad/s ({dq[0] / scale[0]:.2f}, {dq[1] / scale[1]:.2f} x F_c dt (M^-1)_ii); "
-                  f"q creep after 1 s {creep[0]:.1e}, {creep[1]:.1e} rad")
-            assert np.all(dq <= 1.5 * scale)
-            if n == DEFAULT_N:
-                # documented magnitudes at the default: dq ~ 1e-3 rad/s; creep below
-                # 1e-6 rad without, ~1.5e-3 rad per s with the 1 N.m disturbance
-                assert np.all(dq > 1e-4)
-                assert creep.max() < (2e-6 if amp == 0.0 else 3e-3)
+            X, M, plant = run_plant_modes(p, x0, taus, n)
+            assert np.array_equal(M, modes)
+            err = np.abs(X[:, :2] - X_ref[:, :2]).max()
+            st = plant.friction_stats
+            assert st["releases"] == len(expected) and st["stops"] == 0 and st["fallbacks"] == 0
+            for i in range(2):  # while stuck: exactly at rest
+                assert np.all(X[M[:, i] == 0, 2 + i] == 0.0)
+                assert np.all(X[M[:, i] == 0, i] == x0[i])
+            if expected:
+                print(f"\nramped release, n_substeps={n:2d}: releases at the reference's steps "
+                      f"({[round(float(e[0]), 4) for e in ref.events]} s), max |q err| = {err:.1e} rad")
+                # measured 5.8e-10 (n = 1), 1.5e-12 (4), 1.5e-14 (16)
+                assert err < (1e-9 if n == 1 else 1e-11)
+            else:
+                assert err == 0.0
+
+
+def test_both_links_at_zero_velocity_one_above_its_static_limit():
+    """dq = 0 is not 'stuck' by itself: the first step decides, consistently for both links.
+
+    Link 2's spring holds 10 N.m more than gravity needs (above F_c = 5): it must slip
+    forward. If link 1 stayed stuck its holding friction would be -M12 ddq2 = -10.8 N.m,
+    beyond F_c, so it slips backward: the consistent pair of modes is (-1, +1) (the
+    reference's too). Later link 1 stops and sticks.
+    """
+    p = PlantParams(tau_d_amplitude=0.0)
+    x0, g = _preloaded(p, (0.0, 10.0))
+    taus = [(g[0], g[1] + 10.0)] * 300
+    ref = StickSlipReference(p)
+    assert ref.initial_modes(0.0, x0) == [-1, 1]
+    plant = CablePlant(p)
+    plant.state = list(x0)
+    assert plant.friction_modes(0.0) == (-1, 1)
+    X_ref, modes = ref.run(x0, taus)
+    X, M, plant = run_plant_modes(p, x0, taus)
+    assert np.array_equal(M, modes)
+    assert X[1, 2] < 0.0 < X[1, 3]
+    assert (M[:, 0] == 0).sum() > 100  # link 1 sticks at 0.161 s
+    err = np.abs(X[:, :2] - X_ref[:, :2]).max()
+    print(f"\nboth links at rest, one above its limit: modes (-1, +1) then link 1 sticks; max |q err| = {err:.1e} rad")
+    assert err < 1e-10  # measured 2.9e-11
+
+
+def test_friction_free_joint_never_sticks():
+    """F_c = 0 on a joint: no stick, no events; at dq = 0 it simply follows the smooth model."""
+    p = PlantParams(F_c=(0.0, 5.0), tau_d_amplitude=3.0, tau_d_frequency=20.0)
+    x0, g = _preloaded(p)
+    taus = [g] * 300
+    X, M, plant = run_plant_modes(p, x0, taus)
+    assert np.all(M[1:, 0] != 0) and np.abs(X[:, 2]).max() > 0.0
+    assert np.all(X[:, 3] == 0.0)  # link 2 held by its 5 N.m (the disturbance peaks at 3 N.m)
+    assert plant.friction_stats["fallbacks"] == 0
 
 
 # --------------------------------------------------------------- parameters
@@ -661,9 +796,6 @@ def test_flat_names_and_replace_flat():
         replace_flat(p, {"n_substeps": 0}, "plant")
 
 
-@pytest.mark.xfail(reason="paramspec.validate_fields checks values, not the field's shape/type: "
-                          "PlantParams(F_c=5.0), PlantParams(m2=(1.0, 2.0)) and PlantParams(m2='2') "
-                          "are accepted and fail later inside CablePlant with a TypeError")
 @pytest.mark.parametrize("kwargs", [dict(F_c=5.0), dict(m2=(1.0, 2.0)), dict(m2="2.0")])
 def test_wrong_shape_or_type_is_rejected(kwargs):
     with pytest.raises(ParameterError):
