@@ -36,6 +36,7 @@ Gauss-Seidel: computed from the sample t_k; the torque is the one applied over
 """
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import math
 import sys
@@ -271,46 +272,74 @@ class _Stop(Exception):
 
 def _loop(coupling, n, h, t_grid, ref, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out, tde, limit,
           progress) -> int:
+    """The stepping loop; values travel between the FMUs and the result table without copies.
+
+    ``data`` is C-contiguous: row k starts at ``base = address + k * row_bytes``, the plant's
+    outputs are read straight into row k's plant columns and the controller's into its
+    controller columns; the plant's torque is sent from there. The controller's inputs
+    (reference, q, dq, TDE) are gathered into one buffer: the reference and the plant's q, dq
+    are adjacent in the row (columns 1..10) and go over with one memmove.
+    """
     from .fmi import FmuError
 
-    cin = c_in.values
-    pin = p_in.values
-    ref_list = ref  # (n+1, 6)
+    if data.dtype != np.float64 or not data.flags.c_contiguous:
+        raise ValueError("the result table must be a C-contiguous float64 array")
+    ncol = data.shape[1]
+    row_bytes = 8 * ncol
+    addr0 = data.ctypes.data
+    flat = data.reshape(-1)  # a view: flat[k * ncol + j] is data[k, j]
+    memmove = ctypes.memmove
+    pc, cc = plant._component, ctrl._component
+    p_get, p_set, p_step = plant.get_real_at, plant.set_real_at, plant.do_step_raw
+    c_get, c_set, c_step = ctrl.get_real_at, ctrl.set_real_at, ctrl.do_step_raw
+    p_out_vr, p_out_n = p_out.vr_address, p_out.n
+    p_in_vr = p_in.vr_address
+    c_in_vr, c_in_addr, c_in_n = c_in.vr_address, c_in.address, c_in.n
+    c_out_vr, c_out_n = c_out.vr_address, c_out.n
+    cin = c_in._buf  # ctypes array: element stores are cheap
+    assert P0 == 7 and c_in_n == 14  # reference (1..6) and q, dq (7..10) are adjacent in a row
     gauss_seidel = coupling == "gauss-seidel"
     isfinite = math.isfinite
+    delayed, push_dq, push_tau = tde.delayed, tde.push_dq, tde.push_tau
+    d_next = None
     k = 0
+
+    def check(status, inst, what):
+        if status > 1:
+            inst._fail(what, status)
+
     try:
         for k in range(n + 1):
             t = k * h
-            y = p_out.read()
-            q1, q2, dq1, dq2 = float(y[0]), float(y[1]), float(y[2]), float(y[3])
-            tde.push_dq(k, dq1, dq2)
-            d = tde.delayed(k)
-            if gauss_seidel:
-                cin[0:6] = ref_list[k]
-                cin[6:10] = y[0:4]
-                cin[10:14] = d
-                c_in.write()
-                u = c_out.read()
-            else:
+            base = addr0 + k * row_bytes
+            off = k * ncol
+            st = p_get(pc, p_out_vr, p_out_n, base + 8 * P0)  # plant outputs at t_k -> row k
+            if st > 1:
+                check(st, plant, "getReal")
+            q1, q2, dq1, dq2 = flat[off + 7], flat[off + 8], flat[off + 9], flat[off + 10]
+            push_dq(k, dq1, dq2)
+            d = delayed(k)
+            if not gauss_seidel:
                 # Jacobi, as an FMI engine runs the FMU graph (Reference, TdeDelay, controller, plant):
                 # the TDE signals reach the controller one exchange late, delayed(k - 1) (the TdeDelay
                 # FMU's output after its step at t_{k-1}); at t_0 an initial exchange (the engines'
                 # initialization mode) gives the controller its inputs at t_0 and 0 for the TDE signals.
                 if k == 0:
                     d_next, d = d, (0.0, 0.0, 0.0, 0.0)
-                    cin[0:6] = ref_list[0]
-                    cin[6:10] = y[0:4]
-                    cin[10:14] = d
-                    c_in.write()
                 else:
                     d, d_next = d_next, d
-                u = c_out.read()  # k >= 1: held since the controller's step at t_{k-1}
-            row = data[k]
-            row[P0:T0] = y
-            row[T0:C0] = d
-            row[C0:] = u
-            tau1, tau2 = float(u[0]), float(u[1])
+            flat[off + T0], flat[off + T0 + 1], flat[off + T0 + 2], flat[off + T0 + 3] = d
+            if gauss_seidel or k == 0:
+                memmove(c_in_addr, base + 8, 80)  # qd, dqd, ddqd, q, dq
+                cin[10], cin[11], cin[12], cin[13] = d
+                st = c_set(cc, c_in_vr, c_in_n, c_in_addr)
+                if st > 1:
+                    check(st, ctrl, "setReal")
+            # Gauss-Seidel: tau_k for the inputs just set; Jacobi (k >= 1): held since the step at t_{k-1}
+            st = c_get(cc, c_out_vr, c_out_n, base + 8 * C0)
+            if st > 1:
+                check(st, ctrl, "getReal")
+            tau1, tau2 = flat[off + C0], flat[off + C0 + 1]
             if not (abs(q1) < limit and abs(q2) < limit and isfinite(dq1) and isfinite(dq2)):
                 raise _Stop(k, "diverged", f"the plant diverged at t = {t:.6g} s: q = ({q1:.6g}, {q2:.6g}) rad, "
                             f"dq = ({dq1:.6g}, {dq2:.6g}) rad/s (limit |q| < {limit} rad)")
@@ -319,17 +348,22 @@ def _loop(coupling, n, h, t_grid, ref, data, P0, T0, C0, plant, ctrl, p_out, p_i
                             f"tau = ({tau1!r}, {tau2!r}) N.m")
             if k == n:
                 break
-            if not gauss_seidel:
-                cin[0:6] = ref_list[k]
-                cin[6:10] = y[0:4]
-                cin[10:14] = d
-                c_in.write()
-            tde.push_tau(k, tau1, tau2)
-            pin[0] = tau1
-            pin[1] = tau2
-            p_in.write()
-            ctrl.do_step(t, h)
-            plant.do_step(t, h)
+            if not gauss_seidel:  # the controller's sample k: (r_k, y_k, delayed(k - 1))
+                memmove(c_in_addr, base + 8, 80)
+                cin[10], cin[11], cin[12], cin[13] = d
+                st = c_set(cc, c_in_vr, c_in_n, c_in_addr)
+                if st > 1:
+                    check(st, ctrl, "setReal")
+            push_tau(k, tau1, tau2)
+            st = p_set(pc, p_in_vr, 2, base + 8 * C0)  # tau_k, straight from row k
+            if st > 1:
+                check(st, plant, "setReal")
+            st = c_step(cc, t, h, 1)
+            if st > 1:
+                check(st, ctrl, f"doStep(t = {t:.6g} s, h = {h:g} s)")
+            st = p_step(pc, t, h, 1)
+            if st > 1:
+                check(st, plant, f"doStep(t = {t:.6g} s, h = {h:g} s)")
             if k % 1000 == 0:
                 progress.update(k, t)
     except FmuError as exc:

@@ -81,6 +81,12 @@ class FmuInstance:
         self._do_step = self.fmu._functions["fmi2DoStep"]
         self._get_real = self.fmu._functions["fmi2GetReal"]
         self._set_real = self.fmu._functions["fmi2SetReal"]
+        # the same C functions with every pointer argument as a plain address: the co-simulation loop
+        # passes addresses inside its result table, so values go to and from the FMU without copies
+        proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+        self.get_real_at = proto(ctypes.cast(self._get_real, ctypes.c_void_p).value)
+        self.set_real_at = proto(ctypes.cast(self._set_real, ctypes.c_void_p).value)
+        self.do_step_raw = self._do_step
         self._alive = True
 
     # ---------------------------------------------------------------- errors
@@ -163,6 +169,8 @@ class RealPort:
         self._c = inst._component
         self._get = inst._get_real
         self._set = inst._set_real
+        self.vr_address = ctypes.addressof(self._vr)
+        self.address = ctypes.addressof(self._buf)
 
     def read(self) -> np.ndarray:
         status = self._get(self._c, self._vr, self.n, self._buf)
