@@ -46,15 +46,18 @@ def setup(slave, law_cls) -> None:
         slave._dirty = True
         slave._pending = True
 
-    def get_output(k):
+    def refresh():
         if slave._dirty:
             _evaluate(slave)
+
+    def get_output(k):
+        refresh()
         return slave._y[k]
 
     feed = law_cls.feedthrough()
     register_inputs(slave, INPUTS, slave._x, on_set)
     register_outputs(slave, law_cls.OUTPUTS, get_output,
-                     lambda base, i: [f"{b}[{i}]" for b in feed[base]])
+                     lambda base, i: [f"{b}[{i}]" for b in feed[base]], values=slave._y, refresh=refresh)
     install_fast_access(slave)
     title = law_cls.__doc__.strip().splitlines()[0] if law_cls.__doc__ else law_cls.name
     slave.description = title.split("; see ")[0]

@@ -43,19 +43,23 @@ class CablePlant(Fmi2Slave):
         self._y = self._plant.outputs(0.0)
         self._grid = CommunicationGrid(0.0)
         self._initializing = True  # until exitInitializationMode the outputs follow the parameters
-        register_outputs(self, OUTPUT_SPECS, self._output, lambda base, i: [])
+        register_outputs(self, OUTPUT_SPECS, self._output, lambda base, i: [], values=self._y,
+                         refresh=self._refresh_initial)
         install_fast_access(self)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t = float(start_time)
         self._grid = CommunicationGrid(self._t)
 
-    def _output(self, k):
+    def _refresh_initial(self):
         if self._initializing:  # initial outputs (InitialUnknowns) from the parameters as set so far
             try:
                 self._y[:] = _Plant(replace_flat(self._defaults, self._par, "plant")).outputs(self._t)
             except Exception:  # a bad value is reported by exitInitializationMode
                 pass
+
+    def _output(self, k):
+        self._refresh_initial()
         return self._y[k]
 
     def exit_initialization_mode(self):

@@ -81,57 +81,122 @@ def register_inputs(slave: Fmi2Slave, specs: Sequence[tuple[str, str, str]], sto
                 def setter(v, k=k):
                     store[k] = v
                     on_set()
-            slave.register_variable(Real(
-                name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                description=f"{description} (joint {i})", getter=lambda k=k: store[k], setter=setter,
-            ), nested=False)
+            var = Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                       description=f"{description} (joint {i})", getter=lambda k=k: store[k], setter=setter)
+            slave.register_variable(var, nested=False)
             slave.fmi_units[name] = unit
+            _fast_table(slave, "inputs")[var.value_reference] = (store, k, on_set)
             k += 1
 
 
 def register_outputs(slave: Fmi2Slave, specs: Sequence[tuple[str, str, str]], getter: Callable[[int], float],
-                     depends: Callable[[str, int], list[str]]) -> None:
+                     depends: Callable[[str, int], list[str]], values: list | None = None,
+                     refresh: Callable[[], None] | None = None) -> None:
     """One Real output per (base, joint); ``getter(k)`` returns the k-th value.
 
     ``depends(base, joint)`` lists the inputs the output depends on directly
     (for ModelStructure/Outputs); an empty list means no direct feedthrough.
+    If the outputs are the list ``values`` (made current by ``refresh()``, when
+    given), :func:`install_fast_access` reads a block of them with one refresh.
+    ``getter(k)`` must then be ``refresh()`` followed by ``values[k]``.
     """
     k = 0
     for base, description, unit in specs:
         for i in (1, 2):
             name = f"{base}[{i}]"
-            slave.register_variable(Real(
-                name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                description=f"{description} (joint {i})", getter=lambda k=k: getter(k),
-            ), nested=False)
+            var = Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                       description=f"{description} (joint {i})", getter=lambda k=k: getter(k))
+            slave.register_variable(var, nested=False)
             slave.fmi_units[name] = unit
             slave.fmi_dependencies[name] = depends(base, i)
+            if values is not None:
+                _fast_table(slave, "outputs")[var.value_reference] = (values, k, refresh)
             k += 1
 
 
+def _fast_table(slave: Fmi2Slave, kind: str) -> dict:
+    tables = slave.__dict__.setdefault("_fast_tables", {"inputs": {}, "outputs": {}})
+    return tables[kind]
+
+
 def install_fast_access(slave: Fmi2Slave) -> None:
-    """Replace PythonFMU's per-variable get_real/set_real loops by dictionary look-ups.
+    """Replace PythonFMU's per-variable get_real/set_real loops by precomputed plans.
 
     PythonFMU's default looks each variable up, checks its type and calls its
-    getter in a Python loop; at 1 ms steps that bookkeeping costs about as much
-    as the model. Call this at the end of the wrapper's constructor, once every
-    variable is registered. A value reference that is not a Real still raises.
+    getter (or setter) in a Python loop; at 1 ms steps that bookkeeping costs
+    about as much as the model. An importer exchanges the same blocks of value
+    references every step, so each distinct block gets a plan once: a block of
+    outputs from one values list is one refresh and a list comprehension, a
+    block of inputs into one store is a loop of stores and one on_set call;
+    any other block uses the variables' own getters and setters. Call this at
+    the end of the wrapper's constructor, once every variable is registered.
+    A value reference that is not a Real still raises TypeError.
     """
     getters = {vr: v.getter for vr, v in slave.vars.items() if isinstance(v, Real)}
     setters = {vr: v.setter for vr, v in slave.vars.items() if isinstance(v, Real) and v.setter is not None}
+    fast_in = _fast_table(slave, "inputs")
+    fast_out = _fast_table(slave, "outputs")
+    get_plans: dict[tuple, Callable] = {}
+    set_plans: dict[tuple, Callable] = {}
+    max_plans = 256  # importers use a handful of blocks; never let the caches grow without bound
 
-    def get_real(vrs):
+    def plan_get(key):
+        groups = {(id(fast_out[vr][0]), id(fast_out[vr][2])) for vr in key if vr in fast_out}
+        if key and len(groups) == 1 and all(vr in fast_out for vr in key):
+            values, _, refresh = fast_out[key[0]]
+            idx = [fast_out[vr][1] for vr in key]
+            if refresh is None:
+                return lambda: [values[i] for i in idx]
+
+            def run():
+                refresh()
+                return [values[i] for i in idx]
+            return run
         try:
-            return [getters[vr]() for vr in vrs]
+            gs = [getters[vr] for vr in key]
         except KeyError as exc:
             raise TypeError(f"variable with valueReference={exc.args[0]} is not a Real") from None
+        return lambda: [g() for g in gs]
 
-    def set_real(vrs, values):
+    def plan_set(key):
+        groups = {(id(fast_in[vr][0]), id(fast_in[vr][2])) for vr in key if vr in fast_in}
+        if key and len(groups) == 1 and all(vr in fast_in for vr in key):
+            store, _, on_set = fast_in[key[0]]
+            idx = [fast_in[vr][1] for vr in key]
+
+            def run(values):
+                for i, v in zip(idx, values):
+                    store[i] = v
+                if on_set is not None:
+                    on_set()
+            return run
         try:
-            for vr, value in zip(vrs, values):
-                setters[vr](value)
+            ss = [setters[vr] for vr in key]
         except KeyError as exc:
             raise TypeError(f"variable with valueReference={exc.args[0]} is not a settable Real") from None
+
+        def run_generic(values):
+            for f, v in zip(ss, values):
+                f(v)
+        return run_generic
+
+    def get_real(vrs):
+        key = tuple(vrs)
+        plan = get_plans.get(key)
+        if plan is None:
+            plan = plan_get(key)
+            if len(get_plans) < max_plans:
+                get_plans[key] = plan
+        return plan()
+
+    def set_real(vrs, values):
+        key = tuple(vrs)
+        plan = set_plans.get(key)
+        if plan is None:
+            plan = plan_set(key)
+            if len(set_plans) < max_plans:
+                set_plans[key] = plan
+        plan(values)
 
     slave.get_real = get_real
     slave.set_real = set_real

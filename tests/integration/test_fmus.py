@@ -150,3 +150,24 @@ def test_plant_fmu_rejects_a_non_finite_torque(fmu_dir):
             inst.do_step(0.0, 1e-3)
     finally:
         inst.close()
+
+
+def test_mixed_and_partial_blocks_read_and_write_like_single_variables(fmu_dir):
+    """The wrappers' precomputed get/set plans: any block of value references gives the per-variable values."""
+    inst = FmuInstance(fmu_dir / "PidFontsm.fmu", "controller")
+    try:
+        inst.initialize(0.0, 1.0, {"K_p[2]": 55.0})
+        mixed = inst.real_port(["tau[2]", "K_p[2]", "q[1]", "s1[1]"])
+        inputs = inst.real_port(["q[1]", "dqd[2]"])
+        inputs.values[:] = [0.25, -0.5]
+        inputs.write()
+        block = list(mixed.read())
+        singles = [float(inst.real_port([n]).read()[0]) for n in ("tau[2]", "K_p[2]", "q[1]", "s1[1]")]
+        assert block == singles
+        assert block[1] == 55.0 and block[2] == 0.25
+        mixed_set = inst.real_port(["q[2]", "K_p[1]"])  # an input and a parameter in one block
+        mixed_set.values[:] = [0.125, 61.0]
+        mixed_set.write()
+        assert list(inst.real_port(["q[2]", "K_p[1]"]).read()) == [0.125, 61.0]
+    finally:
+        inst.close()
