@@ -3,6 +3,9 @@
 Each controller FMU's script defines ``class X(Fmi2Slave)`` (PythonFMU's C
 loader requires the literal base ``Fmi2Slave``), calls :func:`setup` in its
 constructor and binds :func:`exit_initialization_mode` and :func:`do_step`.
+(Assigning module-level functions as the class's methods instead, to shorten the
+wrappers, made the second instantiation of the same FMU in a process crash inside
+PythonFMU's loader; the wrappers keep explicit methods.)
 
 Exchange semantics (a sampled-data controller with sample period h):
 
@@ -23,7 +26,7 @@ import math
 
 from plant_fmu.paramspec import replace_flat
 from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
-                                     register_parameters, register_scalar_parameter, report_error)
+                                     register_parameters, register_scalar_parameter, report_error, step_matches)
 
 from .base import INPUT_NAMES, INPUTS
 
@@ -96,10 +99,8 @@ def exit_initialization_mode(slave) -> None:
 def do_step(slave, current_time, step_size) -> bool:
     if slave.fmi_error is not None:
         return False
-    h = slave._law.h
-    if not math.isclose(step_size, h, rel_tol=1e-9, abs_tol=0.0):
-        return report_error(slave, "doStep", ValueError(
-            f"communication step {step_size!r} s differs from the controller's sample_period {h!r} s"))
+    if not step_matches(slave, step_size, slave._law.h, "controller"):
+        return False
     if slave._pending:
         _evaluate(slave)
         if slave.fmi_error is not None:

@@ -35,7 +35,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer
 
 from controller_fmu.tde_buffer import TdeBuffer
 from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
-                                     register_scalar_parameter, report_error)
+                                     register_scalar_parameter, report_error, step_matches)
 
 INPUT_SPECS = (
     ("tau", "motor torque applied to the plant over the current step [t, t + h]", "N.m"),
@@ -106,10 +106,8 @@ class TdeDelay(Fmi2Slave):
     def do_step(self, current_time, step_size):
         if self.fmi_error is not None:
             return False
-        h = self._buf.h
-        if not math.isclose(step_size, h, rel_tol=1e-9, abs_tol=0.0):
-            return report_error(self, "doStep", ValueError(
-                f"communication step {step_size!r} s differs from the TDE buffer's sample_period {h!r} s"))
+        if not step_matches(self, step_size, self._buf.h, "TDE buffer"):
+            return False
         if not all(map(math.isfinite, self._x)):
             bad = ", ".join(f"{n} = {v!r}" for n, v in zip(("tau[1]", "tau[2]", "dq[1]", "dq[2]"), self._x)
                             if not math.isfinite(v))

@@ -21,6 +21,7 @@ functions here, not by a common base class.
 """
 from __future__ import annotations
 
+import math
 import traceback
 from typing import Any, Callable, Sequence
 
@@ -237,6 +238,14 @@ class CommunicationGrid:
         """The communication point after the step (t, h): t0 + (k + 1) h0 on the grid, else t + h."""
         k = self.index(t, h)
         return t + h if k is None else self.t0 + (k + 1) * self.h0
+
+
+def step_matches(slave: Fmi2Slave, step_size: float, sample_period: float, owner: str) -> bool:
+    """True if a sampled-data FMU's communication step equals its sample period; else report it."""
+    if math.isclose(step_size, sample_period, rel_tol=1e-9, abs_tol=0.0):
+        return True
+    return report_error(slave, "doStep", ValueError(
+        f"communication step {step_size!r} s differs from the {owner}'s sample_period {sample_period!r} s"))
 
 
 def report_error(slave: Fmi2Slave, where: str, exc: BaseException) -> bool:
