@@ -129,8 +129,8 @@ class CablePlant:
     """
 
     def __init__(self, params: PlantParams | None = None) -> None:
-        self.params = params if params is not None else PlantParams()
-        p = self.params
+        self._params = params if params is not None else PlantParams()
+        p = self._params
         self._A = p.l2 * p.l2 * p.m2 + p.l1 * p.l1 * (p.m1 + p.m2)
         self._B = p.l1 * p.l2 * p.m2
         self._C = p.l2 * p.l2 * p.m2
@@ -138,6 +138,12 @@ class CablePlant:
         self._g2 = p.l2 * p.m2 * p.g
         self._rk4, self._accel, self._modes, self._stats = _make_rk4(self)
         self.reset()
+
+    @property
+    def params(self) -> PlantParams:
+        """The parameters (read-only: the integrator's constants are bound at construction;
+        make a new CablePlant for other parameters)."""
+        return self._params
 
     def reset(self) -> None:
         """Initial state of the parameters; a joint with dq_0 = 0 is decided by the first step."""
