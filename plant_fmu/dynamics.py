@@ -567,17 +567,78 @@ def _make_rk4(plant: CablePlant):
             tdm = amp * sin(omega * (t0 + hd))
             td1 = amp * sin(omega * (t0 + dt))
             if dq1 != 0.0 and dq2 != 0.0:
-                a1, a2, a3, a4 = f(td0, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2)
+                # f inlined four times (the calls cost a quarter of the step). The Coulomb term is
+                # the start's: a sub-step whose stage velocities keep their signs is accepted below,
+                # and then f's sign(dq) is this one at every stage; any other goes to the event path.
+                cf1 = fc1 if dq1 > 0.0 else -fc1
+                cf2 = fc2 if dq2 > 0.0 else -fc2
+                s2 = sin(q2)
+                c2 = cos(q2)
+                m12 = C + B * c2
+                tj1 = kp1 * (th1 - q1) + kd1 * (dth1 - dq1)
+                tj2 = kp2 * (th2 - q2) + kd2 * (dth2 - dq2)
+                bs2 = B * s2
+                gc12 = g2 * cos(q1 + q2)
+                r1 = tj1 + bs2 * (dq2 * dq2 + 2.0 * dq1 * dq2) - (gc12 + g1 * cos(q1)) - (fv1 * dq1 + cf1) - td0
+                r2 = tj2 - bs2 * dq1 * dq1 - gc12 - (fv2 * dq2 + cf2) - td0
+                m11 = A + B2 * c2
+                det = m11 * C - m12 * m12
+                a1 = (C * r1 - m12 * r2) / det
+                a2 = (m11 * r2 - m12 * r1) / det
+                a3 = (tau1 - dm1 * dth1 - tj1) * ij1
+                a4 = (tau2 - dm2 * dth2 - tj2) * ij2
                 # stage 2: x + dt/2 k1 (velocities of k1 are the state's own)
                 v1, v2, v3, v4 = dq1 + hd * a1, dq2 + hd * a2, dth1 + hd * a3, dth2 + hd * a4
-                b1, b2, b3, b4 = f(tdm, q1 + hd * dq1, q2 + hd * dq2, v1, v2,
-                                   th1 + hd * dth1, th2 + hd * dth2, v3, v4, tau1, tau2)
+                y1, y2, y3, y4 = q1 + hd * dq1, q2 + hd * dq2, th1 + hd * dth1, th2 + hd * dth2
+                s2 = sin(y2)
+                c2 = cos(y2)
+                m12 = C + B * c2
+                tj1 = kp1 * (y3 - y1) + kd1 * (v3 - v1)
+                tj2 = kp2 * (y4 - y2) + kd2 * (v4 - v2)
+                bs2 = B * s2
+                gc12 = g2 * cos(y1 + y2)
+                r1 = tj1 + bs2 * (v2 * v2 + 2.0 * v1 * v2) - (gc12 + g1 * cos(y1)) - (fv1 * v1 + cf1) - tdm
+                r2 = tj2 - bs2 * v1 * v1 - gc12 - (fv2 * v2 + cf2) - tdm
+                m11 = A + B2 * c2
+                det = m11 * C - m12 * m12
+                b1 = (C * r1 - m12 * r2) / det
+                b2 = (m11 * r2 - m12 * r1) / det
+                b3 = (tau1 - dm1 * v3 - tj1) * ij1
+                b4 = (tau2 - dm2 * v4 - tj2) * ij2
                 w1, w2, w3, w4 = dq1 + hd * b1, dq2 + hd * b2, dth1 + hd * b3, dth2 + hd * b4
-                c1_, c2_, c3_, c4_ = f(tdm, q1 + hd * v1, q2 + hd * v2, w1, w2,
-                                       th1 + hd * v3, th2 + hd * v4, w3, w4, tau1, tau2)
+                y1, y2, y3, y4 = q1 + hd * v1, q2 + hd * v2, th1 + hd * v3, th2 + hd * v4
+                s2 = sin(y2)
+                c2 = cos(y2)
+                m12 = C + B * c2
+                tj1 = kp1 * (y3 - y1) + kd1 * (w3 - w1)
+                tj2 = kp2 * (y4 - y2) + kd2 * (w4 - w2)
+                bs2 = B * s2
+                gc12 = g2 * cos(y1 + y2)
+                r1 = tj1 + bs2 * (w2 * w2 + 2.0 * w1 * w2) - (gc12 + g1 * cos(y1)) - (fv1 * w1 + cf1) - tdm
+                r2 = tj2 - bs2 * w1 * w1 - gc12 - (fv2 * w2 + cf2) - tdm
+                m11 = A + B2 * c2
+                det = m11 * C - m12 * m12
+                c1_ = (C * r1 - m12 * r2) / det
+                c2_ = (m11 * r2 - m12 * r1) / det
+                c3_ = (tau1 - dm1 * w3 - tj1) * ij1
+                c4_ = (tau2 - dm2 * w4 - tj2) * ij2
                 z1, z2, z3, z4 = dq1 + dt * c1_, dq2 + dt * c2_, dth1 + dt * c3_, dth2 + dt * c4_
-                d1, d2, d3, d4 = f(td1, q1 + dt * w1, q2 + dt * w2, z1, z2,
-                                   th1 + dt * w3, th2 + dt * w4, z3, z4, tau1, tau2)
+                y1, y2, y3, y4 = q1 + dt * w1, q2 + dt * w2, th1 + dt * w3, th2 + dt * w4
+                s2 = sin(y2)
+                c2 = cos(y2)
+                m12 = C + B * c2
+                tj1 = kp1 * (y3 - y1) + kd1 * (z3 - z1)
+                tj2 = kp2 * (y4 - y2) + kd2 * (z4 - z2)
+                bs2 = B * s2
+                gc12 = g2 * cos(y1 + y2)
+                r1 = tj1 + bs2 * (z2 * z2 + 2.0 * z1 * z2) - (gc12 + g1 * cos(y1)) - (fv1 * z1 + cf1) - td1
+                r2 = tj2 - bs2 * z1 * z1 - gc12 - (fv2 * z2 + cf2) - td1
+                m11 = A + B2 * c2
+                det = m11 * C - m12 * m12
+                d1 = (C * r1 - m12 * r2) / det
+                d2 = (m11 * r2 - m12 * r1) / det
+                d3 = (tau1 - dm1 * z3 - tj1) * ij1
+                d4 = (tau2 - dm2 * z4 - tj2) * ij2
                 n1 = dq1 + s6 * (a1 + 2.0 * b1 + 2.0 * c1_ + d1)
                 n2 = dq2 + s6 * (a2 + 2.0 * b2 + 2.0 * c2_ + d2)
                 # smooth sub-step: no stage or end velocity left the sign of the start
