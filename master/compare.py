@@ -237,7 +237,8 @@ def make_figures(tables, out_dir: Path) -> list[Path]:
         if "pid_nftsm" in present:
             df, meta = tables[(s, "pid_nftsm")]
             for num, zoom in ((f_van, False), (f_zoom, True)):
-                fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+                # the zoom windows differ per joint: no shared time axis there
+                fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=not zoom)
                 t = df["time"].to_numpy()
                 for j, ax in zip((1, 2), axes):
                     de = (df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy()
@@ -259,6 +260,8 @@ def make_figures(tables, out_dir: Path) -> list[Path]:
                         ax.set_ylim(-lim, lim)
                     ax.set_ylabel(f"joint {j}")
                     ax.grid(True, alpha=0.3)
+                    if zoom:
+                        ax.set_xlabel("time [s]")
                     if j == 1:
                         ax.legend(fontsize=7, loc="upper left")
                         ax2.legend(fontsize=7, loc="upper right")
