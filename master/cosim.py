@@ -234,7 +234,7 @@ def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None,
         progress = _Progress(n, config.progress)
         timing["setup_s"] = time.perf_counter() - wall0
         loop0 = time.perf_counter()
-        k_done = _loop(config.coupling, n, h, t_grid, ref, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out,
+        k_done = _loop(config.coupling, n, h, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out,
                        tde, config.divergence_limit, progress)
         timing["loop_s"] = time.perf_counter() - loop0
         progress.close()
@@ -270,7 +270,7 @@ class _Stop(Exception):
         self.k_done, self.status, self.message = k_done, status, message
 
 
-def _loop(coupling, n, h, t_grid, ref, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out, tde, limit,
+def _loop(coupling, n, h, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out, tde, limit,
           progress) -> int:
     """The stepping loop; values travel between the FMUs and the result table without copies.
 

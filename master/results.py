@@ -22,7 +22,8 @@ import numpy as np
 
 from plant_fmu.paramspec import flat_dict
 
-STEADY_FROM = 2.0  # s: the "steady phase" t > 2 s of the issue's summary
+from .metrics import STEADY_FROM, joint_metrics
+
 
 
 def atomic_write(path: Path, write) -> None:
@@ -68,22 +69,22 @@ def versions() -> dict[str, str]:
 
 
 def tracking_metrics(result) -> dict[str, Any]:
-    """RMS of e = qd - q per joint over the steady phase and the whole run; torque peaks.
+    """The run summary: RMS of e = qd - q per joint over the steady phase and the whole run, torque peaks.
 
-    A metric over an empty stretch (e.g. the steady phase of a run shorter than
-    2 s) is None, so that the JSON sidecar stays strict JSON.
+    The definitions are those of :mod:`master.metrics`. A metric over an empty
+    stretch (e.g. the steady phase of a run shorter than 2 s) is None, so that
+    the JSON sidecar stays strict JSON.
     """
-    t = result.column("time")
+    if not len(result.data):
+        return {}
+    table = {name: result.data[:, j] for j, name in enumerate(result.columns)}
     out: dict[str, Any] = {}
-    steady = t > STEADY_FROM
     for i in (1, 2):
-        e = result.column(f"reference.qd[{i}]") - result.column(f"plant.q[{i}]")
-        tau = result.column(f"controller.tau[{i}]")
-        es = e[steady]
-        out[f"rms_e_steady[{i}]"] = float(np.sqrt(np.mean(es ** 2))) if es.size else None
-        out[f"rms_e_all[{i}]"] = float(np.sqrt(np.mean(e ** 2))) if e.size else None
-        out[f"max_abs_e_steady[{i}]"] = float(np.max(np.abs(es))) if es.size else None
-        out[f"max_abs_tau[{i}]"] = float(np.max(np.abs(tau))) if tau.size else None
+        m = joint_metrics(table, i, None)
+        out[f"rms_e_steady[{i}]"] = m["rms_e_steady"]
+        out[f"rms_e_all[{i}]"] = m["rms_e"]
+        out[f"max_abs_e_steady[{i}]"] = m["max_abs_e_steady"]
+        out[f"max_abs_tau[{i}]"] = m["max_abs_tau"]
     return out
 
 
@@ -106,7 +107,7 @@ def sidecar(result, csv_name: str) -> dict[str, Any]:
         "versions": versions(),
         "timing": {**result.timing, "simulated_s": sim_time,
                    "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None},
-        "metrics": tracking_metrics(result) if len(result.data) else {},
+        "metrics": tracking_metrics(result),
     }
 
 
