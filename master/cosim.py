@@ -42,7 +42,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -192,8 +192,7 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None,
-        on_row: Callable[[int], None] | None = None) -> RunResult:
+def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None) -> RunResult:
     """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status)."""
     from .fmi import FmuError, FmuInstance
 
@@ -219,6 +218,7 @@ def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None,
     k_done = -1
     timing = {}
     plant = ctrl = None
+    progress = _Progress(n, config.progress)
     wall0 = time.perf_counter()
     try:
         plant = FmuInstance(plant_path, "plant")
@@ -231,13 +231,11 @@ def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None,
         c_in = ctrl.real_port(INPUT_NAMES)
         c_out = ctrl.real_port(out_names)
         tde = TdeBuffer(config.tde_delay_steps, h)
-        progress = _Progress(n, config.progress)
         timing["setup_s"] = time.perf_counter() - wall0
         loop0 = time.perf_counter()
         k_done = _loop(config.coupling, n, h, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out,
                        tde, config.divergence_limit, progress)
         timing["loop_s"] = time.perf_counter() - loop0
-        progress.close()
     except _Stop as stop:
         status, message = stop.status, stop.message
         # a failure can strike between writing a row and stepping: keep complete rows only
@@ -247,6 +245,7 @@ def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None,
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user"
     finally:
+        progress.close()
         for inst in (ctrl, plant):
             if inst is not None:
                 inst.close()
