@@ -15,7 +15,7 @@ import dataclasses
 
 from plant_fmu.paramspec import param, validate_fields
 
-from .base import DQ1, DQD1, INPUTS, Q1, QD1, ControlLaw
+from .base import DQ1, DQD1, Q1, QD1, ControlLaw
 
 Pair = tuple[float, float]
 

@@ -48,7 +48,7 @@ import numpy as np
 
 from controller_fmu.base import INPUT_NAMES
 from plant_fmu.params import PlantParams
-from plant_fmu.paramspec import ParameterError, flat_dict, flatten, replace_flat
+from plant_fmu.paramspec import ParameterError, flat_dict, replace_flat
 
 from .controllers import ControllerEntry, get_controller
 from controller_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS

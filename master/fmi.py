@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference
-from fmpy.fmi2 import fmi2Integer, fmi2True
+from fmpy.fmi2 import fmi2True
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
