@@ -110,6 +110,10 @@ import dataclasses
 from plant_fmu.paramspec import param, require, validate_fields
 
 from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, INPUTS, ControlLaw
+from .pid_fontsm import PidFontsmParams
+
+#: Table 1, row 2: "others remain the same as the ones of our control" -- read from there
+_OURS = PidFontsmParams()
 
 Pair = tuple[float, float]
 
@@ -130,15 +134,15 @@ class PidNftsmParams:
     a_bar_2: Pair = param((1.0, 1.0), "NFTSM gain a_bar_2 of sig(de)^c_bar_2, eq. (17)", "1", "pos")
     c_bar_1: Pair = param((1.25, 1.25), "NFTSM exponent c_bar_1 of sig(e), eq. (17); >= c_bar_2", "1", "gt1")
     c_bar_2: Pair = param((1.25, 1.25), "NFTSM exponent c_bar_2 of sig(de), eq. (17); in (1, 2)", "1", "open12")
-    K_p: Pair = param((60.0, 60.0), "PID-NFTSM proportional gain K_bar_p, eq. (18)", "1", "pos")
-    K_i: Pair = param((0.4, 0.5), "PID-NFTSM integral gain K_bar_i, eq. (18)", "1/s", "pos")
-    K_d: Pair = param((4.0, 2.0), "PID-NFTSM derivative gain K_bar_d, eq. (18)", "s", "pos")
-    k_bar_2: Pair = param((2.0, 2.0), "constant reaching gain k_bar_2, eq. (20) (Table 1: k1 of our control)",
+    K_p: Pair = param(_OURS.K_p, "PID-NFTSM proportional gain K_bar_p, eq. (18)", "1", "pos")
+    K_i: Pair = param(_OURS.K_i, "PID-NFTSM integral gain K_bar_i, eq. (18)", "1/s", "pos")
+    K_d: Pair = param(_OURS.K_d, "PID-NFTSM derivative gain K_bar_d, eq. (18)", "s", "pos")
+    k_bar_2: Pair = param(_OURS.k_bar_1, "constant reaching gain k_bar_2, eq. (20) (Table 1: k1 of our control)",
                           "rad/s", "pos")
     eta_bar: Pair = param((0.6, 0.6), "adaptation rate eta_bar of d/dt k_hat_2 = eta_bar |s4|, eq. (21)", "1/s2", "pos")
-    k_2_0: Pair = param((1.0, 1.0), "initial adaptive reaching gain k_hat_2(0), eq. (21) (Table 1: as k_hat_1(0) = k1min)",
+    k_2_0: Pair = param(_OURS.k_1_min, "initial adaptive reaching gain k_hat_2(0), eq. (21) (Table 1: as k_hat_1(0) = k1min)",
                         "rad/s", "pos")
-    M_bar: Pair = param((0.15, 0.15), "TDE constant inertia M_bar, eqs. (15), (22)", "kg.m2", "pos")
+    M_bar: Pair = param(_OURS.M_bar, "TDE constant inertia M_bar, eqs. (15), (22)", "kg.m2", "pos")
     de_guard: float = param(DE_GUARD_DEFAULT,
                             "|de| substituted in the singular element |de|^(1-c_bar_2) of eq. (22) only when de == 0.0 "
                             "exactly (literal division by zero)", "rad/s", "pos")

@@ -25,6 +25,7 @@ import dataclasses
 from plant_fmu.paramspec import param, validate_fields
 
 from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, INPUTS, ControlLaw
+from .pid_fontsm import PidFontsmParams
 
 Pair = tuple[float, float]
 
@@ -36,7 +37,8 @@ class TdeSmcParams:
     lambda_1: Pair = param((2.0, 2.0), "sliding-surface slope lambda_1 of s = de + lambda_1 e, eq. (33)", "1/s", "pos")
     K: Pair = param((1.0, 1.0), "switching gain K of K sat(s/phi), eq. (33)", "rad/s2", "pos")
     phi: Pair = param((0.1, 0.05), "boundary-layer width phi of sat(s/phi) replacing sign(s) in eq. (33)", "rad/s", "pos")
-    M_bar: Pair = param((0.15, 0.15), "TDE constant inertia M_bar, eqs. (15), (33)", "kg.m2", "pos")
+    M_bar: Pair = param(PidFontsmParams().M_bar, "TDE constant inertia M_bar, eqs. (15), (33) (Table 1: as ours)",
+                        "kg.m2", "pos")
 
     def __post_init__(self) -> None:
         validate_fields(self, "controller")
