@@ -286,7 +286,8 @@ def _loop(coupling, n, h, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_ou
     ncol = data.shape[1]
     row_bytes = 8 * ncol
     addr0 = data.ctypes.data
-    flat = data.reshape(-1)  # a view: flat[k * ncol + j] is data[k, j]
+    # flat[k * ncol + j] is data[k, j]; a memoryview gives and takes Python floats (numpy scalars are slower)
+    flat = memoryview(data.reshape(-1)).cast("B").cast("d")
     memmove = ctypes.memmove
     pc, cc = plant._component, ctrl._component
     p_get, p_set, p_step = plant.get_real_at, plant.set_real_at, plant.do_step_raw
