@@ -23,8 +23,8 @@ from controller_fmu.base import INPUT_NAMES
 from master.build import build_all
 from master.controllers import get_controller
 from master.cosim import RunConfig, run
-from controller_fmu.tde_buffer import TdeBuffer
-from plant_fmu.dynamics import CablePlant
+from plant_fmu.dynamics import CablePlantModel
+from signal_fmu.tde_buffer import TdeBuffer
 
 
 def inputs_matrix(res):
@@ -45,7 +45,7 @@ def main() -> None:
 
     entry = get_controller(args.controller)
     with tempfile.TemporaryDirectory() as tmp:
-        build_all(tmp, names={"CablePlant", entry.fmu}, log=None)
+        build_all(tmp, names={"CablePlantModel", entry.fmu}, log=None)
         cfg = RunConfig(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time,
                         fmu_dir=tmp, progress=False)
         n = cfg.n_steps()
@@ -63,7 +63,7 @@ def main() -> None:
     params = cfg.validate()
 
     def time_plant():
-        plant = CablePlant(params.plant)
+        plant = CablePlantModel(params.plant)
         t0 = time.perf_counter()
         for k in range(n):
             plant.step(k * h, h, tau[k][0], tau[k][1])
@@ -79,7 +79,7 @@ def main() -> None:
         return time.perf_counter() - t0
 
     def time_in_process():
-        plant = CablePlant(params.plant)
+        plant = CablePlantModel(params.plant)
         law = entry.law(params.controller, h)
         tde = TdeBuffer(cfg.tde_delay_steps, h)
         ref = params.reference.evaluate(np.arange(n + 1) * h).tolist()

@@ -11,7 +11,7 @@ n_substeps:
   reference state at t = 0.1 s, which isolates the reversals and stick phases;
 * the largest |dq| of a link while the reference holds it stuck (0 means exact),
   and the number of 1 ms steps whose friction modes differ from the reference's;
-* the plant's friction events and the average cost of one CablePlant.step.
+* the plant's friction events and the average cost of one CablePlantModel.step.
 
 Then the cost per step by kind (smooth, with a stuck joint, with a stop or
 release), and the sticking behaviour at rest under gravity with the default
@@ -35,7 +35,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from plant_fmu import CablePlant, PlantParams  # noqa: E402
+from plant_fmu import CablePlantModel, PlantParams  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("_plant_dynamics_tests", ROOT / "tests" / "plant" / "test_plant_dynamics.py")
 T = importlib.util.module_from_spec(_spec)
@@ -45,10 +45,10 @@ RESTART_STEP = 100  # t = 0.1 s: after the violent start, before link 2's long s
 
 
 def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
-    """Best-of-repeat wall time of one CablePlant.step (seconds)."""
+    """Best-of-repeat wall time of one CablePlantModel.step (seconds)."""
     best = math.inf
     for _ in range(repeat):
-        plant = CablePlant(dataclasses.replace(params, n_substeps=n))
+        plant = CablePlantModel(dataclasses.replace(params, n_substeps=n))
         t0 = time.perf_counter()
         for k, (t1, t2) in enumerate(taus):
             plant.step(k * T.H, T.H, t1, t2)
@@ -66,7 +66,7 @@ def cost_by_kind(params: PlantParams, taus, repeat: int = 5) -> dict[str, tuple[
     kinds = np.zeros(len(taus), dtype=int)
     perf = time.perf_counter
     for r in range(repeat):
-        plant = CablePlant(params)
+        plant = CablePlantModel(params)
         step, stats = plant.step, plant._stats
         for k, (t1, t2) in enumerate(taus):
             a0, e0 = stats[0], stats[1] + stats[2]
@@ -116,7 +116,7 @@ def main() -> None:
     prev = prev_r = None
     for n in ns:
         pn = dataclasses.replace(p, n_substeps=n)
-        plant = CablePlant(pn)
+        plant = CablePlantModel(pn)
         Y, M = [list(plant.state)], []
         for k, (t1, t2) in enumerate(taus):
             plant.step(k * T.H, T.H, t1, t2)

@@ -19,7 +19,8 @@ directly on the inputs, as the FMUs' ModelStructure declares.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 # (base name, description, unit); FMI names are base[1], base[2].
 INPUTS: tuple[tuple[str, str, str], ...] = (

@@ -24,9 +24,17 @@ from __future__ import annotations
 
 import math
 
-from plant_fmu.paramspec import replace_flat
-from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
-                                     register_parameters, register_scalar_parameter, report_error, step_matches)
+from fmu_support.paramspec import replace_flat
+from fmu_support.slave import (
+    init_support,
+    install_fast_access,
+    register_inputs,
+    register_outputs,
+    register_parameters,
+    register_scalar_parameter,
+    report_error,
+    step_matches,
+)
 
 from .base import INPUT_NAMES, INPUTS
 

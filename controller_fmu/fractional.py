@@ -102,7 +102,7 @@ product, 0.4 us the two buffer writes); 2 channels with different alpha:
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

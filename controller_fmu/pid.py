@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from plant_fmu.paramspec import param, validate_fields
+from fmu_support.paramspec import param, validate_fields
 
 from .base import DQ1, DQD1, Q1, QD1, ControlLaw
 
@@ -45,7 +45,7 @@ PRESETS: dict[str, PidParams] = {
 }
 
 
-class Pid(ControlLaw):
+class PidLaw(ControlLaw):
     """tau = K_p e + K_i int e + K_d de per joint; see the module docstring."""
 
     name = "pid"

@@ -42,15 +42,15 @@ joint, all scalar float arithmetic:
 11. tau_k = M_bar u_k + H_hat_k                                              (16)
 
 k_hat timing: k_hat_k (the value at t_k) is used in step 8 and reported as the
-output ``k_hat``; :meth:`PidFontsm.commit` then integrates eq. (12) over
+output ``k_hat``; :meth:`PidFontsmLaw.commit` then integrates eq. (12) over
 [t_k, t_k + h] with forward Euler from (k_hat_k, s2_k) and clips to
 [k_1min, k_1max] (:func:`.adaptive.adaptive_update`), giving k_hat_{k+1}.
 k_hat_0 = k_1min (Table 1).
 
-evaluate/commit: :meth:`PidFontsm.evaluate` computes steps 1-11 from the
+evaluate/commit: :meth:`PidFontsmLaw.evaluate` computes steps 1-11 from the
 committed state (GL past parts, y1_{k-1}, y2_{k-1}, s1_{k-1}, Is1_{k-1},
 Iks_{k-1}, k_hat_k) and the inputs, keeping the sample's values as *pending*
-without changing the committed state; :meth:`PidFontsm.commit` pushes g1_k,
+without changing the committed state; :meth:`PidFontsmLaw.commit` pushes g1_k,
 g2_k into the GL operators, makes the pending y1, y2, s1, Is1, Iks the
 previous values and updates k_hat. Outputs are therefore an algebraic function
 of (state, inputs), and evaluating twice before a commit is harmless.
@@ -70,9 +70,9 @@ works but its float64 scalars make the scalar path slower).
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
+from collections.abc import Sequence
 
-from plant_fmu.paramspec import param, require, validate_fields
+from fmu_support.paramspec import param, require, validate_fields
 
 from .adaptive import adaptive_update
 from .base import ControlLaw
@@ -133,7 +133,7 @@ def _floats(pair: Sequence[float]) -> list[float]:
     return [float(pair[0]), float(pair[1])]
 
 
-class PidFontsm(ControlLaw):
+class PidFontsmLaw(ControlLaw):
     """TDE-based adaptive PID-FONTSM control, eqs. (6)-(16); see the module docstring."""
 
     name = "pid_fontsm"

@@ -1,19 +1,19 @@
 """PythonFMU wrapper ``PidFontsm``: the proposed TDE-based adaptive PID-FONTSM control (eqs. 6-16).
 
-A variable mapping only; the law is :class:`controller_fmu.pid_fontsm.PidFontsm`
+A variable mapping only; the law is :class:`controller_fmu.pid_fontsm.PidFontsmLaw`
 and the exchange semantics are described in :mod:`controller_fmu.controller_slave`.
 """
 from pythonfmu import Fmi2Slave
 
 from controller_fmu import controller_slave
-from controller_fmu.pid_fontsm import PidFontsm as _Law
+from controller_fmu.pid_fontsm import PidFontsmLaw
 
 
 class PidFontsm(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        controller_slave.setup(self, _Law)
+        controller_slave.setup(self, PidFontsmLaw)
 
     def exit_initialization_mode(self):
         controller_slave.exit_initialization_mode(self)

@@ -107,9 +107,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from plant_fmu.paramspec import param, require, validate_fields
+from fmu_support.paramspec import param, require, validate_fields
 
-from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, INPUTS, ControlLaw
+from .base import DDQD1, DDQL1, DQ1, DQD1, INPUTS, Q1, QD1, TAUL1, ControlLaw
 from .pid_fontsm import PidFontsmParams
 
 #: Table 1, row 2: "others remain the same as the ones of our control" -- read from there
@@ -159,7 +159,7 @@ class PidNftsmParams:
                     "(eq. (17) demands c_bar_1 > c_bar_2; Table 1 sets them equal)")
 
 
-class PidNftsm(ControlLaw):
+class PidNftsmLaw(ControlLaw):
     """Van's TDE-based adaptive PID-NFTSM control, eqs. (17)-(22); see the module docstring."""
 
     name = "pid_nftsm"

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from plant_fmu.paramspec import param, validate_fields
+from fmu_support.paramspec import param, validate_fields
 
-from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, INPUTS, ControlLaw
+from .base import DDQD1, DDQL1, DQ1, DQD1, INPUTS, Q1, QD1, TAUL1, ControlLaw
 from .pid_fontsm import PidFontsmParams
 
 Pair = tuple[float, float]
@@ -44,7 +44,7 @@ class TdeSmcParams:
         validate_fields(self, "controller")
 
 
-class TdeSmc(ControlLaw):
+class TdeSmcLaw(ControlLaw):
     """tau = M_bar (ddqd + lambda_1 de + K sat(s/phi)) + tau(t-L) - M_bar ddq(t-L), eq. (33)."""
 
     name = "tde_smc"

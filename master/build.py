@@ -30,11 +30,16 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-import plant_fmu
 import controller_fmu
+import fmu_support
+import plant_fmu
+import signal_fmu
 
 PLANT_DIR = Path(plant_fmu.__file__).resolve().parent
 CONTROLLER_DIR = Path(controller_fmu.__file__).resolve().parent
+SIGNAL_DIR = Path(signal_fmu.__file__).resolve().parent
+SUPPORT_DIR = Path(fmu_support.__file__).resolve().parent
+PACKAGE_DIRS = (PLANT_DIR, CONTROLLER_DIR, SIGNAL_DIR, SUPPORT_DIR)
 BUILD_STAMP = "resources/cable_cosim_build.json"
 BUILD_FORMAT = 1
 
@@ -56,8 +61,8 @@ FMUS: dict[str, FmuSpec] = {
     "PidNftsm": FmuSpec("PidNftsm", CONTROLLER_DIR / "pid_nftsm_fmu.py", False),
     "Pid": FmuSpec("Pid", CONTROLLER_DIR / "pid_fmu.py", False),
     "TdeSmc": FmuSpec("TdeSmc", CONTROLLER_DIR / "tde_smc_fmu.py", False),
-    "Reference": FmuSpec("Reference", CONTROLLER_DIR / "reference_fmu.py", True),
-    "TdeDelay": FmuSpec("TdeDelay", CONTROLLER_DIR / "tde_delay_fmu.py", False),
+    "Reference": FmuSpec("Reference", SIGNAL_DIR / "reference_fmu.py", True),
+    "TdeDelay": FmuSpec("TdeDelay", SIGNAL_DIR / "tde_delay_fmu.py", False),
 }
 
 # --------------------------------------------------------------------- units
@@ -96,7 +101,7 @@ def source_hash() -> str:
         h.update(pythonfmu.__version__.encode())
     except Exception:  # pragma: no cover - version attribute missing
         pass
-    for d in (PLANT_DIR, CONTROLLER_DIR):
+    for d in PACKAGE_DIRS:
         for f in sorted(d.glob("*.py")):
             h.update(f.name.encode())
             h.update(f.read_bytes())
@@ -184,8 +189,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     with tempfile.TemporaryDirectory(prefix="cable_cosim_build_") as tmp:
         raw = FmuBuilder.build_FMU(
             spec.script, dest=Path(tmp) / spec.filename,
-            project_files=[PLANT_DIR, CONTROLLER_DIR] if spec.script.parent == PLANT_DIR
-            else [CONTROLLER_DIR, PLANT_DIR],
+            project_files=[spec.script.parent, SUPPORT_DIR],
             needsExecutionTool=False,
             canHandleVariableCommunicationStepSize=spec.variable_step,
         )

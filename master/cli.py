@@ -6,17 +6,18 @@ import math
 import sys
 from pathlib import Path
 
+from signal_fmu.reference import SCENARIOS
+
 from .controllers import CONTROLLERS
 from .cosim import COUPLINGS, ConfigError, RunConfig
-from controller_fmu.reference import SCENARIOS
 
 DEFAULTS = RunConfig()
 
 
 def _parse_set(items: list[str] | None, controller: str, scenario: str) -> dict[str, float | int]:
     """--set NAME=VALUE items -> {name: number}; integer parameters parsed as int."""
+    from fmu_support.paramspec import flatten
     from plant_fmu.params import PlantParams
-    from plant_fmu.paramspec import flatten
 
     integer_names = {f"plant.{p.name}" for p in flatten(PlantParams()) if p.is_integer}
     if controller in CONTROLLERS:

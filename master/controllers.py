@@ -28,7 +28,7 @@ class ControllerEntry:
 
     def preset_values(self) -> dict[str, float]:
         """FMU start values that differ from the FMU's defaults (the preset)."""
-        from plant_fmu.paramspec import flat_dict
+        from fmu_support.paramspec import flat_dict
         base = flat_dict(self.law.Params())
         mine = flat_dict(self.default_params())
         return {k: v for k, v in mine.items() if base[k] != v}
@@ -36,13 +36,13 @@ class ControllerEntry:
 
 CONTROLLERS: dict[str, ControllerEntry] = {
     e.name: e for e in (
-        ControllerEntry("pid_fontsm", "PidFontsm", "controller_fmu.pid_fontsm:PidFontsm",
+        ControllerEntry("pid_fontsm", "PidFontsm", "controller_fmu.pid_fontsm:PidFontsmLaw",
                         "proposed TDE adaptive PID-FONTSM"),
-        ControllerEntry("pid_nftsm", "PidNftsm", "controller_fmu.pid_nftsm:PidNftsm",
+        ControllerEntry("pid_nftsm", "PidNftsm", "controller_fmu.pid_nftsm:PidNftsmLaw",
                         "Van's TDE adaptive PID-NFTSM"),
-        ControllerEntry("pid1", "Pid", "controller_fmu.pid:Pid", "PID 1", preset="pid1"),
-        ControllerEntry("pid2", "Pid", "controller_fmu.pid:Pid", "PID 2", preset="pid2"),
-        ControllerEntry("tde_smc", "TdeSmc", "controller_fmu.tde_smc:TdeSmc", "TDE-based SMC"),
+        ControllerEntry("pid1", "Pid", "controller_fmu.pid:PidLaw", "PID 1", preset="pid1"),
+        ControllerEntry("pid2", "Pid", "controller_fmu.pid:PidLaw", "PID 2", preset="pid2"),
+        ControllerEntry("tde_smc", "TdeSmc", "controller_fmu.tde_smc:TdeSmcLaw", "TDE-based SMC"),
     )
 }
 

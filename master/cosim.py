@@ -47,12 +47,12 @@ from typing import Any
 import numpy as np
 
 from controller_fmu.base import INPUT_NAMES
+from fmu_support.paramspec import ParameterError, flat_dict, replace_flat
 from plant_fmu.params import PlantParams
-from plant_fmu.paramspec import ParameterError, flat_dict, replace_flat
+from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
+from signal_fmu.tde_buffer import TdeBuffer
 
 from .controllers import ControllerEntry, get_controller
-from controller_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
-from controller_fmu.tde_buffer import TdeBuffer
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
@@ -85,7 +85,7 @@ class RunConfig:
     def n_steps(self) -> int:
         return int(round(self.stop_time / self.step))
 
-    def validate(self) -> "ResolvedConfig":
+    def validate(self) -> ResolvedConfig:
         """Check every value; return the resolved parameter sets (raises ConfigError)."""
         def finite_pos(name, v):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:

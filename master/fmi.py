@@ -14,13 +14,12 @@ import ctypes
 import os
 import shutil
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference
-from fmpy.fmi2 import fmi2True
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True, fmi2ValueReference
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
@@ -69,7 +68,7 @@ class FmuInstance:
             self.messages.append(f"[{STATUS.get(status, status)}] {cat}: {text}")
 
         self._logger = fmi2CallbackLoggerTYPE(logger)
-        from fmpy.fmi2 import calloc, free, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+        from fmpy.fmi2 import calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, free
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = self._logger
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -135,7 +134,7 @@ class FmuInstance:
         if self.messages and any(m.startswith("[Error]") for m in self.messages):
             self._fail("exitInitializationMode", 3)
 
-    def real_port(self, names: Sequence[str]) -> "RealPort":
+    def real_port(self, names: Sequence[str]) -> RealPort:
         return RealPort(self, [self.vr(n) for n in names])
 
     def do_step(self, t: float, h: float) -> None:

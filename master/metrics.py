@@ -17,7 +17,8 @@ All metrics are per joint i and take the recorded rows at t_k = k h:
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 

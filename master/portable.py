@@ -45,8 +45,8 @@ from pathlib import Path
 from typing import Any
 
 from controller_fmu.base import INPUT_NAMES
-from controller_fmu.reference import SCENARIOS
-from plant_fmu.paramspec import flatten
+from fmu_support.paramspec import flatten
+from signal_fmu.reference import SCENARIOS
 
 from .cosim import ConfigError, RunConfig
 
@@ -251,8 +251,9 @@ def port_name(component: str, variable: str) -> str:
 
 def recorded_signals(spec: LoopSpec) -> list[tuple[str, str]]:
     """(component, variable) of every signal our master records, in its CSV column order."""
+    from signal_fmu.reference import REFERENCE_OUTPUTS
+
     from .cosim import PLANT_OUTPUTS, TDE_OUTPUTS
-    from controller_fmu.reference import REFERENCE_OUTPUTS
 
     law = spec.config.validate().entry.law
     return ([("reference", v) for v in REFERENCE_OUTPUTS] + [("plant", v) for v in PLANT_OUTPUTS]

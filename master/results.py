@@ -20,10 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from plant_fmu.paramspec import flat_dict
+from fmu_support.paramspec import flat_dict
 
 from .metrics import STEADY_FROM, joint_metrics
-
 
 
 def atomic_write(path: Path, write) -> None:

@@ -9,11 +9,18 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from plant_fmu.dynamics import CablePlant as _Plant
+from fmu_support.paramspec import replace_flat
+from fmu_support.slave import (
+    CommunicationGrid,
+    init_support,
+    install_fast_access,
+    register_inputs,
+    register_outputs,
+    register_parameters,
+    report_error,
+)
+from plant_fmu.dynamics import CablePlantModel
 from plant_fmu.params import PlantParams
-from plant_fmu.paramspec import replace_flat
-from plant_fmu.slave_support import (CommunicationGrid, init_support, install_fast_access, register_inputs,
-                                     register_outputs, register_parameters, report_error)
 
 INPUT_SPECS = (("tau", "motor torque, held constant over the communication step", "N.m"),)
 OUTPUT_SPECS = (
@@ -38,7 +45,7 @@ class CablePlant(Fmi2Slave):
         self._par = register_parameters(self, self._defaults)
         self._tau = [0.0, 0.0]
         register_inputs(self, INPUT_SPECS, self._tau)
-        self._plant = _Plant(self._defaults)
+        self._plant = CablePlantModel(self._defaults)
         self._t = 0.0
         self._y = self._plant.outputs(0.0)
         self._grid = CommunicationGrid(0.0)
@@ -54,7 +61,7 @@ class CablePlant(Fmi2Slave):
     def _refresh_initial(self):
         if self._initializing:  # initial outputs (InitialUnknowns) from the parameters as set so far
             try:
-                self._y[:] = _Plant(replace_flat(self._defaults, self._par, "plant")).outputs(self._t)
+                self._y[:] = CablePlantModel(replace_flat(self._defaults, self._par, "plant")).outputs(self._t)
             except Exception:  # a bad value is reported by exitInitializationMode
                 pass
 
@@ -65,7 +72,7 @@ class CablePlant(Fmi2Slave):
     def exit_initialization_mode(self):
         self._initializing = False
         try:
-            self._plant = _Plant(replace_flat(self._defaults, self._par, "plant"))
+            self._plant = CablePlantModel(replace_flat(self._defaults, self._par, "plant"))
             self._y[:] = self._plant.outputs(self._t)
         except Exception as exc:  # reported through the FMI logger; doStep then fails
             report_error(self, "exitInitializationMode", exc)

@@ -120,7 +120,7 @@ class PlantDiverged(ArithmeticError):
     """The plant state is no longer finite."""
 
 
-class CablePlant:
+class CablePlantModel:
     """State, right-hand side and fixed-step integrator of the plant.
 
     ``state`` is the list ``[q1, q2, dq1, dq2, th1, th2, dth1, dth2]``. A joint is
@@ -142,7 +142,7 @@ class CablePlant:
     @property
     def params(self) -> PlantParams:
         """The parameters (read-only: the integrator's constants are bound at construction;
-        make a new CablePlant for other parameters)."""
+        make a new CablePlantModel for other parameters)."""
         return self._params
 
     def reset(self) -> None:
@@ -256,10 +256,10 @@ class CablePlant:
 OUTPUT_NAMES = ("q", "dq", "ddq", "theta", "dtheta", "tau_j")
 
 
-def _make_rk4(plant: CablePlant):
+def _make_rk4(plant: CablePlantModel):
     """Closures ``(rk4, accel, modes, stats)``: the integrator and its helpers.
 
-    ``f`` is the same right-hand side as :meth:`CablePlant.derivatives`, written
+    ``f`` is the same right-hand side as :meth:`CablePlantModel.derivatives`, written
     out with every constant bound to a local name: this loop is the hot path of
     a run (4 sub-steps x 4 stages = 16 evaluations per 1 ms step), and the
     attribute look-ups would otherwise cost more than the arithmetic.

@@ -4,7 +4,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from .paramspec import param, require, validate_fields
+from fmu_support.paramspec import param, require, validate_fields
 
 DEG = math.pi / 180.0
 Pair = tuple[float, float]

@@ -5,13 +5,13 @@ from __future__ import annotations
 import pytest
 
 from controller_fmu.base import INPUTS
-from controller_fmu.pid import Pid
-from controller_fmu.pid_fontsm import PidFontsm
-from controller_fmu.pid_nftsm import PidNftsm
-from controller_fmu.tde_smc import TdeSmc
+from controller_fmu.pid import PidLaw
+from controller_fmu.pid_fontsm import PidFontsmLaw
+from controller_fmu.pid_nftsm import PidNftsmLaw
+from controller_fmu.tde_smc import TdeSmcLaw
 
 # small alternating inputs, scaled per law so no output saturates (TDE-SMC's sat() is flat outside phi)
-LAWS = [(PidFontsm, 0.01), (PidNftsm, 0.01), (Pid, 0.01), (TdeSmc, 0.001)]
+LAWS = [(PidFontsmLaw, 0.01), (PidNftsmLaw, 0.01), (PidLaw, 0.01), (TdeSmcLaw, 0.001)]
 
 
 @pytest.mark.parametrize("law_cls, scale", LAWS, ids=lambda v: getattr(v, "name", str(v)))

@@ -7,8 +7,8 @@ import random
 import pytest
 
 from controller_fmu.base import INPUT_NAMES
-from controller_fmu.pid import PRESETS, Pid, PidParams
-from plant_fmu.paramspec import ParameterError
+from controller_fmu.pid import PRESETS, PidLaw, PidParams
+from fmu_support.paramspec import ParameterError
 
 H = 1e-3
 
@@ -26,15 +26,15 @@ def test_defaults_and_presets_are_table_1():
     assert set(PRESETS) == {"pid1", "pid2"}
     assert dataclasses.asdict(PRESETS["pid1"]) == pid1
     assert dataclasses.asdict(PRESETS["pid2"]) == pid2
-    assert Pid().params == PRESETS["pid1"]
+    assert PidLaw().params == PRESETS["pid1"]
 
 
 def test_metadata():
-    assert Pid.name == "pid"
-    assert Pid.output_names() == ("tau[1]", "tau[2]", "int_e[1]", "int_e[2]")
+    assert PidLaw.name == "pid"
+    assert PidLaw.output_names() == ("tau[1]", "tau[2]", "int_e[1]", "int_e[2]")
     for f in dataclasses.fields(PidParams):
         assert f.metadata["description"] and f.metadata["unit"], f.name
-    for base, desc, unit in Pid.OUTPUTS:
+    for base, desc, unit in PidLaw.OUTPUTS:
         assert desc and unit
 
 
@@ -58,7 +58,7 @@ def test_zero_gains_allowed():
 @pytest.mark.parametrize("preset", ["pid1", "pid2"])
 def test_first_two_samples_by_hand(preset):
     kp, ki, kd = {"pid1": (1500.0, 1500.0, 50.0), "pid2": (2000.0, 2000.0, 20.0)}[preset]
-    law = Pid(PRESETS[preset], sample_period=H)
+    law = PidLaw(PRESETS[preset], sample_period=H)
     x0 = inputs((0.0, 0.1), (0.9163, 0.9163), (5.0, 5.0), (-0.0873, 0.2), (1.0472, 0.8),
                 (7.0, 8.0), (9.0, 10.0))
     x1 = inputs((0.001, 0.101), (0.9163, 0.9), (5.0, 5.0), (-0.0862, 0.2008), (1.04, 0.81),
@@ -80,7 +80,7 @@ def test_first_two_samples_by_hand(preset):
 
 
 def test_tde_inputs_ignored():
-    law = Pid()
+    law = PidLaw()
     x = inputs((0.1, 0.2), (0.3, 0.4), (0.5, 0.6), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     y = list(x)
     y[10:14] = [100.0, -100.0, 1e3, -1e3]
@@ -90,7 +90,7 @@ def test_tde_inputs_ignored():
 
 def test_evaluate_is_idempotent():
     rng = random.Random(2)
-    a, b = Pid(), Pid()
+    a, b = PidLaw(), PidLaw()
     for _ in range(50):
         x = [rng.uniform(-1, 1) for _ in INPUT_NAMES]
         a.evaluate([rng.uniform(-1, 1) for _ in INPUT_NAMES])
@@ -101,7 +101,7 @@ def test_evaluate_is_idempotent():
 
 
 def test_commit_before_evaluate_raises_and_reset():
-    law = Pid()
+    law = PidLaw()
     with pytest.raises(RuntimeError):
         law.commit()
     x = [0.1 * (i + 1) for i in range(len(INPUT_NAMES))]  # e = qd - q != 0

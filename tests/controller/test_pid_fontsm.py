@@ -11,8 +11,8 @@ import pytest
 from scipy.special import binom
 
 from controller_fmu.base import INPUT_NAMES, ControlLaw
-from controller_fmu.pid_fontsm import PidFontsm, PidFontsmParams
-from plant_fmu.paramspec import ParameterError, flatten
+from controller_fmu.pid_fontsm import PidFontsmLaw, PidFontsmParams
+from fmu_support.paramspec import ParameterError, flatten
 
 H = 1e-3
 DEG = math.pi / 180.0
@@ -35,7 +35,7 @@ def test_defaults_equal_table_1():
         assert getattr(p, name) == pytest.approx(value, rel=1e-15), name
     assert p.memory_length == 1000
     # k_hat_1(0) = k_1min
-    law = PidFontsm(p, H)
+    law = PidFontsmLaw(p, H)
     out = law.evaluate([0.0] * 14)
     assert out[8:10] == [1.0, 1.0]
 
@@ -79,14 +79,14 @@ def test_invalid_parameters(changes, fragments):
 
 
 def test_interface():
-    assert issubclass(PidFontsm, ControlLaw)
-    assert PidFontsm.name == "pid_fontsm"
-    assert PidFontsm.Params is PidFontsmParams
-    assert [o[0] for o in PidFontsm.OUTPUTS] == ["tau", "u", "s1", "s2", "k_hat", "H_hat"]
-    assert PidFontsm.output_names()[:3] == ("tau[1]", "tau[2]", "u[1]")
+    assert issubclass(PidFontsmLaw, ControlLaw)
+    assert PidFontsmLaw.name == "pid_fontsm"
+    assert PidFontsmLaw.Params is PidFontsmParams
+    assert [o[0] for o in PidFontsmLaw.OUTPUTS] == ["tau", "u", "s1", "s2", "k_hat", "H_hat"]
+    assert PidFontsmLaw.output_names()[:3] == ("tau[1]", "tau[2]", "u[1]")
     assert len(INPUT_NAMES) == 14
     with pytest.raises(RuntimeError):
-        PidFontsm().commit()
+        PidFontsmLaw().commit()
 
 
 def sig(x, c):
@@ -110,7 +110,7 @@ X2 = [0.00184, 0.00184, 0.9162, 0.9162, 0.13, -0.17, -0.0850, 0.0309, 1.06, 0.55
 
 def test_first_two_samples_by_hand():
     p = PidFontsmParams()
-    law = PidFontsm(p, H)
+    law = PidFontsmLaw(p, H)
     out0 = law.evaluate(X0)
     law.commit()
     out1 = law.evaluate(X1)
@@ -216,7 +216,7 @@ def test_matches_reference_with_short_window_and_other_parameters():
     rng = np.random.default_rng(20)
     xs = [(rng.normal(size=14) * 0.3).tolist() for _ in range(80)]
     ref = reference_run(p, xs, H)
-    law = PidFontsm(p, H)
+    law = PidFontsmLaw(p, H)
     for x, r in zip(xs, ref):
         out = law.evaluate(x)
         law.commit()
@@ -233,7 +233,7 @@ def random_inputs(rng, n):
 def test_evaluate_is_idempotent():
     rng = np.random.default_rng(21)
     xs = random_inputs(rng, 400)
-    a, b = PidFontsm(), PidFontsm()
+    a, b = PidFontsmLaw(), PidFontsmLaw()
     for x in xs:
         for _ in range(2):
             a.evaluate(rng.normal(size=14).tolist())
@@ -249,7 +249,7 @@ def test_evaluate_is_idempotent():
 def test_reset_restores_initial_state():
     rng = np.random.default_rng(22)
     xs = random_inputs(rng, 50)
-    law = PidFontsm()
+    law = PidFontsmLaw()
     first = [law.evaluate(xs[0])]
     for x in xs:
         law.evaluate(x)
@@ -260,7 +260,7 @@ def test_reset_restores_initial_state():
 
 def test_long_random_run_is_finite_and_bounded():
     rng = np.random.default_rng(23)
-    law = PidFontsm()
+    law = PidFontsmLaw()
     p = law.params
     xs = random_inputs(rng, 20000)
     outs = np.empty((len(xs), 12))
@@ -277,7 +277,7 @@ def test_long_random_run_is_finite_and_bounded():
 
 def test_memory_does_not_grow():
     rng = np.random.default_rng(24)
-    law = PidFontsm()
+    law = PidFontsmLaw()
     xs = random_inputs(rng, 6000)
     for x in xs[:2000]:  # beyond the 1000-sample window
         law.evaluate(x)

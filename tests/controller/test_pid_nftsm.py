@@ -8,8 +8,8 @@ import random
 import pytest
 
 from controller_fmu.base import INPUT_NAMES
-from controller_fmu.pid_nftsm import PidNftsm, PidNftsmParams
-from plant_fmu.paramspec import ParameterError
+from controller_fmu.pid_nftsm import PidNftsmLaw, PidNftsmParams
+from fmu_support.paramspec import ParameterError
 
 H = 1e-3
 
@@ -83,12 +83,12 @@ def test_cross_check_c1_ge_c2():
 
 
 def test_outputs_metadata():
-    law = PidNftsm()
+    law = PidNftsmLaw()
     assert law.name == "pid_nftsm"
-    assert [o[0] for o in PidNftsm.OUTPUTS] == ["tau", "u", "s3", "s4", "k_hat", "H_hat", "u_bar", "singular_term"]
-    for base, desc, unit in PidNftsm.OUTPUTS:
+    assert [o[0] for o in PidNftsmLaw.OUTPUTS] == ["tau", "u", "s3", "s4", "k_hat", "H_hat", "u_bar", "singular_term"]
+    for base, desc, unit in PidNftsmLaw.OUTPUTS:
         assert "eq" in desc and unit, base
-    assert dict((o[0], o[2]) for o in PidNftsm.OUTPUTS)["tau"] == "N.m"
+    assert dict((o[0], o[2]) for o in PidNftsmLaw.OUTPUTS)["tau"] == "N.m"
     assert len(law.evaluate([0.1] * len(INPUT_NAMES))) == len(law.output_names()) == 16
 
 
@@ -106,7 +106,7 @@ def test_first_two_samples_by_hand():
                 dq=(1.0472, 0.5), taul=(0.0, 0.0), ddql=(0.0, 0.0))
     x1 = inputs(qd=(0.001, 0.001), dqd=(0.9163, 0.9163), ddqd=(-0.01, -0.01), q=(0.0883, -0.0868),
                 dq=(0.9, 0.95), taul=(1.2, -0.7), ddql=(3.0, -2.0))
-    law = PidNftsm(sample_period=H)
+    law = PidNftsmLaw(sample_period=H)
     got0 = out_dict(law, law.evaluate(x0))
     law.commit()
     got1 = out_dict(law, law.evaluate(x1))
@@ -153,7 +153,7 @@ def test_law_solves_s4_dynamics_with_signs():
     """
     rng = random.Random(3)
     for _ in range(200):
-        law = PidNftsm(sample_period=H)
+        law = PidNftsmLaw(sample_period=H)
         e = [rng.uniform(-0.5, 0.5) for _ in range(2)]
         de = [rng.uniform(-2.0, 2.0) for _ in range(2)]
         ddqd = [rng.uniform(-3.0, 3.0) for _ in range(2)]
@@ -172,7 +172,7 @@ def test_law_solves_s4_dynamics_with_signs():
 
 def test_printed_22_sign_form_does_not_solve_it():
     # With de < 0 the printed |de|^(2-c2) (no sign) differs from the derived sig(de)^(2-c2).
-    law = PidNftsm(sample_period=H)
+    law = PidNftsmLaw(sample_period=H)
     e, de = 0.1, -0.5
     x = inputs(qd=(e, e), dqd=(de, de), ddqd=(0.0, 0.0), q=(0.0, 0.0), dq=(0.0, 0.0),
                taul=(0.0, 0.0), ddql=(0.0, 0.0))
@@ -191,7 +191,7 @@ def _random_inputs(rng):
 def test_evaluate_is_idempotent():
     rng = random.Random(1)
     xs = [_random_inputs(rng) for _ in range(20)]
-    a, b = PidNftsm(), PidNftsm()
+    a, b = PidNftsmLaw(), PidNftsmLaw()
     for x in xs:
         a.evaluate(_random_inputs(rng))
         a.evaluate([v * 3.0 for v in x])
@@ -203,7 +203,7 @@ def test_evaluate_is_idempotent():
 
 
 def test_commit_before_evaluate_raises_and_reset():
-    law = PidNftsm()
+    law = PidNftsmLaw()
     with pytest.raises(RuntimeError):
         law.commit()
     x = _random_inputs(random.Random(5))
@@ -216,7 +216,7 @@ def test_commit_before_evaluate_raises_and_reset():
 
 def test_k_hat_non_decreasing_long_run():
     rng = random.Random(7)
-    law = PidNftsm(sample_period=H)
+    law = PidNftsmLaw(sample_period=H)
     prev_k = [1.0, 1.0]
     prev_s4 = None
     for _ in range(20000):
@@ -243,7 +243,7 @@ def _with_de(law, de1, de2):
 
 
 def test_singular_term_closed_form_and_blow_up():
-    law = PidNftsm()
+    law = PidNftsmLaw()
     prev = 0.0
     for n in range(1, 13):
         de = 10.0 ** -n
@@ -254,7 +254,7 @@ def test_singular_term_closed_form_and_blow_up():
         prev = o["singular_term[1]"]
     assert _with_de(law, 1e-8, 1e-8)["singular_term[1]"] == pytest.approx(1e2, rel=1e-12)
     # Remark 3.4 with c_bar_2 = 1.5: 1e-8 -> 1e4, 1e-6 -> 1e3.
-    law15 = PidNftsm(PidNftsmParams(c_bar_1=(1.5, 1.5), c_bar_2=(1.5, 1.5)))
+    law15 = PidNftsmLaw(PidNftsmParams(c_bar_1=(1.5, 1.5), c_bar_2=(1.5, 1.5)))
     o = _with_de(law15, 1e-8, 1e-6)
     assert o["singular_term[1]"] == pytest.approx(1e4, rel=1e-12)
     assert o["singular_term[2]"] == pytest.approx(1e3, rel=1e-12)
@@ -264,7 +264,7 @@ def test_singular_term_closed_form_and_blow_up():
 
 
 def test_guard_only_at_exact_zero():
-    law = PidNftsm()
+    law = PidNftsmLaw()
     o = _with_de(law, 0.0, -0.0)
     for j in ("[1]", "[2]"):
         assert o["singular_term" + j] == pytest.approx(2.0 ** (52 * 0.25))  # 8192
@@ -277,7 +277,7 @@ def test_guard_only_at_exact_zero():
     assert o["singular_term[1]"] > 1e80
     assert o["singular_term[2]"] == pytest.approx(1e75, rel=1e-12)
     # the guard value is a parameter
-    law2 = PidNftsm(PidNftsmParams(de_guard=1e-8))
+    law2 = PidNftsmLaw(PidNftsmParams(de_guard=1e-8))
     assert _with_de(law2, 0.0, 0.0)["singular_term[1]"] == pytest.approx(1e2, rel=1e-12)
 
 
@@ -288,7 +288,7 @@ def test_printed_form_of_eq22_by_hand():
                 dq=(1.0472, 0.5), taul=(0.0, 0.0), ddql=(0.0, 0.0))
     x1 = inputs(qd=(0.001, 0.001), dqd=(0.9163, 0.9163), ddqd=(-0.01, -0.01), q=(0.0883, -0.0868),
                 dq=(0.9, 0.95), taul=(1.2, -0.7), ddql=(3.0, -2.0))
-    law = PidNftsm(params, sample_period=H)
+    law = PidNftsmLaw(params, sample_period=H)
     got0 = out_dict(law, law.evaluate(x0))
     law.commit()
     got1 = out_dict(law, law.evaluate(x1))
@@ -314,7 +314,7 @@ def test_printed_form_of_eq22_by_hand():
         assert got1["u_bar" + n] == pytest.approx(ubar1, rel=1e-12)
         assert got1["u" + n] == pytest.approx(u1, rel=1e-12)
     # joint 1 has de < 0 at k = 0: the two forms differ there
-    derived = PidNftsm(sample_period=H)
+    derived = PidNftsmLaw(sample_period=H)
     assert derived.evaluate(x0)[2] != pytest.approx(got0["u[1]"], rel=1e-6)
 
 

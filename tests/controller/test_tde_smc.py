@@ -7,8 +7,8 @@ import random
 import pytest
 
 from controller_fmu.base import INPUT_NAMES
-from controller_fmu.tde_smc import TdeSmc, TdeSmcParams
-from plant_fmu.paramspec import ParameterError
+from controller_fmu.tde_smc import TdeSmcLaw, TdeSmcParams
+from fmu_support.paramspec import ParameterError
 
 H = 1e-3
 
@@ -27,11 +27,11 @@ def test_defaults_are_table_1():
 
 
 def test_metadata():
-    assert TdeSmc.name == "tde_smc"
-    assert [o[0] for o in TdeSmc.OUTPUTS] == ["tau", "u", "s", "H_hat"]
+    assert TdeSmcLaw.name == "tde_smc"
+    assert [o[0] for o in TdeSmcLaw.OUTPUTS] == ["tau", "u", "s", "H_hat"]
     for f in dataclasses.fields(TdeSmcParams):
         assert "eq" in f.metadata["description"] and f.metadata["unit"], f.name
-    for base, desc, unit in TdeSmc.OUTPUTS:
+    for base, desc, unit in TdeSmcLaw.OUTPUTS:
         assert "eq" in desc and unit
 
 
@@ -48,7 +48,7 @@ def test_invalid_parameters_raise(changes, name, value):
 
 
 def test_first_two_samples_by_hand():
-    law = TdeSmc(sample_period=H)
+    law = TdeSmcLaw(sample_period=H)
     lam, K, phi, M = (2.0, 2.0), (1.0, 1.0), (0.1, 0.05), 0.15
     samples = [
         inputs((0.0, 0.0), (0.9163, 0.9163), (0.1, -0.2), (-0.0873, -0.0873), (1.0472, 1.0472),
@@ -74,7 +74,7 @@ def test_first_two_samples_by_hand():
 
 @pytest.mark.parametrize("j, phi", [(0, 0.1), (1, 0.05)])
 def test_saturation_boundary(j, phi):
-    law = TdeSmc()
+    law = TdeSmcLaw()
     K = 1.0
 
     def switching(s):
@@ -93,7 +93,7 @@ def test_saturation_boundary(j, phi):
 
 def test_stateless_and_idempotent():
     rng = random.Random(4)
-    a, b = TdeSmc(), TdeSmc()
+    a, b = TdeSmcLaw(), TdeSmcLaw()
     x = [rng.uniform(-1, 1) for _ in INPUT_NAMES]
     first = b.evaluate(x)
     for _ in range(20):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from controller_fmu.base import INPUT_NAMES
-from controller_fmu.pid_fontsm import PidFontsm
+from controller_fmu.pid_fontsm import PidFontsmLaw
 from master.cosim import RunConfig, run
 from master.results import read_csv, tracking_metrics, write_run
-from plant_fmu.dynamics import CablePlant
+from plant_fmu.dynamics import CablePlantModel
 from plant_fmu.params import PlantParams
 
 pytestmark = pytest.mark.fmu
@@ -31,7 +31,7 @@ def jacobi_run(fmu_dir):
 
 def state_rows(res):
     cols = [f"plant.{b}[{i}]" for b in ("q", "dq", "theta", "dtheta") for i in (1, 2)]
-    # CablePlant.state order: q1 q2 dq1 dq2 th1 th2 dth1 dth2
+    # CablePlantModel.state order: q1 q2 dq1 dq2 th1 th2 dth1 dth2
     return np.column_stack([res.column(c) for c in cols])
 
 
@@ -64,7 +64,7 @@ def test_plant_fmu_steps_the_recorded_torque_over_the_same_step(gs_run):
     res = gs_run
     x = state_rows(res)
     tau = np.column_stack([res.column("controller.tau[1]"), res.column("controller.tau[2]")])
-    plant = CablePlant(PlantParams())
+    plant = CablePlantModel(PlantParams())
     for k in (0, 1, 7, 500, 1999):
         plant.state = list(x[k])
         plant.step(k * H, H, tau[k, 0], tau[k, 1])
@@ -75,8 +75,8 @@ def test_gauss_seidel_controller_uses_the_sample_of_the_same_instant(gs_run):
     """Replaying the FMI-free law on the recorded inputs reproduces the FMU's outputs at the same k."""
     res = gs_run
     u = inputs_rows(res)
-    law = PidFontsm(sample_period=H)
-    names = [f"controller.{n}" for n in PidFontsm.output_names()]
+    law = PidFontsmLaw(sample_period=H)
+    names = [f"controller.{n}" for n in PidFontsmLaw.output_names()]
     out = np.column_stack([res.column(c) for c in names])
     for k in range(len(u)):
         y = law.evaluate(list(u[k]))
@@ -90,9 +90,9 @@ def test_jacobi_controller_output_is_one_step_late(jacobi_run):
     res = jacobi_run
     assert res.ok, res.message
     u = inputs_rows(res)
-    names = [f"controller.{n}" for n in PidFontsm.output_names()]
+    names = [f"controller.{n}" for n in PidFontsmLaw.output_names()]
     out = np.column_stack([res.column(c) for c in names])
-    law = PidFontsm(sample_period=H)
+    law = PidFontsmLaw(sample_period=H)
     # the initial exchange gives the controller its inputs at t_0 (TDE signals 0): row 0 is its sample 0
     assert not u[0, 10:].any()
     np.testing.assert_array_equal(law.evaluate(list(u[0])), out[0])
@@ -103,7 +103,7 @@ def test_jacobi_controller_output_is_one_step_late(jacobi_run):
         np.testing.assert_array_equal(y, out[k + 1])
     # the plant received what was read at the same exchange (tau_0 over the first two steps)
     x = state_rows(res)
-    plant = CablePlant(PlantParams())
+    plant = CablePlantModel(PlantParams())
     for k in (0, 1, 250):
         plant.state = list(x[k])
         plant.step(k * H, H, out[k, 0], out[k, 1])
@@ -161,7 +161,7 @@ def test_set_overrides_reach_the_fmus(fmu_dir):
     assert mod.column("plant.q[1]")[0] == 0.1
     assert base.column("plant.q[1]")[0] != 0.1
     # the controller's law with K_p[1] = 30 reproduces the FMU output at k = 0
-    law = PidFontsm(dataclasses.replace(PidFontsm.Params(), K_p=(30.0, 60.0)), H)
+    law = PidFontsmLaw(dataclasses.replace(PidFontsmLaw.Params(), K_p=(30.0, 60.0)), H)
     y = law.evaluate(list(inputs_rows(mod)[0]))
     assert y[0] == mod.column("controller.tau[1]")[0]
 

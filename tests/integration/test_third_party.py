@@ -26,8 +26,16 @@ import numpy as np
 import pytest
 
 from master.cosim import RunConfig
-from master.portable import (COMPONENTS, SSD_NS, connections, export_container, export_ssp, loop_spec, port_name,
-                             ssp_parameters)
+from master.portable import (
+    COMPONENTS,
+    SSD_NS,
+    connections,
+    export_container,
+    export_ssp,
+    loop_spec,
+    port_name,
+    ssp_parameters,
+)
 from master.results import read_csv
 
 pytestmark = pytest.mark.fmu
@@ -265,6 +273,7 @@ def test_container_fmu_of_the_loop_runs_in_fmpy_like_our_jacobi_master(fmu_dir, 
     pytest.importorskip("fmu_manipulation_toolbox", reason="fmu-manipulation-toolbox cannot be installed here")
     from fmpy import simulate_fmu
     from fmpy.validation import validate_fmu
+
     from master.cli import main
 
     out = tmp_path / "loop.fmu"
@@ -423,7 +432,7 @@ def _synthetic(k):
 @pytest.mark.parametrize("n", [1, 3])
 def test_tde_delay_fmu_gives_the_masters_tde_signals_in_gauss_seidel_order(fmu_dir, n):
     """Set dq(t_k), read: exactly TdeBuffer's delayed(k), as our master computes it; then tau_k and the step."""
-    from controller_fmu.tde_buffer import TdeBuffer
+    from signal_fmu.tde_buffer import TdeBuffer
 
     inst = _instance(fmu_dir, "TdeDelay")
     try:
@@ -448,7 +457,7 @@ def test_tde_delay_fmu_gives_the_masters_tde_signals_in_gauss_seidel_order(fmu_d
 
 def test_tde_delay_fmu_holds_its_outputs_until_new_inputs_are_set(fmu_dir):
     """A Jacobi master reads after the step: delayed(k), held; new inputs then start sample k + 1."""
-    from controller_fmu.tde_buffer import TdeBuffer
+    from signal_fmu.tde_buffer import TdeBuffer
 
     inst = _instance(fmu_dir, "TdeDelay")
     try:
@@ -528,9 +537,9 @@ CLOCKS = {
 @pytest.mark.parametrize("scenario", ["sine", "triangle"])
 def test_reference_fmu_outputs_the_masters_reference_bit_for_bit(fmu_dir, scenario, clock):
     """Whatever the importer's time bookkeeping, the Reference FMU's values are those of the master's grid."""
-    from controller_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
+    from fmu_support.paramspec import replace_flat
     from master.portable import SCENARIO_CODES
-    from plant_fmu.paramspec import replace_flat
+    from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 
     overrides = {"sine": {"amplitude_2[1]": 0.5}, "triangle": {"period[2]": 4.0, "phase[1]": 0.1}}[scenario]
     ref = replace_flat(SCENARIOS[scenario](), overrides, "reference")

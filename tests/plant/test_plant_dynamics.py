@@ -2,8 +2,8 @@
 
 What is checked, and against what:
 
-* the hand-optimised RK4 closure (``CablePlant.step``) against a plain RK4 written
-  here on ``CablePlant.derivatives`` (same sub-steps), on every step where no
+* the hand-optimised RK4 closure (``CablePlantModel.step``) against a plain RK4 written
+  here on ``CablePlantModel.derivatives`` (same sub-steps), on every step where no
   velocity comes near zero (there the plant is the former smooth integrator);
 * accuracy against scipy's DOP853 (rtol 1e-12), communication interval by interval
   (h = 1 ms, torque held), on stretches without a velocity reversal: 4th order, and
@@ -35,8 +35,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant_fmu import CablePlant, PlantParams
-from plant_fmu.paramspec import ParameterError, flatten, replace_flat
+from fmu_support.paramspec import ParameterError, flatten, replace_flat
+from plant_fmu import CablePlantModel, PlantParams
 
 H = 1e-3  # communication step (design.md section 1)
 DEFAULT_N = PlantParams().n_substeps
@@ -55,11 +55,11 @@ def gravity_potential(p: PlantParams, q1: float, q2: float) -> float:
 
 
 def initial_state(p: PlantParams) -> list[float]:
-    """The state CablePlant.reset() sets (Table 1: q(0) = -5 deg, theta(0) = 0, ...)."""
+    """The state CablePlantModel.reset() sets (Table 1: q(0) = -5 deg, theta(0) = 0, ...)."""
     return [p.q_0[0], p.q_0[1], p.dq_0[0], p.dq_0[1], p.theta_0[0], p.theta_0[1], p.dtheta_0[0], p.dtheta_0[1]]
 
 
-def mass_matrix_np(plant: CablePlant, q2: float) -> np.ndarray:
+def mass_matrix_np(plant: CablePlantModel, q2: float) -> np.ndarray:
     m11, m12, m22 = plant.mass_matrix(q2)
     return np.array([[m11, m12], [m12, m22]])
 
@@ -110,7 +110,7 @@ def run_plant(params: PlantParams, x0, taus, n: int | None = None, k_offset: int
     """States at t_k = (k_offset + k) h, k = 0..len(taus), tau held over each step; shape (N + 1, 8)."""
     if n is not None:
         params = dataclasses.replace(params, n_substeps=n)
-    plant = CablePlant(params)
+    plant = CablePlantModel(params)
     plant.state = [float(v) for v in x0]
     out = [list(plant.state)]
     for k, (t1, t2) in enumerate(taus):
@@ -123,7 +123,7 @@ def run_plant_modes(params: PlantParams, x0, taus, n: int | None = None):
     """(states, friction modes) at t_k = k h, and the plant (for its friction_stats)."""
     if n is not None:
         params = dataclasses.replace(params, n_substeps=n)
-    plant = CablePlant(params)
+    plant = CablePlantModel(params)
     plant.state = [float(v) for v in x0]
     xs, ms = [list(plant.state)], [plant.friction_modes(0.0)]
     for k, (t1, t2) in enumerate(taus):
@@ -134,13 +134,13 @@ def run_plant_modes(params: PlantParams, x0, taus, n: int | None = None):
 
 
 def smooth_reference(params: PlantParams, x0, taus, rtol=1e-12, atol=1e-14):
-    """DOP853 on CablePlant.derivatives, interval by interval with the held torque.
+    """DOP853 on CablePlantModel.derivatives, interval by interval with the held torque.
 
     A terminal event at dq_i = 0 stops with an AssertionError: this reference is
     only for stretches without a velocity reversal (where the RHS is smooth).
     Returns the states at the interval ends and the min/max of dq over all steps.
     """
-    plant = CablePlant(params)
+    plant = CablePlantModel(params)
     events = []
     for i in range(2):
         ev = (lambda t, y, i=i: y[2 + i])
@@ -330,7 +330,7 @@ def test_smooth_steps_are_plain_rk4_on_derivatives(n):
     # start, t + (j + 1) dt; both differ in the last bit only.
     params = dataclasses.replace(PlantParams(), n_substeps=n)
     taus = reversal_profile(params, 1500)
-    plant = CablePlant(params)
+    plant = CablePlantModel(params)
     worst, smooth = 0.0, 0
     for k, (t1, t2) in enumerate(taus):
         x = list(plant.state)
@@ -348,7 +348,7 @@ def test_smooth_steps_are_plain_rk4_on_derivatives(n):
 
 def test_outputs_acceleration_is_the_stick_slip_acceleration():
     """outputs() gives derivatives()'s ddq where both links move, the constrained one where one is at rest."""
-    plant = CablePlant()
+    plant = CablePlantModel()
     p = plant.params
     ref = StickSlipReference(p)
     taus = reversal_profile(p, 300)
@@ -379,7 +379,7 @@ def test_model_rhs_matches_plant_derivatives():
     """The independent transcription of eqs. (1)-(3), (29)-(32) here equals the plant's."""
     rng = np.random.default_rng(1)
     p = PlantParams()
-    plant = CablePlant(p)
+    plant = CablePlantModel(p)
     for _ in range(200):
         x = list(rng.uniform(-3.0, 3.0, 8))
         x[4:6] = [x[0] + rng.normal(0, 0.05), x[1] + rng.normal(0, 0.05)]
@@ -582,7 +582,7 @@ def _rel_drift(energies, e_ref):
 def test_energy_conserved_with_physical_coriolis_not_with_paper_term(case):
     p = ENERGY_PARAMS
     x0 = _energy_cases()[case]
-    plant = CablePlant(p)
+    plant = CablePlantModel(p)
     plant.state = list(x0)
     e_scale = plant.energy(x0) - gravity_potential(p, x0[0], x0[1])  # kinetic + spring
     n_steps = 2000
@@ -612,7 +612,7 @@ def test_energy_drift_is_integration_error():
     x0 = _energy_cases()["moving_arm"]
     drifts = []
     for n in (1, 2, 4):
-        plant = CablePlant(dataclasses.replace(p, n_substeps=n))
+        plant = CablePlantModel(dataclasses.replace(p, n_substeps=n))
         plant.state = list(x0)
         e0 = plant.energy()
         for k in range(500):
@@ -726,7 +726,7 @@ def test_both_links_at_zero_velocity_one_above_its_static_limit():
     taus = [(g[0], g[1] + 10.0)] * 300
     ref = StickSlipReference(p)
     assert ref.initial_modes(0.0, x0) == [-1, 1]
-    plant = CablePlant(p)
+    plant = CablePlantModel(p)
     plant.state = list(x0)
     assert plant.friction_modes(0.0) == (-1, 1)
     X_ref, modes = ref.run(x0, taus)
@@ -805,7 +805,7 @@ def test_wrong_shape_or_type_is_rejected(kwargs):
 # ---------------------------------------------------------- M(q) and C(q, dq)
 def test_mass_matrix_symmetric_positive_definite():
     for p in (PlantParams(), PlantParams(m1=0.1, m2=5.0, l1=0.3, l2=2.0)):
-        plant = CablePlant(p)
+        plant = CablePlantModel(p)
         for q2 in np.linspace(-2 * math.pi, 2 * math.pi, 721):
             m = mass_matrix_np(plant, q2)
             assert np.array_equal(m, m.T)
@@ -818,14 +818,14 @@ def test_mass_matrix_symmetric_positive_definite():
 def _coriolis_vector_of_plant(q, dq):
     """C(q, dq) dq as the plant computes it: -M ddq with g = 0, no friction, tau_j = 0."""
     p = PlantParams(g=0.0, F_v=(0.0, 0.0), F_c=(0.0, 0.0), tau_d_amplitude=0.0)
-    plant = CablePlant(p)
+    plant = CablePlantModel(p)
     x = [q[0], q[1], dq[0], dq[1], q[0], q[1], dq[0], dq[1]]
     d = plant.derivatives(0.0, x, 0.0, 0.0)
     return -mass_matrix_np(plant, q[1]) @ np.array(d[2:4])
 
 
 def test_mdot_minus_2c_is_skew_symmetric():
-    plant = CablePlant()
+    plant = CablePlantModel()
     eps = 1e-6
 
     def dM_dq2(q2):

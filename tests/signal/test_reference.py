@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from controller_fmu.reference import SineReference, TriangleReference
-from plant_fmu.paramspec import ParameterError
+from fmu_support.paramspec import ParameterError
+from signal_fmu.reference import SineReference, TriangleReference
 
 
 def test_sine_is_the_papers_simulation_one():

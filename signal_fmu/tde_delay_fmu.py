@@ -1,6 +1,6 @@
 """PythonFMU wrapper ``TdeDelay``: the TDE delayed-signal buffer as an FMU.
 
-A variable mapping only; the buffer is :class:`controller_fmu.tde_buffer.TdeBuffer`
+A variable mapping only; the buffer is :class:`signal_fmu.tde_buffer.TdeBuffer`
 (its docstring defines the signals). With this FMU any FMI master can close the loop
 plant -> TDE buffer -> controller without our master.
 
@@ -33,9 +33,16 @@ import math
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer
 
-from controller_fmu.tde_buffer import TdeBuffer
-from plant_fmu.slave_support import (init_support, install_fast_access, register_inputs, register_outputs,
-                                     register_scalar_parameter, report_error, step_matches)
+from fmu_support.slave import (
+    init_support,
+    install_fast_access,
+    register_inputs,
+    register_outputs,
+    register_scalar_parameter,
+    report_error,
+    step_matches,
+)
+from signal_fmu.tde_buffer import TdeBuffer
 
 INPUT_SPECS = (
     ("tau", "motor torque applied to the plant over the current step [t, t + h]", "N.m"),

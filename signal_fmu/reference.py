@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from plant_fmu.paramspec import param, validate_fields
+from fmu_support.paramspec import param, validate_fields
 
 Pair = tuple[float, float]
 

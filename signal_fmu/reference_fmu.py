@@ -1,12 +1,12 @@
 """PythonFMU wrapper ``Reference``: the reference trajectories qd, dqd, ddqd as an FMU.
 
-A variable mapping only; the trajectories are :class:`controller_fmu.reference.SineReference`
-and :class:`controller_fmu.reference.TriangleReference`. With this FMU any FMI master can
+A variable mapping only; the trajectories are :class:`signal_fmu.reference.SineReference`
+and :class:`signal_fmu.reference.TriangleReference`. With this FMU any FMI master can
 feed the controller FMUs (the project's own master evaluates the same classes directly).
 
 - Parameter ``scenario`` (Integer) selects the trajectory: 1 = sine (simulation one),
   2 = triangle (simulation two); the codes follow the order of
-  :data:`controller_fmu.reference.SCENARIOS`. Every parameter of both dataclasses is a
+  :data:`signal_fmu.reference.SCENARIOS`. Every parameter of both dataclasses is a
   parameter of the FMU (``amplitude_1[1]`` ... for the sine, ``amplitude[1]`` ... for
   the triangle); only those of the selected scenario are used.
 - No inputs. The outputs are functions of time only (no direct feedthrough): after
@@ -15,7 +15,7 @@ feed the controller FMUs (the project's own master evaluates the same classes di
   the values at t + h. So a Jacobi master that reads the outputs after the step at t_{k-1}
   gives the controller the reference at t_k, the instant of the plant outputs it reads
   with it.
-- Time on the communication grid (:class:`plant_fmu.slave_support.CommunicationGrid`):
+- Time on the communication grid (:class:`fmu_support.slave.CommunicationGrid`):
   importers keep time in different ways (our master: t_k = k h; libcosim: integer nanoseconds converted to
   seconds, so t_k and t_{k+1} - t_k differ from k h and h in the last bits; fmpy's SSP
   runner: t += h). The FMU takes the first step size as the nominal step h0 and, while
@@ -25,10 +25,16 @@ feed the controller FMUs (the project's own master evaluates the same classes di
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer
 
-from controller_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS, SineReference, TriangleReference
-from plant_fmu.paramspec import replace_flat
-from plant_fmu.slave_support import (CommunicationGrid, init_support, install_fast_access, register_outputs,
-                                     register_parameters, report_error)
+from fmu_support.paramspec import replace_flat
+from fmu_support.slave import (
+    CommunicationGrid,
+    init_support,
+    install_fast_access,
+    register_outputs,
+    register_parameters,
+    report_error,
+)
+from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS, SineReference, TriangleReference
 
 #: FMI value of the ``scenario`` parameter per scenario name (1-based, in SCENARIOS order)
 SCENARIO_CODES = {name: i + 1 for i, name in enumerate(SCENARIOS)}

@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import math
 import traceback
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .paramspec import flatten
+from fmu_support.paramspec import flatten
 
 PROJECT = "cable-cosim"
 LICENSE = "MIT"

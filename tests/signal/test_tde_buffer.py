@@ -1,7 +1,7 @@
 """TDE buffer semantics, on the buffer alone (no FMU)."""
 import pytest
 
-from controller_fmu.tde_buffer import TdeBuffer
+from signal_fmu.tde_buffer import TdeBuffer
 
 
 def feed(buf, n_steps, h):
