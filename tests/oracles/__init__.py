@@ -1,0 +1,1 @@
+"""Independent references the tests (and benchmarks) check the product against."""
