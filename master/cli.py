@@ -1,43 +1,13 @@
-"""Command line of cable-cosim: ``cable-cosim {build,run,info} ...``."""
+"""Command line of cable-cosim: ``cable-cosim {build,run,compare,info,export-ssp,export-container,env} ...``."""
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
-from signal_fmu.reference import SCENARIOS
-
-from .controllers import CONTROLLERS
-from .cosim import COUPLINGS, ConfigError, RunConfig
-
-DEFAULTS = RunConfig()
-
-
-def _parse_set(items: list[str] | None, controller: str, scenario: str) -> dict[str, float | int]:
-    """--set NAME=VALUE items -> {name: number}; integer parameters parsed as int."""
-    from fmu_support.paramspec import flatten
-    from plant_fmu.params import PlantParams
-
-    integer_names = {f"plant.{p.name}" for p in flatten(PlantParams()) if p.is_integer}
-    if controller in CONTROLLERS:
-        integer_names |= {f"controller.{p.name}" for p in flatten(CONTROLLERS[controller].law.Params())
-                          if p.is_integer}
-    out: dict[str, float | int] = {}
-    for item in items or []:
-        name, sep, text = item.partition("=")
-        name, text = name.strip(), text.strip()
-        if not sep or not name or not text:
-            raise ConfigError(f"--set {item!r} is not allowed: write NAME=VALUE, e.g. --set controller.K_p[1]=50")
-        try:
-            value: float | int = int(text) if name in integer_names else float(text)
-        except ValueError:
-            kind = "an integer" if name in integer_names else "a number"
-            raise ConfigError(f"--set {name}={text!r} is not allowed: the value must be {kind}") from None
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigError(f"--set {name}={text!r} is not allowed: the value must be finite")
-        out[name] = value
-    return out
+from .cosim import COUPLINGS, ConfigError
+from .options import DEFAULTS, add_run_options, config_from_args
+from .portable import register_commands
 
 
 def cmd_build(args) -> int:
@@ -51,23 +21,20 @@ def cmd_run(args) -> int:
     from .cosim import run
     from .results import tracking_metrics, write_run
 
-    cfg = RunConfig(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time, step=args.step,
-                    tde_delay_steps=args.tde_delay_steps, coupling=args.coupling,
-                    overrides=_parse_set(args.set, args.controller, args.scenario), fmu_dir=args.fmu_dir,
-                    divergence_limit=args.divergence_limit, progress=None if args.progress == "auto"
-                    else args.progress == "on")
-    cfg.validate()  # before any build: bad input fails fast
-    entry = CONTROLLERS[cfg.controller]
+    cfg = config_from_args(args, divergence_limit=args.divergence_limit,
+                           progress=None if args.progress == "auto" else args.progress == "on")
+    resolved = cfg.validate()  # before any build: bad input fails fast
+    entry = resolved.entry
     build_all(args.fmu_dir, names={"CablePlant", entry.fmu}, log=lambda m: print(m, file=sys.stderr))
-    result = run(cfg)
-    paths = write_run(result, args.out, plot=not args.no_plot)
+    result = run(resolved.config)  # TODO(merge): run(resolved)
+    m = tracking_metrics(result)
+    paths = write_run(result, args.out, plot=not args.no_plot, metrics=m)
     sim = result.data[-1, 0] if len(result.data) else 0.0
     print(f"{entry.label} on the {cfg.scenario} reference: {cfg.stop_time:g} s at h = {cfg.step:g} s, "
           f"L = {cfg.tde_delay_steps} step(s), {cfg.coupling} coupling")
     for kind, p in paths.items():
         print(f"  {kind:5s} {p}")
-    if len(result.data):
-        m = tracking_metrics(result)
+    if m:
         if m["rms_e_steady[1]"] is None:
             print("  RMS tracking error: the run ends before the steady phase (t > 2 s); whole run: "
                   f"joint 1 {m['rms_e_all[1]']:.4e} rad, joint 2 {m['rms_e_all[2]']:.4e} rad")
@@ -129,25 +96,8 @@ def make_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_build)
 
     r = sub.add_parser("run", formatter_class=fmt, help="run one closed-loop co-simulation and write CSV/JSON/PNG")
-    r.add_argument("--controller", default=DEFAULTS.controller, choices=sorted(CONTROLLERS),
-                   help="control law (FMU) to run")
-    r.add_argument("--scenario", default=DEFAULTS.scenario, choices=sorted(SCENARIOS),
-                   help="reference trajectory: sine = simulation one (sin(pi t/6) + sin(pi t/8)), "
-                        "triangle = simulation two (amplitude 1 rad, period 8 s by default)")
-    r.add_argument("--stop-time", type=float, default=DEFAULTS.stop_time, help="simulated time [s]")
-    r.add_argument("--step", type=float, default=DEFAULTS.step,
-                   help="communication step h = controller sample period [s]")
-    r.add_argument("--tde-delay-steps", type=int, default=DEFAULTS.tde_delay_steps,
-                   help="TDE delay L as a number of steps (L = n h, n >= 1)")
-    r.add_argument("--coupling", default=DEFAULTS.coupling, choices=COUPLINGS,
-                   help="gauss-seidel: the sampled controller's torque acts over the same step (the paper); "
-                        "jacobi: every FMU steps on the previous exchange, as third-party engines run the FMU graph "
-                        "(one step of actuation delay, TDE signals one step late, initial exchange at t = 0)")
-    r.add_argument("--set", action="append", metavar="COMPONENT.NAME=VALUE",
-                   help="override a parameter by its FMI name, e.g. --set controller.K_p[1]=50 --set plant.m2=1.5 "
-                        "--set reference.period[1]=4 (repeatable; units as in 'cable-cosim info')")
+    add_run_options(r)
     r.add_argument("--out", default="results", help="folder for <scenario>_<controller>.csv/.json/.png")
-    r.add_argument("--fmu-dir", default=DEFAULTS.fmu_dir, help="folder of the FMUs (built there if missing or stale)")
     r.add_argument("--divergence-limit", type=float, default=DEFAULTS.divergence_limit,
                    help="stop the run when a link position exceeds this magnitude [rad]")
     r.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
@@ -170,7 +120,7 @@ def make_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", formatter_class=fmt, help="list an FMU's variables with units and defaults")
     i.add_argument("fmu", help="path to an .fmu file")
     i.set_defaults(func=cmd_info)
-    from .portable import register_commands; register_commands(sub)  # export-ssp, export-container, env
+    register_commands(sub)  # export-ssp, export-container, env
     return p
 
 

@@ -1,28 +1,17 @@
-"""Portable FMUs: the whole loop as an SSP archive or a container FMU, and a native host's environment.
+"""The loop for other FMI tools: an SSP 1.0 archive, a container FMU, and a native host's environment.
 
-Commands (registered on the ``cable-cosim`` command line by :func:`register_commands`):
+- :func:`export_ssp` writes ``SystemStructure.ssd`` with the four components
+  (``reference``, ``tde``, ``controller``, ``plant``), every connection, typed connectors
+  with units, every parameter value as a parameter binding, the default experiment and
+  the step (``osp:FixedStepAlgorithm`` and an ``org.cable_cosim`` annotation), and the
+  FMUs under ``resources/``.
+- :func:`export_container` builds one FMI 2.0 co-simulation FMU of the loop with
+  fmu-manipulation-toolbox; the signals of our CSV are its outputs, ``plant_q_1`` for
+  ``plant.q[1]``.
+- :func:`native_env` is the environment a native FMI host needs to load PythonFMU FMUs.
 
-- ``cable-cosim export-ssp --controller C --scenario S --out loop.ssp`` writes an SSP 1.0
-  archive: ``SystemStructure.ssd`` with the four components (``reference``, ``tde``,
-  ``controller``, ``plant``), every connection of the loop, a connector with type and
-  unit for every input and output, the run's complete parameter values as component
-  parameter bindings, a default experiment (start, stop; SSP 1.0 has no step attribute)
-  whose step is given by an Open Simulation Platform annotation
-  (``osp:FixedStepAlgorithm baseStepSize``, read by libcosim) and by our own annotation
-  (``org.cable_cosim``: step, coupling, controller, scenario); the FMUs under
-  ``resources/``.
-- ``cable-cosim export-container ... --out loop.fmu`` builds one FMI 2.0 co-simulation
-  FMU of the whole loop with fmu-manipulation-toolbox (``fmucontainer``): the four FMUs
-  embedded, the same links and parameter values (as start values), the signals of our
-  master's CSV exposed as outputs named ``component_variable_i`` (``plant_q_1``).
-- ``cable-cosim env [-- HOST ARGS...]`` prints the environment variables a native
-  (non-Python) FMI host needs to load PythonFMU FMUs with this installation (see
-  :func:`native_env`), or runs the host with them.
-
-Names are portable: component, system and exposed port names use letters, digits and
-underscores only; the FMUs' own variable names are FMI structured names (``q[1]``).
-
-The loop, for every FMI master (``docs/other_tools.md`` gives the engines' exact timing):
+Both exports step the loop as ``cable-cosim run --coupling jacobi``; ``docs/other_tools.md``
+gives each engine's timing. The connections::
 
     reference.{qd,dqd,ddqd}[i] -> controller.{qd,dqd,ddqd}[i]
     plant.{q,dq}[i]            -> controller.{q,dq}[i]
@@ -35,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import shlex
 import shutil
 import sys
 import sysconfig
@@ -48,7 +38,8 @@ from controller_fmu.base import INPUT_NAMES
 from fmu_support.paramspec import flatten
 from signal_fmu.reference import SCENARIOS
 
-from .cosim import ConfigError, RunConfig
+from .cosim import ConfigError, ResolvedConfig, RunConfig
+from .options import add_run_options, config_from_args
 
 SSD_NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -59,7 +50,7 @@ SSD_NS = {
 }
 #: SSP component (instance) names, in the archive's order; they are also our master's CSV prefixes
 COMPONENTS = ("reference", "tde", "controller", "plant")
-SCENARIO_CODES = {name: i + 1 for i, name in enumerate(SCENARIOS)}  # as controller_fmu/reference_fmu.py
+SCENARIO_CODES = {name: i + 1 for i, name in enumerate(SCENARIOS)}  # as signal_fmu/reference_fmu.py
 SYSTEM_NAME = "cable_cosim_loop"
 
 
@@ -88,9 +79,13 @@ def connections() -> list[tuple[str, str, str, str]]:
 class LoopSpec:
     """What an exported loop contains: the FMU per component and every parameter value."""
 
-    config: RunConfig
+    resolved: ResolvedConfig
     fmus: dict[str, str]  # component -> model identifier
     parameters: dict[str, dict[str, float | int]]  # component -> {FMI name: value}
+
+    @property
+    def config(self) -> RunConfig:
+        return self.resolved.config
 
     @property
     def stem(self) -> str:
@@ -112,15 +107,15 @@ def loop_spec(config: RunConfig) -> LoopSpec:
     ref = {"scenario": SCENARIO_CODES[config.scenario], **values(resolved.reference)}
     ctrl = {**values(resolved.controller), "sample_period": config.step}
     tde = {"n_L": config.tde_delay_steps, "sample_period": config.step}
-    return LoopSpec(config, {"reference": "Reference", "tde": "TdeDelay", "controller": entry.fmu,
+    return LoopSpec(resolved, {"reference": "Reference", "tde": "TdeDelay", "controller": entry.fmu,
                              "plant": "CablePlant"},
                     {"reference": ref, "tde": tde, "controller": ctrl, "plant": values(resolved.plant)})
 
 
-def _build(config: RunConfig, spec: LoopSpec, log) -> dict[str, Path]:
+def _build(spec: LoopSpec, log) -> dict[str, Path]:
     from .build import build_all
 
-    paths = build_all(config.fmu_dir, names=set(spec.fmus.values()), log=log)
+    paths = build_all(spec.config.fmu_dir, names=set(spec.fmus.values()), log=log)
     return {comp: paths[mid] for comp, mid in spec.fmus.items()}
 
 
@@ -169,8 +164,8 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
             if v.causality not in ("input", "output"):
                 continue
             c = ET.SubElement(conns, ssd("Connector"), {"name": v.name, "kind": v.causality})
-            attrs = {"unit": _unit_of(v)} if v.type == "Real" and _unit_of(v) else {}
-            ET.SubElement(c, ssc(v.type), attrs)
+            unit = _unit_of(v)
+            ET.SubElement(c, ssc(v.type), {"unit": unit} if v.type == "Real" and unit else {})
         bindings = ET.SubElement(el, ssd("ParameterBindings"))
         binding = ET.SubElement(bindings, ssd("ParameterBinding"))
         pv = ET.SubElement(binding, ssd("ParameterValues"))
@@ -180,8 +175,9 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
             v = variables[name]
             p = ET.SubElement(params, ssv("Parameter"), {"name": name})
             attrs = {"value": _fmt(value, v.type)}
-            if v.type == "Real" and _unit_of(v):
-                attrs["unit"] = _unit_of(v)
+            unit = _unit_of(v)
+            if v.type == "Real" and unit:
+                attrs["unit"] = unit
             ET.SubElement(p, ssv(v.type), attrs)
     conns = ET.SubElement(system, ssd("Connections"))
     for a, ac, b, bc in connections():
@@ -212,7 +208,7 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
 def export_ssp(config: RunConfig, out: Path | str, log=None) -> Path:
     """Write the SSP archive of ``config``'s loop to ``out``; returns its path."""
     spec = loop_spec(config)
-    fmu_paths = _build(config, spec, log)
+    fmu_paths = _build(spec, log)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
@@ -238,8 +234,7 @@ def ssp_parameters(ssp: Path | str) -> dict[str, str]:
     for comp in root.iterfind("ssd:System/ssd:Elements/ssd:Component", SSD_NS):
         for p in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
                                "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", SSD_NS):
-            value = list(p)[0].get("value")
-            out[f"{comp.get('name')}.{p.get('name')}"] = value
+            out[f"{comp.get('name')}.{p.get('name')}"] = p[0].attrib["value"]
     return out
 
 
@@ -255,7 +250,7 @@ def recorded_signals(spec: LoopSpec) -> list[tuple[str, str]]:
 
     from .cosim import PLANT_OUTPUTS, TDE_OUTPUTS
 
-    law = spec.config.validate().entry.law
+    law = spec.resolved.entry.law
     return ([("reference", v) for v in REFERENCE_OUTPUTS] + [("plant", v) for v in PLANT_OUTPUTS]
             + [("tde", v) for v in TDE_OUTPUTS] + [("controller", v) for v in law.output_names()])
 
@@ -266,10 +261,12 @@ def export_container(config: RunConfig, out: Path | str, log=None, mt: bool = Fa
     The container steps its embedded FMUs in its parallel (Jacobi) mode with the run's
     step; the parameter values are the embedded FMUs' start values.
     """
+    spec = loop_spec(config)
     try:
         from fmu_manipulation_toolbox.assembly import AssemblyNode
     except ImportError:  # pragma: no cover - depends on the installation
-        raise ConfigError("export-container needs fmu-manipulation-toolbox: pip install fmu-manipulation-toolbox")
+        raise ConfigError("export-container needs fmu-manipulation-toolbox: pip install fmu-manipulation-toolbox") \
+            from None
     import logging
 
     out = Path(out).resolve()
@@ -279,11 +276,10 @@ def export_container(config: RunConfig, out: Path | str, log=None, mt: bool = Fa
     if not (identifier.isidentifier() and identifier.isascii()):
         raise ConfigError(f"--out {str(out)!r} is not allowed: the file name (without .fmu) is the container's "
                           f"model identifier and must be letters, digits and underscores, not starting with a digit")
-    spec = loop_spec(config)
-    fmu_paths = _build(config, spec, log)
+    fmu_paths = _build(spec, log)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="cable_cosim_container_") as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(prefix="cable_cosim_container_") as tmp_name:
+        tmp = Path(tmp_name)
         names = {}
         for comp in COMPONENTS:  # one embedded FMU file per component, named after it
             names[comp] = f"{comp}.fmu"
@@ -369,17 +365,8 @@ def native_env() -> dict[str, str]:
 
 
 # ----------------------------------------------------------- command line
-def _config_from_args(args) -> RunConfig:
-    from .cli import _parse_set
-
-    return RunConfig(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time, step=args.step,
-                     tde_delay_steps=args.tde_delay_steps, coupling="jacobi",
-                     overrides=_parse_set(args.set, args.controller, args.scenario), fmu_dir=args.fmu_dir)
-
-
 def cmd_export_ssp(args) -> int:
-    cfg = _config_from_args(args)
-    cfg.validate()
+    cfg = config_from_args(args, coupling="jacobi")
     path = export_ssp(cfg, args.out, log=lambda m: print(m, file=sys.stderr))
     print(f"wrote {path}: {cfg.controller} on the {cfg.scenario} reference, {cfg.stop_time:g} s at h = {cfg.step:g} s,"
           f" L = {cfg.tde_delay_steps} step(s); matches 'cable-cosim run --coupling jacobi' with the same options")
@@ -387,8 +374,7 @@ def cmd_export_ssp(args) -> int:
 
 
 def cmd_export_container(args) -> int:
-    cfg = _config_from_args(args)
-    cfg.validate()
+    cfg = config_from_args(args, coupling="jacobi")
     path = export_container(cfg, args.out, log=lambda m: print(m, file=sys.stderr), mt=args.mt)
     print(f"wrote {path}: container FMU of the loop ({cfg.controller}, {cfg.scenario}), internal step "
           f"{cfg.step:g} s; run it with a communication step that is a multiple of it")
@@ -413,27 +399,8 @@ def cmd_env(args) -> int:
             print(f"error: cannot run {command[0]!r}: {exc}", file=sys.stderr)
             return 127
     for k, v in env.items():
-        print(f"export {k}={_shell_quote(v)}" if args.format == "sh" else f"{k}={v}")
+        print(f"export {k}={shlex.quote(v)}" if args.format == "sh" else f"{k}={v}")
     return 0
-
-
-def _shell_quote(s: str) -> str:
-    import shlex
-    return shlex.quote(s)
-
-
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    from .controllers import CONTROLLERS
-
-    d = RunConfig()
-    p.add_argument("--controller", default=d.controller, choices=sorted(CONTROLLERS), help="control law (FMU)")
-    p.add_argument("--scenario", default=d.scenario, choices=sorted(SCENARIOS), help="reference trajectory")
-    p.add_argument("--stop-time", type=float, default=d.stop_time, help="stop time of the default experiment [s]")
-    p.add_argument("--step", type=float, default=d.step, help="communication step h [s]")
-    p.add_argument("--tde-delay-steps", type=int, default=d.tde_delay_steps, help="TDE delay L = n h")
-    p.add_argument("--set", action="append", metavar="COMPONENT.NAME=VALUE",
-                   help="override a parameter as in 'cable-cosim run' (repeatable)")
-    p.add_argument("--fmu-dir", default=d.fmu_dir, help="folder of the FMUs (built there if missing or stale)")
 
 
 def register_commands(subparsers) -> None:
@@ -441,13 +408,13 @@ def register_commands(subparsers) -> None:
     fmt = argparse.ArgumentDefaultsHelpFormatter
     s = subparsers.add_parser("export-ssp", formatter_class=fmt,
                               help="write the closed loop as an SSP 1.0 archive for other FMI tools")
-    _add_run_options(s)
+    add_run_options(s, coupling=False)
     s.add_argument("--out", default="loop.ssp", help="the .ssp file to write")
     s.set_defaults(func=cmd_export_ssp)
 
     c = subparsers.add_parser("export-container", formatter_class=fmt,
                               help="build one container FMU of the whole loop (fmu-manipulation-toolbox)")
-    _add_run_options(c)
+    add_run_options(c, coupling=False)
     c.add_argument("--out", default="loop.fmu", help="the .fmu file to write (its stem is the model identifier)")
     c.add_argument("--mt", action="store_true", help="step the embedded FMUs in threads (same results)")
     c.set_defaults(func=cmd_export_container)

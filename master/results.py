@@ -87,7 +87,8 @@ def tracking_metrics(result) -> dict[str, Any]:
     return out
 
 
-def sidecar(result, csv_name: str) -> dict[str, Any]:
+def sidecar(result, csv_name: str, metrics: dict[str, Any]) -> dict[str, Any]:
+    """The JSON sidecar of a run: status, configuration, parameter values, versions, timing and ``metrics``."""
     rc = result.resolved
     cfg = dataclasses.asdict(rc.config)
     sim_time = float(result.data[-1, 0]) if len(result.data) else 0.0
@@ -106,7 +107,7 @@ def sidecar(result, csv_name: str) -> dict[str, Any]:
         "versions": versions(),
         "timing": {**result.timing, "simulated_s": sim_time,
                    "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None},
-        "metrics": tracking_metrics(result),
+        "metrics": metrics,
     }
 
 
@@ -121,14 +122,19 @@ def strict_json(obj: Any) -> Any:
     return obj
 
 
-def write_run(result, out_dir: Path | str, stem: str | None = None, plot: bool = True) -> dict[str, Path]:
-    """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths."""
+def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None) -> dict[str, Path]:
+    """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths.
+
+    ``metrics`` are the sidecar's summary metrics, :func:`tracking_metrics` of ``result`` if not given.
+    """
     out_dir = Path(out_dir)
     rc = result.resolved.config
-    stem = stem or f"{rc.scenario}_{rc.controller}"
+    stem = f"{rc.scenario}_{rc.controller}"
     paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json"}
     write_csv(paths["csv"], result.columns, result.data)
-    meta = strict_json(sidecar(result, paths["csv"].name))
+    if metrics is None:
+        metrics = tracking_metrics(result)
+    meta = strict_json(sidecar(result, paths["csv"].name, metrics))
     atomic_write(paths["json"], lambda f: json.dump(meta, f, indent=2, default=str, allow_nan=False))
     if plot and len(result.data) > 1:
         paths["png"] = out_dir / f"{stem}_tracking_error.png"
