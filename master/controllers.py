@@ -26,13 +26,6 @@ class ControllerEntry:
         module = importlib.import_module(self.law_path.split(":")[0])
         return module.PRESETS[self.preset]
 
-    def preset_values(self) -> dict[str, float]:
-        """FMU start values that differ from the FMU's defaults (the preset)."""
-        from fmu_support.paramspec import flat_dict
-        base = flat_dict(self.law.Params())
-        mine = flat_dict(self.default_params())
-        return {k: v for k, v in mine.items() if base[k] != v}
-
 
 CONTROLLERS: dict[str, ControllerEntry] = {
     e.name: e for e in (
