@@ -51,7 +51,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
             figures: bool = True, log=print) -> dict[str, Any]:
     """Run every (scenario, controller) as its own ``cable-cosim run`` process, then analyse the CSVs.
 
-    Separate processes use both cores, and a run that crashes (or a PythonFMU
+    Separate processes run in parallel, and a run that crashes (or a PythonFMU
     fault) cannot take the others down; each run's CSV and sidecar are
     written by the run itself, atomically.
     """
@@ -86,8 +86,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
             continue
         for proc in done:
             cfg, started = running.pop(proc)
-            output = proc.stdout.read() if proc.stdout else ""
-            proc.stdout.close()
+            output, _ = proc.communicate()
             stem = f"{cfg.scenario}_{cfg.controller}"
             meta_path = out_dir / f"{stem}.json"
             r = {"controller": cfg.controller, "scenario": cfg.scenario, "wall_s": time.perf_counter() - started,
@@ -186,56 +185,25 @@ def make_figures(tables, out_dir: Path) -> list[Path]:
         if not present:
             continue
         f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = nums
-
-        def per_joint(title, ylabel, series, fname, controllers=present, ref=False, ylim_steady=False):
-            fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-            for j, ax in zip((1, 2), axes):
-                if ref:
-                    df0 = tables[(s, present[0])][0]
-                    ax.plot(df0["time"], df0[f"reference.qd[{j}]"], "k-.", lw=1.2, label="reference")
-                for c in controllers:
-                    df = tables[(s, c)][0]
-                    y = series(df, j, c)
-                    if y is None:
-                        continue
-                    col, ls = STYLE[c]
-                    ax.plot(df["time"], y, color=col, ls=ls, lw=0.9, label=CONTROLLERS[c].label)
-                if ylim_steady:
-                    vals = [np.abs(series(tables[(s, c)][0], j, c))[tables[(s, c)][0]["time"] > 2.0]
-                            for c in controllers]
-                    vals = [v for v in vals if v is not None and len(v)]
-                    if vals:
-                        lim = 1.3 * max(float(np.max(v)) for v in vals)
-                        ax.set_ylim(-lim, lim)
-                ax.set_ylabel(f"{ylabel}, joint {j}")
-                ax.grid(True, alpha=0.3)
-            axes[0].legend(fontsize=7, loc="upper right")
-            axes[1].set_xlabel("time [s]")
-            fig.suptitle(title, fontsize=10)
-            save(fig, fname)
-
+        runs = {c: tables[(s, c)] for c in present}
         label = "sinusoidal" if s == "sine" else "triangular wave"
-        per_joint(f"Fig. {f_track}: trajectory tracking, {label} reference", "q [rad]",
-                  lambda df, j, c: df[f"plant.q[{j}]"], f"fig{f_track:02d}_{s}_tracking.png", ref=True)
-        per_joint(f"Fig. {f_err}: tracking error e = qd - q, {label} (y-range: steady phase t > 2 s)", "e [rad]",
-                  lambda df, j, c: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"],
-                  f"fig{f_err:02d}_{s}_tracking_error.png", ylim_steady=True)
-        per_joint(f"Fig. {f_tau}: control effort, {label}", "tau [N.m]",
-                  lambda df, j, c: df[f"controller.tau[{j}]"], f"fig{f_tau:02d}_{s}_control.png")
-        adaptive = [c for c in present if c in ("pid_fontsm", "pid_nftsm")]
+        save(_per_joint(plt, runs, f"Fig. {f_track}: trajectory tracking, {label} reference", "q [rad]",
+                        lambda df, meta, j: df[f"plant.q[{j}]"], ref=True), f"fig{f_track:02d}_{s}_tracking.png")
+        save(_per_joint(plt, runs, f"Fig. {f_err}: tracking error e = qd - q, {label} (y-range: steady phase t > 2 s)",
+                        "e [rad]", lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"],
+                        ylim_steady=True), f"fig{f_err:02d}_{s}_tracking_error.png")
+        save(_per_joint(plt, runs, f"Fig. {f_tau}: control effort, {label}", "tau [N.m]",
+                        lambda df, meta, j: df[f"controller.tau[{j}]"]), f"fig{f_tau:02d}_{s}_control.png")
+        adaptive = {c: r for c, r in runs.items() if c in ("pid_fontsm", "pid_nftsm")}
         if adaptive:
-            per_joint(f"Fig. {f_khat}: adaptive gain k_hat, {label}", "k_hat",
-                      lambda df, j, c: df[f"controller.k_hat[{j}]"], f"fig{f_khat:02d}_{s}_k_hat.png",
-                      controllers=adaptive)
-        tde = [c for c in present if c in ("pid_fontsm", "pid_nftsm", "tde_smc")]
+            save(_per_joint(plt, adaptive, f"Fig. {f_khat}: adaptive gain k_hat, {label}", "k_hat",
+                            lambda df, meta, j: df[f"controller.k_hat[{j}]"]), f"fig{f_khat:02d}_{s}_k_hat.png")
+        tde = {c: r for c, r in runs.items() if c in ("pid_fontsm", "pid_nftsm", "tde_smc")}
         if tde:
-            def tde_err(df, j, c):
-                m_bar = tables[(s, c)][1]["parameters"]["controller"][f"M_bar[{j}]"]
-                return df[f"controller.tau[{j}]"] - m_bar * df[f"plant.ddq[{j}]"] - df[f"controller.H_hat[{j}]"]
-            per_joint(f"Fig. {f_tde}: TDE error H - H_hat, {label} (y-range: steady phase)", "H - H_hat [N.m]",
-                      tde_err, f"fig{f_tde:02d}_{s}_tde_error.png", controllers=tde, ylim_steady=True)
+            save(_per_joint(plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {label} (y-range: steady phase)",
+                            "H - H_hat [N.m]", _tde_error, ylim_steady=True), f"fig{f_tde:02d}_{s}_tde_error.png")
         if "pid_nftsm" in present:
-            df, meta = tables[(s, "pid_nftsm")]
+            df = runs["pid_nftsm"][0]
             for num, zoom in ((f_van, False), (f_zoom, True)):
                 # the zoom windows differ per joint: no shared time axis there
                 fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=not zoom)
@@ -273,6 +241,36 @@ def make_figures(tables, out_dir: Path) -> list[Path]:
     return paths
 
 
+def _tde_error(df, meta, j):
+    """The TDE error H - H_hat of joint j: H = tau - M_bar ddq by eq. (4), H_hat by eq. (15)."""
+    m_bar = meta["parameters"]["controller"][f"M_bar[{j}]"]
+    return df[f"controller.tau[{j}]"] - m_bar * df[f"plant.ddq[{j}]"] - df[f"controller.H_hat[{j}]"]
+
+
+def _per_joint(plt, runs, title, ylabel, series, ref=False, ylim_steady=False):
+    """A figure of ``series(df, meta, j)`` per run, one axis per joint; ``runs``: {controller: (df, meta)}."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for j, ax in zip((1, 2), axes):
+        if ref:
+            df0 = next(iter(runs.values()))[0]
+            ax.plot(df0["time"], df0[f"reference.qd[{j}]"], "k-.", lw=1.2, label="reference")
+        for c, (df, meta) in runs.items():
+            col, ls = STYLE[c]
+            ax.plot(df["time"], series(df, meta, j), color=col, ls=ls, lw=0.9, label=CONTROLLERS[c].label)
+        if ylim_steady:
+            vals = [np.abs(series(df, meta, j))[df["time"] > 2.0] for df, meta in runs.values()]
+            vals = [v for v in vals if len(v)]
+            if vals:
+                lim = 1.3 * max(float(np.max(v)) for v in vals)
+                ax.set_ylim(-lim, lim)
+        ax.set_ylabel(f"{ylabel}, joint {j}")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[1].set_xlabel("time [s]")
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
 # -------------------------------------------------------------------- report
 def _get(rows, s, c, j, key):
     for r in rows:
@@ -302,7 +300,7 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
             if not vals:
                 L.append(f"- joint {j}: no steady phase in this run (t <= 2 s).\n")
                 continue
-            order = sorted(vals, key=vals.get)
+            order = sorted(vals, key=vals.__getitem__)
             rank = ", ".join(f"{names[c]} {vals[c]:.3g} rad" for c in order)
             verdict = "holds" if order[0] == "pid_fontsm" else f"does NOT hold: smallest is {names[order[0]]}"
             L.append(f"- joint {j}, steady RMS of e (ascending): {rank}. The claim {verdict}.\n")
@@ -320,7 +318,7 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
             pids = [c for c in ("pid1", "pid2") if c in reach]
             fast_ok = fastest in pids
             st = {c: v for c, v in steady.items() if v is not None}
-            worst2 = sorted(st, key=st.get)[-2:] if len(st) >= 2 else []
+            worst2 = sorted(st, key=st.__getitem__)[-2:] if len(st) >= 2 else []
             worst_ok = bool(pids) and set(worst2) == set(pids)
             L.append(f"- joint {j}, first time |e| < 0.01 rad: {rtxt}. Fastest: "
                      f"{names[fastest] if fastest else 'none'} -> fastest-start part "
