@@ -36,9 +36,9 @@ from typing import Any
 
 from controller_fmu.base import INPUT_NAMES
 from fmu_support.paramspec import flatten
-from signal_fmu.reference import SCENARIOS
+from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 
-from .cosim import ConfigError, ResolvedConfig, RunConfig
+from .cosim import PLANT_OUTPUTS, TDE_OUTPUTS, ConfigError, ResolvedConfig, RunConfig
 from .options import add_run_options, config_from_args
 
 SSD_NS = {
@@ -246,10 +246,6 @@ def port_name(component: str, variable: str) -> str:
 
 def recorded_signals(spec: LoopSpec) -> list[tuple[str, str]]:
     """(component, variable) of every signal our master records, in its CSV column order."""
-    from signal_fmu.reference import REFERENCE_OUTPUTS
-
-    from .cosim import PLANT_OUTPUTS, TDE_OUTPUTS
-
     law = spec.resolved.entry.law
     return ([("reference", v) for v in REFERENCE_OUTPUTS] + [("plant", v) for v in PLANT_OUTPUTS]
             + [("tde", v) for v in TDE_OUTPUTS] + [("controller", v) for v in law.output_names()])
