@@ -1,20 +1,16 @@
 """The interface every control law implements (FMI-free).
 
-A control law is a sampled-data system with sample period ``h``. At each sample
-t_k it receives the 14 inputs of :data:`INPUT_NAMES` and produces its outputs
-(torque first, then diagnostics). The contract that lets one thin FMU wrapper
-serve every law:
+A law is a sampled-data system with sample period ``h``. At each sample t_k:
 
-- ``evaluate(x)`` computes the outputs at t_k from the committed state (the
-  memory up to t_{k-1}) and the inputs ``x`` at t_k. It does **not** change the
-  committed state and may be called any number of times with different ``x``
-  (an FMI master may set inputs and read outputs more than once per step).
-- ``commit()`` advances the state to t_{k+1} using the inputs of the last
-  ``evaluate`` (the sample at t_k). It is called once per sample, after at
-  least one ``evaluate``.
+- ``evaluate(x)`` returns the outputs (torque first, then diagnostics) from the
+  committed state (memory up to t_{k-1}) and the inputs ``x`` at t_k, in
+  :data:`INPUT_NAMES` order. It leaves the state unchanged, so it may be called
+  any number of times per sample.
+- ``commit()`` advances the state by one sample with the inputs of the last
+  ``evaluate``; it raises :class:`RuntimeError` if no ``evaluate`` preceded it.
 
-So outputs are an algebraic function of (state, inputs): the torque depends
-directly on the inputs, as the FMUs' ModelStructure declares.
+The outputs are thus an algebraic function of (state, inputs), as the FMUs'
+ModelStructure declares.
 """
 from __future__ import annotations
 
@@ -56,7 +52,8 @@ class ControlLaw(ABC):
 
     def __init__(self, params: Any = None, sample_period: float = 1e-3) -> None:
         if not (isinstance(sample_period, (int, float)) and 0.0 < sample_period < float("inf")):
-            raise ValueError(f"controller parameter sample_period = {sample_period!r} is not allowed: must be finite and > 0")
+            raise ValueError(f"controller parameter sample_period = {sample_period!r} is not allowed: "
+                             "must be finite and > 0")
         self.params = params if params is not None else self.Params()
         self.h = float(sample_period)
         self.reset()
@@ -67,12 +64,9 @@ class ControlLaw(ABC):
 
     @classmethod
     def feedthrough(cls) -> dict[str, tuple[str, ...]]:
-        """Input bases each output base depends on directly, for the same joint.
+        """Input bases each output base depends on directly, for the same joint (the gains are diagonal).
 
-        The laws are decentralised (diagonal gains): output ``x[i]`` depends on
-        inputs of joint i only. The default is every input; a law that ignores
-        some inputs (e.g. the PID ignores the TDE signals) overrides this so the
-        FMUs' ModelStructure stays truthful.
+        The default is every input; a law that ignores some inputs overrides it.
         """
         every = tuple(base for base, _, _ in INPUTS)
         return {base: every for base, _, _ in cls.OUTPUTS}

@@ -1,71 +1,35 @@
 """The paper's TDE-based adaptive PID-FONTSM control law, eqs. (6)-(16) (FMI-free).
 
-Continuous-time law (section 3.1), per joint i:
+Per joint, with e = qd - q, de = dqd - dq and sig(x)^c = |x|^c sign(x)::
 
-    e  = qd - q,  de = dqd - dq,  sig(x)^c = |x|^c sign(x)
     s1 = de + a1 D^b1[sig(e)^c1] + a2 D^(b2-1)[sig(e)^c2]                     (6)
     s2 = Kp s1 + Ki int s1 + Kd ds1/dt                                          (8)
-    d/dt k_hat = eq. (12),  k_hat(0) = k_1min                                   (12)
     u  = ddqd + a1 D^(b1+1)[sig(e)^c1] + a2 D^b2[sig(e)^c2]
          + (Kp s1 + Ki int s1 + int (k_hat + k_bar_1) sign(s2)) / Kd            (13)
     H_hat = tau(t-L) - M_bar ddq(t-L)                                           (15)
-    tau = M_bar u + H_hat                                                       (16)
+    tau   = M_bar u + H_hat                                                     (16)
 
-Discrete algorithm (sample period h, samples t_k = k h, k = 0, 1, ...), per
-joint, all scalar float arithmetic:
+and k_hat from the adaptive law (12) (:mod:`.adaptive`), k_hat(0) = k_1min.
 
-1. e_k = qd_k - q_k, de_k = dqd_k - dq_k; g1_k = sig(e_k)^c1, g2_k = sig(e_k)^c2
-   with sign(0) = 0.
-2. y1_k = GL^{b1}[g1](t_k), y2_k = GL^{b2-1}[g2](t_k): Grunwald-Letnikov
-   operators with lower terminal 0, zero history before t = 0 and a window of
-   ``memory_length`` samples (:mod:`.fractional`; first order in h). Orders
-   b1 in (0, 1) (a derivative) and b2 - 1 in (-1, 0) (an integral).
-3. D1_k = (y1_k - y1_{k-1}) / h and D2_k = (y2_k - y2_{k-1}) / h stand for
-   D^{b1+1}[g1] and D^{b2}[g2] of (9) and (13): backward differences of the
-   *same* GL values, so that the discrete (9) is exactly the backward
-   difference of the discrete (6). Start-up: at k = 0 there is no earlier
-   sample and D1_0 = D2_0 = 0 (the continuous operators are singular at t = 0+
-   when e(0) != 0; the first difference, at k = 1, carries the start-up jump).
-4. s1_k = de_k + a1 y1_k + a2 y2_k                                           (6)
-5. Is1_k = Is1_{k-1} + h s1_k, Is1_{-1} = 0: the rectangle rule that inverts
-   the backward difference (the GL operator of order -1); it includes s1_k.
-6. ds1_k = (s1_k - s1_{k-1}) / h, ds1_0 = 0 (design notes, ambiguity 6: s2
-   needs ds1/dt; the same backward difference as in 3, so ds1_k equals
-   (de_k - de_{k-1})/h + a1 D1_k + a2 D2_k for k >= 1).
-7. s2_k = Kp s1_k + Ki Is1_k + Kd ds1_k                                       (8)
-8. Iks_k = Iks_{k-1} + h (k_hat_k + k_bar_1) sign(s2_k), Iks_{-1} = 0: the
-   same rectangle rule for int (k_hat + k_bar_1) sign(s2) of (13); the gain is
-   inside the integral, as (13) prints it.
-9. u_k = ddqd_k + a1 D1_k + a2 D2_k + (Kp s1_k + Ki Is1_k + Iks_k) / Kd      (13)
-10. H_hat_k = tau_delayed_k - M_bar ddq_delayed_k                            (15)
-    (the inputs are prepared by the master's TDE buffer, see :mod:`.base`).
-11. tau_k = M_bar u_k + H_hat_k                                              (16)
+Discretisation with sample period h, at sample k:
 
-k_hat timing: k_hat_k (the value at t_k) is used in step 8 and reported as the
-output ``k_hat``; :meth:`PidFontsmLaw.commit` then integrates eq. (12) over
-[t_k, t_k + h] with forward Euler from (k_hat_k, s2_k) and clips to
-[k_1min, k_1max] (:func:`.adaptive.adaptive_update`), giving k_hat_{k+1}.
-k_hat_0 = k_1min (Table 1).
+- y1 = GL^b1[sig(e)^c1] and y2 = GL^(b2-1)[sig(e)^c2] are Grunwald-Letnikov
+  operators with zero history and a window of ``memory_length`` samples
+  (:mod:`.fractional`).
+- D^(b1+1) and D^b2 of (13) are the backward differences (y_k - y_{k-1}) / h of
+  the same GL values, so that the discrete (13) differentiates the discrete (6);
+  ds1/dt is the backward difference of s1 (the paper does not say how s2 gets
+  ds1/dt). All three are 0 at k = 0.
+- int s1 and int (k_hat + k_bar_1) sign(s2) use the rectangle rule
+  I_k = I_{k-1} + h x_k, I_{-1} = 0; the gain stays inside the integral, as (13)
+  prints it.
+- k_hat_k is used at t_k and output as ``k_hat``; commit() computes k_hat_{k+1}
+  from (k_hat_k, s2_k) with :func:`.adaptive.adaptive_update`.
+- H_hat uses the delayed inputs prepared by the master's TDE buffer.
 
-evaluate/commit: :meth:`PidFontsmLaw.evaluate` computes steps 1-11 from the
-committed state (GL past parts, y1_{k-1}, y2_{k-1}, s1_{k-1}, Is1_{k-1},
-Iks_{k-1}, k_hat_k) and the inputs, keeping the sample's values as *pending*
-without changing the committed state; :meth:`PidFontsmLaw.commit` pushes g1_k,
-g2_k into the GL operators, makes the pending y1, y2, s1, Is1, Iks the
-previous values and updates k_hat. Outputs are therefore an algebraic function
-of (state, inputs), and evaluating twice before a commit is harmless.
-
-Units: the gains are given units so that s1 and s2 are in rad/s (K_p
-dimensionless, K_i in 1/s, K_d in s), hence k_hat, k_bar_1 and the k_1 bounds
-in rad/s2 (d s2/dt = -(k_hat + k_bar_1) sign(s2), eq. 11), eta in 1/s2, Phi in
-rad/s and Delta in rad/s3. a_1 and a_2 strictly carry rad^(1-c).s^(b-1) (the
-fractional terms of (6) are rad^c / s^b); since that depends on b and c they
-are reported as "1".
-
-Cost (evaluate + commit of both joints, memory_length = 1000, measured on a
-2-core machine): 6.5 us; evaluate alone 2.0 us, commit 4.5 us of which 3.2 us
-are the two GL pushes. Inputs should be a list of Python floats (a numpy array
-works but its float64 scalars make the scalar path slower).
+Units: K_p is dimensionless, K_i in 1/s and K_d in s, so s1 and s2 are in rad/s
+and k_hat, k_bar_1 and the k_1 bounds in rad/s2. a_1 and a_2 carry
+rad^(1-c).s^(b-1), reported as "1".
 """
 from __future__ import annotations
 
@@ -75,12 +39,12 @@ from collections.abc import Sequence
 from fmu_support.paramspec import param, require, validate_fields
 
 from .adaptive import adaptive_update
-from .base import ControlLaw
+from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, ControlLaw
 from .fractional import DEFAULT_MEMORY_LENGTH, GrunwaldLetnikov
 
 Pair = tuple[float, float]
 
-#: largest memory window accepted (100 s at h = 1 ms; 1.6 MB per operator)
+#: largest memory window accepted (100 s at h = 1 ms)
 MAX_MEMORY_LENGTH = 100_000
 
 
@@ -88,8 +52,8 @@ MAX_MEMORY_LENGTH = 100_000
 class PidFontsmParams:
     """Parameters of the adaptive PID-FONTSM law; defaults are Table 1 ("Our Control (16)").
 
-    Table 1's ``k1 = diag(2,2)`` is k_bar_1, the constant part of the reaching
-    gain of eq. (11) (design notes, ambiguity 3); k_hat_1(0) = k_1_min.
+    Ambiguity: Table 1's ``k1 = diag(2,2)`` is read as k_bar_1, the constant part
+    of the reaching gain of eq. (11); k_hat_1(0) = k_1_min.
     """
 
     a_1: Pair = param((1.0, 1.0), "gain a_1 of the fractional-derivative term of the FONTSM surface, eq. (6) "
@@ -204,8 +168,8 @@ class PidFontsmLaw(ControlLaw):
         gl2v = self._gl2.value
         out = [0.0] * 12
         for i in (0, 1):
-            e = x[i] - x[6 + i]
-            de = x[2 + i] - x[8 + i]
+            e = x[QD1 + i] - x[Q1 + i]
+            de = x[DQD1 + i] - x[DQ1 + i]
             if e > 0.0:
                 g1 = e ** self._c1[i]
                 g2 = e ** self._c2[i]
@@ -237,9 +201,9 @@ class PidFontsmLaw(ControlLaw):
                 Iks = self._Iks[i] - h * (k_hat + self._kbar[i])
             else:
                 Iks = self._Iks[i]
-            u = x[4 + i] + a1 * D1 + a2 * D2 + (Kp * s1 + Ki * Is1 + Iks) / Kd
+            u = x[DDQD1 + i] + a1 * D1 + a2 * D2 + (Kp * s1 + Ki * Is1 + Iks) / Kd
             Mbar = self._Mbar[i]
-            H_hat = x[10 + i] - Mbar * x[12 + i]
+            H_hat = x[TAUL1 + i] - Mbar * x[DDQL1 + i]
             out[i] = Mbar * u + H_hat
             out[2 + i] = u
             out[4 + i] = s1
