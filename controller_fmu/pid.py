@@ -1,13 +1,11 @@
 """PID comparison controllers of Table 1 (PID 1 and PID 2), FMI-free.
 
-Per joint, with e = qd - q and de = dqd - dq (both inputs)::
+Per joint, with e = qd - q and de = dqd - dq (both from the inputs)::
 
     tau = K_p e + K_i int e + K_d de
 
-No TDE: the inputs tau_delayed and ddq_delayed are ignored. The integral uses
-the rectangle rule shared with the other laws, I_k = I_{k-1} + h e_k,
-I_{-1} = 0, so int e at t_k includes e_k. de is the measured error rate
-(an input), not a difference of samples.
+int e uses the rectangle rule I_k = I_{k-1} + h e_k, I_{-1} = 0, as the other
+laws. The TDE inputs and ddqd are ignored.
 """
 from __future__ import annotations
 
@@ -15,7 +13,7 @@ import dataclasses
 
 from fmu_support.paramspec import param, validate_fields
 
-from .base import DQ1, DQD1, Q1, QD1, ControlLaw
+from .base import DQ1, DQ2, DQD1, DQD2, Q1, Q2, QD1, QD2, ControlLaw
 
 Pair = tuple[float, float]
 
@@ -73,12 +71,12 @@ class PidLaw(ControlLaw):
         h = self.h
         (kp1, ki1, kd1), (kp2, ki2, kd2) = self._g
         e1 = x[QD1] - x[Q1]
-        e2 = x[QD1 + 1] - x[Q1 + 1]
+        e2 = x[QD2] - x[Q2]
         i1 = self._int_e[0] + h * e1
         i2 = self._int_e[1] + h * e2
         self._pending = [i1, i2]
         return [kp1 * e1 + ki1 * i1 + kd1 * (x[DQD1] - x[DQ1]),
-                kp2 * e2 + ki2 * i2 + kd2 * (x[DQD1 + 1] - x[DQ1 + 1]),
+                kp2 * e2 + ki2 * i2 + kd2 * (x[DQD2] - x[DQ2]),
                 i1, i2]
 
     def commit(self) -> None:

@@ -1,107 +1,41 @@
-"""Van's TDE-based adaptive PID-NFTSM control, paper section 3.2, eqs. (17)-(22).
+"""Van's TDE-based adaptive PID-NFTSM control, section 3.2, eqs. (17)-(22) (FMI-free).
 
-The comparison controller of the paper ("Van's control (22)", after Van 2018),
-with TDE for H as the paper does for fairness. FMI-free, plain Python floats.
+The paper's comparison controller ("Van's control (22)"), with TDE for H as the
+paper uses it. Per joint, with e = qd - q, de = dqd - dq and
+sig(x)^y = |x|^y sign(x)::
 
-Continuous-time law (per joint, all matrices diagonal)
-------------------------------------------------------
-Notation: e = qd - q, de = dqd - dq, dde = ddqd - ddq,
-sig(x)^y = |x|^y sign(x), sign(0) = 0.
+    s3    = e + a1 sig(e)^c1 + a2 sig(de)^c2                                          (17)
+    s4    = Kp s3 + Ki int s3 + Kd ds3/dt                                             (18)
+    u     = ddqd + (a2 c2)^-1 sig(de)^(2-c2) (1 + a1 c1 |e|^(c1-1)) + u_bar           (22)
+    u_bar = (a2 c2 Kd)^-1 |de|^(1-c2) (Kp s3 + Ki int s3 + int (k_hat + k_bar) sign(s4))   (34)
+    tau   = M_bar u + H_hat,  H_hat = tau(t-L) - M_bar ddq(t-L)                       (22), (15)
+    d/dt k_hat = eta_bar |s4|                                                         (21)
 
-NFTSM surface (17) and PID-NFTSM surface (18)::
+u solves (18)-(20), ds4 = -(k_hat + k_bar) sign(s4), for ddq = u. Where (22) as
+printed differs from that derivation, the derivation is implemented
+(``printed_form = 1`` selects the printed forms of 2 and 3):
 
-    s3 = e + a1 sig(e)^c1 + a2 sig(de)^c2
-    s4 = Kp s3 + Ki int s3 + Kd ds3
+1. (22) and (19) print ``dqd`` where ``ddqd`` is meant (u is an acceleration).
+2. (22) prints ``|de|^(2-c2)`` without the sign of de; the derivation gives the
+   odd sig(de)^(2-c2).
+3. (22) prints ``(k_hat + k_bar) int sign(s4)``; integrating (20) with a
+   time-varying k_hat gives ``int (k_hat + k_bar) sign(s4)``, the structure of (13).
 
-For y > 1, d/dt sig(x)^y = y |x|^(y-1) dx (continuous, zero at x = 0), so::
+Parameters: Table 1, row 2; "others remain the same as the ones of our
+control" (K_p, K_i, K_d, k_bar_2, M_bar, k_hat_2(0)). The text under (17)
+demands c_bar_1 > c_bar_2 but Table 1 sets both to 1.25: Table 1 is kept and
+the check is c_bar_1 >= c_bar_2. a_bar and c_bar are numbers, so s3 and s4 are
+in rad and k_hat, k_bar_2 in rad/s.
 
-    ds3 = de + a1 c1 |e|^(c1-1) de + a2 c2 |de|^(c2-1) dde            (19)
+The singular element |de|^(1-c2) (1 - c2 < 0, Remark 3.4) is computed exactly
+for every de != 0. Only de == 0.0 exactly, a division by zero, is guarded: |de|
+is replaced by ``de_guard`` (default 2**-52, the smallest non-zero |dqd - dq|
+for velocities of order 1 rad/s). The output ``singular_term`` records it.
 
-With the dynamics (4), M_bar ddq + H = tau, and tau = M_bar u + H_hat, a perfect
-estimate H_hat = H gives ddq = u, i.e. dde = ddqd - u.
-
-Reaching law (20), ds4 = -(k_hat + k_bar) sign(s4), integrated from s4(0) = 0::
-
-    s4 = -int (k_hat + k_bar) sign(s4)
-
-Equate this with (18)/(19) and solve for u::
-
-    Kd [de (1 + a1 c1 |e|^(c1-1)) + a2 c2 |de|^(c2-1) (ddqd - u)]
-        = -(Kp s3 + Ki int s3 + int (k_hat + k_bar) sign(s4))
-
-    u = ddqd
-        + (a2 c2)^-1 |de|^(1-c2) de (1 + a1 c1 |e|^(c1-1))
-        + (a2 c2)^-1 Kd^-1 |de|^(1-c2) (Kp s3 + Ki int s3 + int (k_hat + k_bar) sign(s4))
-
-and |de|^(1-c2) de = |de|^(2-c2) sign(de) = sig(de)^(2-c2). So the law implemented is::
-
-    u     = ddqd + (a2 c2)^-1 sig(de)^(2-c2) (1 + a1 c1 |e|^(c1-1)) + u_bar
-    u_bar = (a2 c2)^-1 Kd^-1 |de|^(1-c2) (Kp s3 + Ki int s3 + int (k_hat + k_bar) sign(s4))   (34)
-    tau   = M_bar u + H_hat,   H_hat = tau(t-L) - M_bar ddq(t-L)                              (22), (15)
-    d/dt k_hat = eta_bar |s4|                                                                 (21)
-
-Where (22) as printed differs from this derivation
---------------------------------------------------
-1. It starts with ``dqd`` (the desired velocity); the derivation gives ``ddqd``
-   (the desired acceleration), as dimensions demand (u is an acceleration).
-   The same typo is in (19): ``(dqd - ddq)`` must read ``(ddqd - ddq)``.
-2. It prints ``|de|^(2-c2)`` where the derivation gives ``sig(de)^(2-c2) =
-   |de|^(2-c2) sign(de)``. The printed, sign-less form is even in de, so it
-   would push u the same way for de > 0 and de < 0; the derived term is odd and
-   is the one that cancels the de (1 + a1 c1 |e|^(c1-1)) part of ds3.
-   The signs of the other terms agree with the derivation: both the first
-   correction term and u_bar enter u with "+" (e = qd - q, so a positive
-   correction accelerates q towards qd).
-3. It writes ``(k_hat + k_bar) int sign(s4)``, with the gain outside the
-   integral. Integrating (20) with a time-varying k_hat gives
-   ``int (k_hat + k_bar) sign(s4)``; this module implements the integral form
-   (the same structure as the proposed law (13)). u_bar (eq. (34), which copies
-   (22)'s form) is output as the term the implemented law uses.
-(The printed |de|^(1-c2) factor of the second line and the Kd^-1, a2^-1, c2^-1
-factors agree with the derivation.)
-
-Parameters
-----------
-Table 1, row 2: a_bar_1 = a_bar_2 = diag(1, 1), c_bar_1 = c_bar_2 =
-diag(1.25, 1.25), eta_bar = diag(0.6, 0.6), "others remain the same as the ones
-of our control": K_p, K_i, K_d, k_bar_2 (Table 1's k1 = diag(2, 2)), M_bar and
-k_hat_2(0) = k1min = diag(1, 1).
-
-Contradiction in the paper: the text under (17) demands c_bar_1 > c_bar_2 with
-1 < c_bar_2 < 2, but Table 1 sets c_bar_1 = c_bar_2 = 1.25 (and section 4.1
-insists on c_bar_1 = c_bar_2 = c_1^-1 for fairness). The defaults keep Table 1's
-values; the cross-check is therefore relaxed to c_bar_1 >= c_bar_2 (which still
-makes c_bar_1 > 1, so |e|^(c_bar_1 - 1) is never singular).
-
-Units: like the paper, a_bar and c_bar are plain numbers ("1"), so s3 is read
-in rad, s4 in rad (K_p in 1, K_i in 1/s, K_d in s), k_hat and k_bar_2 in rad/s
-(ds4 = -(k_hat + k_bar_2) sign(s4)) and eta_bar in 1/s2.
-
-The singular element (ambiguity 5)
-----------------------------------
-u_bar contains |de|^(1-c2) with 1 - c2 < 0: it grows without bound as de -> 0
-(c2 = 1.25: |de| = 1e-8 gives 1e2, 1e-16 gives 1e4). This module reproduces
-it: for every de != 0 the exact power is computed, however large. Only a
-*literal* division by zero, de == 0.0 exactly (Python raises ZeroDivisionError
-for 0.0 ** negative), is guarded: there |de| is replaced by ``de_guard``
-(default 2**-52 = 2.22e-16, the machine epsilon). Reason: an exact 0.0 of
-de = dqd - dq means that dqd and dq are equal to within the resolution of the
-subtraction; for velocities of order 1 rad/s (the paper's, dqd(0) = 0.92 rad/s)
-the smallest non-zero |de| that subtraction can return is one ulp of 1.0 =
-2**-52. So the guarded value, 2**(52 (c2-1)) (= 8192 for c2 = 1.25), is the
-value the element takes at the neighbouring representable de: it neither hides
-the singularity nor turns it into inf/NaN (which would only stop the run). The
-second term of u, sig(de)^(2-c2), is not singular (exponent 2 - c2 > 0) and is
-0 at de = 0, so it is computed directly, not as |de|^(1-c2) de. The output
-``singular_term`` records the element's value at every sample.
-
-Discrete conventions (shared with the proposed controller)
-----------------------------------------------------------
-Sample period h. Integrals: rectangle rule I_k = I_{k-1} + h x_k, I_{-1} = 0
-(int s3 and int (k_hat + k_bar) sign(s4) both include the current sample).
-ds3 is the backward difference (s3_k - s3_{k-1}) / h, 0 at k = 0. k_hat_k is
-used at t_k; commit() integrates (21) over [t_k, t_k + h] by forward Euler,
-k_hat_{k+1} = k_hat_k + h eta_bar |s4_k|, non-decreasing by construction.
+Discretisation with sample period h: integrals by the rectangle rule
+I_k = I_{k-1} + h x_k, I_{-1} = 0; ds3/dt the backward difference, 0 at k = 0;
+k_hat_k is used at t_k and commit() takes the forward-Euler step of (21),
+k_hat_{k+1} = k_hat_k + h eta_bar |s4_k|.
 """
 from __future__ import annotations
 
@@ -112,7 +46,7 @@ from fmu_support.paramspec import param, require, validate_fields
 from .base import DDQD1, DDQL1, DQ1, DQD1, INPUTS, Q1, QD1, TAUL1, ControlLaw
 from .pid_fontsm import PidFontsmParams
 
-#: Table 1, row 2: "others remain the same as the ones of our control" -- read from there
+#: Table 1, row 2: "others remain the same as the ones of our control"
 _OURS = PidFontsmParams()
 
 Pair = tuple[float, float]
@@ -123,11 +57,9 @@ DE_GUARD_DEFAULT = 2.0 ** -52
 
 @dataclasses.dataclass(frozen=True)
 class PidNftsmParams:
-    """Parameters of Van's adaptive PID-NFTSM control (Table 1, row 2).
+    """Parameters of Van's adaptive PID-NFTSM control; defaults are Table 1, row 2.
 
-    Note the paper's contradiction: (17) demands c_bar_1 > c_bar_2, Table 1 sets
-    c_bar_1 = c_bar_2 = 1.25. Table 1's values are the defaults, so the
-    cross-check is c_bar_1 >= c_bar_2 (per joint).
+    Per joint c_bar_1 >= c_bar_2 ((17) demands >, Table 1 sets them equal).
     """
 
     a_bar_1: Pair = param((1.0, 1.0), "NFTSM gain a_bar_1 of sig(e)^c_bar_1, eq. (17)", "1", "pos")
@@ -140,7 +72,8 @@ class PidNftsmParams:
     k_bar_2: Pair = param(_OURS.k_bar_1, "constant reaching gain k_bar_2, eq. (20) (Table 1: k1 of our control)",
                           "rad/s", "pos")
     eta_bar: Pair = param((0.6, 0.6), "adaptation rate eta_bar of d/dt k_hat_2 = eta_bar |s4|, eq. (21)", "1/s2", "pos")
-    k_2_0: Pair = param(_OURS.k_1_min, "initial adaptive reaching gain k_hat_2(0), eq. (21) (Table 1: as k_hat_1(0) = k1min)",
+    k_2_0: Pair = param(_OURS.k_1_min,
+                        "initial adaptive reaching gain k_hat_2(0), eq. (21) (Table 1: as k_hat_1(0) = k1min)",
                         "rad/s", "pos")
     M_bar: Pair = param(_OURS.M_bar, "TDE constant inertia M_bar, eqs. (15), (22)", "kg.m2", "pos")
     de_guard: float = param(DE_GUARD_DEFAULT,
@@ -192,7 +125,8 @@ class PidNftsmLaw(ControlLaw):
         h = self.h
         # Per-joint constants, precomputed as plain floats.
         self._c = tuple(
-            (float(p.a_bar_1[i]), float(p.c_bar_1[i]), float(p.c_bar_1[i]) - 1.0, float(p.a_bar_1[i]) * float(p.c_bar_1[i]),
+            (float(p.a_bar_1[i]), float(p.c_bar_1[i]), float(p.c_bar_1[i]) - 1.0,
+             float(p.a_bar_1[i]) * float(p.c_bar_1[i]),
              float(p.a_bar_2[i]), float(p.c_bar_2[i]), 2.0 - float(p.c_bar_2[i]), 1.0 - float(p.c_bar_2[i]),
              1.0 / (float(p.a_bar_2[i]) * float(p.c_bar_2[i])),
              1.0 / (float(p.a_bar_2[i]) * float(p.c_bar_2[i]) * float(p.K_d[i])),
@@ -208,7 +142,7 @@ class PidNftsmLaw(ControlLaw):
         self._int_ksig = [0.0, 0.0]        # h * sum_{j<k} (k_hat_j + k_bar) sign(s4_j)
         self._int_sgn = [0.0, 0.0]         # h * sum_{j<k} sign(s4_j) (printed form of (22) only)
         self._k_hat = [float(p.k_2_0[0]), float(p.k_2_0[1])]
-        self._pending: tuple | None = None
+        self._pending: list[tuple[float, float, float, float, float]] | None = None
 
     def evaluate(self, x) -> list[float]:
         h = self.h

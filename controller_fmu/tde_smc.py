@@ -1,22 +1,16 @@
-"""Traditional TDE-based sliding-mode control, eq. (33), FMI-free.
+"""Traditional TDE-based sliding-mode control, eq. (33) (FMI-free).
 
-Per joint, with e = qd - q, de = dqd - dq::
+Per joint, with e = qd - q, de = dqd - dq and sat(z) = min(1, max(-1, z))::
 
     s     = de + lambda_1 e
     u     = ddqd + lambda_1 de + K sat(s / phi)
     H_hat = tau(t-L) - M_bar ddq(t-L)                       (15)
     tau   = M_bar u + H_hat                                 (33)
 
-sat(z) = min(1, max(-1, z)): the paper replaces (33)'s sign(s) by "the
-saturation function with a boundary phi" to suppress chattering, so K sat(s/phi)
-is linear, K s / phi, inside the boundary layer |s| < phi and +-K outside.
-Sign check: with ddq = u (perfect TDE), dde = ddqd - u = -lambda_1 de - K sat,
-so ds = -K sat(s / phi), which drives s to the layer.
-
-Table 1 (row 5): lambda_1 = diag(2, 2) (= a_1 + a_2), K = diag(1, 1),
-phi = diag(0.1, 0.05), "others remain the same as ours": M_bar = diag(0.15, 0.15).
-
-The law is static (no memory): commit() only checks the call order.
+As the paper states, sat(s / phi) with the boundary layer phi replaces the
+sign(s) of (33). With ddq = u, ds = -K sat(s / phi). Defaults are Table 1,
+row 5; M_bar is "the same as ours". The law has no memory: commit() only
+checks the call order.
 """
 from __future__ import annotations
 
@@ -36,7 +30,8 @@ class TdeSmcParams:
 
     lambda_1: Pair = param((2.0, 2.0), "sliding-surface slope lambda_1 of s = de + lambda_1 e, eq. (33)", "1/s", "pos")
     K: Pair = param((1.0, 1.0), "switching gain K of K sat(s/phi), eq. (33)", "rad/s2", "pos")
-    phi: Pair = param((0.1, 0.05), "boundary-layer width phi of sat(s/phi) replacing sign(s) in eq. (33)", "rad/s", "pos")
+    phi: Pair = param((0.1, 0.05), "boundary-layer width phi of sat(s/phi) replacing sign(s) in eq. (33)",
+                      "rad/s", "pos")
     M_bar: Pair = param(PidFontsmParams().M_bar, "TDE constant inertia M_bar, eqs. (15), (33) (Table 1: as ours)",
                         "kg.m2", "pos")
 

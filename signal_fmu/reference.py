@@ -1,16 +1,13 @@
 """Reference trajectories qd, dqd, ddqd of the paper's two simulations.
 
 - ``sine`` (simulation one): qd = A1 sin(w1 t) + A2 sin(w2 t) on both joints,
-  defaults A1 = A2 = 1 rad, w1 = pi/6, w2 = pi/8 rad/s, so qd(0) = 0 and
-  dqd(0) = 7 pi / 24 rad/s as section 4.2 states.
-- ``triangle`` (simulation two): the paper gives no amplitude or period
-  (design.md ambiguity 8). Default: amplitude 1 rad, period 8 s, starting at the
-  offset 0 and rising, the same on both joints; dqd = +-4 A / P = +-0.5 rad/s and
-  ddqd = 0 between corners (the corner impulses of ddqd are not representable
-  on a sample grid and are omitted).
+  A1 = A2 = 1 rad, w1 = pi/6, w2 = pi/8 rad/s, so qd(0) = 0 and
+  dqd(0) = 7 pi / 24 rad/s (section 4.2).
+- ``triangle`` (simulation two): the paper gives no amplitude or period; the
+  defaults are amplitude 1 rad and period 8 s, rising from 0, on both joints.
+  dqd = +-4 A / P and ddqd = 0 (the impulses of ddqd at the corners are left out).
 
-Both are computed for a whole run at once (vectorised) from the integer step
-grid t_k = k h.
+Both are evaluated for a whole run at once on the sample times t_k = k h.
 """
 from __future__ import annotations
 
