@@ -6,9 +6,18 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from scipy.special import binom, gamma, gammaln
+from scipy.special import gamma
 
 from controller_fmu.fractional import DEFAULT_MEMORY_LENGTH, GrunwaldLetnikov, gl_weights, window_truncation_bound
+from tests.oracles.controller_laws import (
+    gl_constant,
+    gl_direct_sum,
+    gl_power_lead,
+    gl_weights_binom,
+    rl_constant,
+    rl_power,
+    tail_bound_scipy,
+)
 
 ALPHAS = (0.01, 0.5, 0.99, -0.01, -0.5)
 
@@ -28,13 +37,12 @@ def power_error(alpha, p, h, t_end=1.0):
     n = int(round(t_end / h))
     t = np.arange(n + 1) * h
     y = run_gl(alpha, h, t ** p)[-1]
-    return y - gamma(p + 1) / gamma(p + 1 - alpha) * t_end ** (p - alpha)
+    return y - rl_power(alpha, p, t_end)
 
 
 def test_weights_are_signed_binomials():
     for a in ALPHAS + (1.3, -1.7, 2.0):
-        j = np.arange(12)
-        np.testing.assert_allclose(gl_weights(a, 12), (-1.0) ** j * binom(a, j), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(gl_weights(a, 12), gl_weights_binom(a, 12), rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("p", [1, 2])
@@ -45,11 +53,11 @@ def test_power_closed_form(alpha, p):
     # with a 20 % margin plus 5 h^2 for the O(h^2) remainder (it is < 1e-6 here).
     h = 1e-3
     err = power_error(alpha, p, h)
-    lead = -(alpha * h / 2.0) * gamma(p + 1) / gamma(p - alpha)
+    lead = gl_power_lead(alpha, p, h)
     assert abs(err) <= 1.2 * abs(lead) + 5 * h ** 2, (err, lead)
     # and the error is that first-order term, up to O(h^2)
     assert abs(err - lead) <= 5 * h ** 2, (err, lead)
-    # absolute accuracy at t = 1 s, h = 1 ms (reported in the docstring): below 1e-3 for every case
+    # absolute accuracy at t = 1 s, h = 1 ms: below 1e-3 for every case
     assert abs(err) < 1.0e-3
 
 
@@ -69,13 +77,13 @@ def test_constant_closed_form(alpha):
     h, t_end = 1e-3, 0.5
     n = int(round(t_end / h))
     y = run_gl(alpha, h, np.ones(n + 1))
-    exact = t_end ** (-alpha) / gamma(1 - alpha)
+    exact = rl_constant(alpha, t_end)
     rel = y[-1] / exact - 1.0
     lead = -alpha * (1 - alpha) * h / (2 * t_end)
     assert abs(rel) <= 1.2 * abs(lead) + 10 * (h / t_end) ** 2, (rel, lead)
     # the exact finite-sum identity (partial sums of the weights)
     k = np.arange(1, n + 1)
-    ref = h ** (-alpha) * np.exp(gammaln(k + 1 - alpha) - gammaln(1 - alpha) - gammaln(k + 1))
+    ref = gl_constant(alpha, h, k)
     # (rounding: the sum cancels strongly for alpha near 1, hence 1e-9)
     np.testing.assert_allclose(y[1:], ref, rtol=1e-9)
 
@@ -104,17 +112,8 @@ def test_direct_sum_definition_with_window():
     h, n_mem = 2e-3, 37
     f = rng.uniform(-1, 1, size=300)
     for a in ALPHAS + (1.5, -1.3):
-        w = gl_weights(a, n_mem)
-        ref = np.array([h ** -a * sum(w[j] * f[k - j] for j in range(min(k, n_mem - 1) + 1))
-                        for k in range(len(f))])
+        ref = gl_direct_sum(gl_weights(a, n_mem), f, h, a, n_mem)
         np.testing.assert_allclose(run_gl(a, h, f, memory_length=n_mem), ref, rtol=1e-11, atol=1e-12)
-
-
-def tail_bound_scipy(alpha, h, n_mem, k, f_max):
-    """Documented bound h^-a f_max |P_k - P_{N-1}|, P_n = Gamma(n+1-a)/(Gamma(1-a) Gamma(n+1))."""
-    def P(n):
-        return np.exp(gammaln(n + 1 - alpha) - gammaln(1 - alpha) - gammaln(n + 1))
-    return h ** (-alpha) * f_max * abs(P(k) - P(n_mem - 1))
 
 
 @pytest.mark.parametrize("alpha", ALPHAS)

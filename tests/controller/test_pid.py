@@ -34,7 +34,7 @@ def test_metadata():
     assert PidLaw.output_names() == ("tau[1]", "tau[2]", "int_e[1]", "int_e[2]")
     for f in dataclasses.fields(PidParams):
         assert f.metadata["description"] and f.metadata["unit"], f.name
-    for base, desc, unit in PidLaw.OUTPUTS:
+    for _base, desc, unit in PidLaw.OUTPUTS:
         assert desc and unit
 
 

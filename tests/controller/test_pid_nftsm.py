@@ -10,16 +10,9 @@ import pytest
 from controller_fmu.base import INPUT_NAMES
 from controller_fmu.pid_nftsm import PidNftsmLaw, PidNftsmParams
 from fmu_support.paramspec import ParameterError
+from tests.oracles.controller_laws import A1, A2, C1, C2, ETA, K0, KBAR, KD, KI, KP, sgn, van_ds3, van_first_two_samples
 
 H = 1e-3
-
-
-def sgn(v: float) -> float:
-    return (v > 0) - (v < 0)
-
-
-def sig(v: float, y: float) -> float:
-    return abs(v) ** y * sgn(v)
 
 
 def inputs(qd, dqd, ddqd, q, dq, taul, ddql) -> list[float]:
@@ -94,12 +87,6 @@ def test_outputs_metadata():
 
 # ---------------------------------------------------------------- hand-computed samples
 
-# Table 1 values written out per joint.
-A1, A2, C1, C2 = 1.0, 1.0, 1.25, 1.25
-KP, KI, KD = (60.0, 60.0), (0.4, 0.5), (4.0, 2.0)
-KBAR, ETA, K0, MB = 2.0, 0.6, 1.0, 0.15
-
-
 def test_first_two_samples_by_hand():
     # joint 1 with de < 0 and e < 0 at k = 0, joint 2 with de > 0; sign changes at k = 1.
     x0 = inputs(qd=(0.0, 0.0), dqd=(0.9163, 0.9163), ddqd=(0.0, 0.0), q=(0.0873, -0.0873),
@@ -113,35 +100,10 @@ def test_first_two_samples_by_hand():
 
     for j in (0, 1):
         n = f"[{j + 1}]"
-        # k = 0
-        e = 0.0 - (0.0873, -0.0873)[j]
-        de = 0.9163 - (1.0472, 0.5)[j]
-        s3_0 = e + A1 * sig(e, C1) + A2 * sig(de, C2)
-        I3 = H * s3_0
-        s4_0 = KP[j] * s3_0 + KI[j] * I3 + KD[j] * 0.0           # ds3 = 0 at k = 0
-        khat = K0
-        Ks = H * (khat + KBAR) * sgn(s4_0)
-        singular = abs(de) ** (1 - C2)
-        ubar = singular / (A2 * C2 * KD[j]) * (KP[j] * s3_0 + KI[j] * I3 + Ks)
-        u = 0.0 + abs(de) ** (2 - C2) * sgn(de) / (A2 * C2) * (1 + A1 * C1 * abs(e) ** (C1 - 1)) + ubar
-        hhat = 0.0 - MB * 0.0
-        for key, want in (("s3", s3_0), ("s4", s4_0), ("k_hat", khat), ("singular_term", singular),
-                          ("u_bar", ubar), ("u", u), ("H_hat", hhat), ("tau", MB * u + hhat)):
+        want0, want1 = van_first_two_samples(j, x0, x1, H)
+        for key, want in want0.items():
             assert got0[key + n] == pytest.approx(want, rel=1e-12, abs=1e-15), (key, j, 0)
-        # k = 1
-        e = (0.001 - (0.0883, -0.0868)[j])
-        de = 0.9163 - (0.9, 0.95)[j]
-        s3_1 = e + A1 * sig(e, C1) + A2 * sig(de, C2)
-        I3 += H * s3_1
-        s4_1 = KP[j] * s3_1 + KI[j] * I3 + KD[j] * (s3_1 - s3_0) / H
-        khat = K0 + H * ETA * abs(s4_0)
-        Ks += H * (khat + KBAR) * sgn(s4_1)
-        singular = abs(de) ** (1 - C2)
-        ubar = singular / (A2 * C2 * KD[j]) * (KP[j] * s3_1 + KI[j] * I3 + Ks)
-        u = -0.01 + abs(de) ** (2 - C2) * sgn(de) / (A2 * C2) * (1 + A1 * C1 * abs(e) ** (C1 - 1)) + ubar
-        hhat = (1.2, -0.7)[j] - MB * (3.0, -2.0)[j]
-        for key, want in (("s3", s3_1), ("s4", s4_1), ("k_hat", khat), ("singular_term", singular),
-                          ("u_bar", ubar), ("u", u), ("H_hat", hhat), ("tau", MB * u + hhat)):
+        for key, want in want1.items():
             assert got1[key + n] == pytest.approx(want, rel=1e-12, abs=1e-15), (key, j, 1)
 
 
@@ -164,7 +126,7 @@ def test_law_solves_s4_dynamics_with_signs():
             n = f"[{j + 1}]"
             s3, s4, u = o["s3" + n], o["s4" + n], o["u" + n]
             e_j, de_j = x[j] - x[6 + j], x[2 + j] - x[8 + j]  # qd - q, dqd - dq
-            ds3 = de_j * (1 + A1 * C1 * abs(e_j) ** (C1 - 1)) + A2 * C2 * abs(de_j) ** (C2 - 1) * (ddqd[j] - u)
+            ds3 = van_ds3(e_j, de_j, ddqd[j] - u)
             lhs = KP[j] * s3 + KI[j] * H * s3 + KD[j] * ds3
             rhs = -H * (K0 + KBAR) * sgn(s4)
             assert lhs == pytest.approx(rhs, abs=1e-9 * (1 + abs(KP[j] * s3))), (j, e_j, de_j)
@@ -294,25 +256,11 @@ def test_printed_form_of_eq22_by_hand():
     got1 = out_dict(law, law.evaluate(x1))
     for j in (0, 1):
         n = f"[{j + 1}]"
-        e0, de0 = 0.0 - (0.0873, -0.0873)[j], 0.9163 - (1.0472, 0.5)[j]
-        s3_0 = e0 + A1 * sig(e0, C1) + A2 * sig(de0, C2)
-        I3 = H * s3_0
-        s4_0 = KP[j] * s3_0 + KI[j] * I3
-        Isgn = H * sgn(s4_0)
-        ubar0 = abs(de0) ** (1 - C2) / (A2 * C2 * KD[j]) * (KP[j] * s3_0 + KI[j] * I3 + (K0 + KBAR) * Isgn)
-        u0 = abs(de0) ** (2 - C2) / (A2 * C2) * (1 + A1 * C1 * abs(e0) ** (C1 - 1)) + ubar0
-        assert got0["u_bar" + n] == pytest.approx(ubar0, rel=1e-12)
-        assert got0["u" + n] == pytest.approx(u0, rel=1e-12)
-        e1, de1 = 0.001 - (0.0883, -0.0868)[j], 0.9163 - (0.9, 0.95)[j]
-        s3_1 = e1 + A1 * sig(e1, C1) + A2 * sig(de1, C2)
-        I3 += H * s3_1
-        s4_1 = KP[j] * s3_1 + KI[j] * I3 + KD[j] * (s3_1 - s3_0) / H
-        khat1 = K0 + H * ETA * abs(s4_0)
-        Isgn += H * sgn(s4_1)
-        ubar1 = abs(de1) ** (1 - C2) / (A2 * C2 * KD[j]) * (KP[j] * s3_1 + KI[j] * I3 + (khat1 + KBAR) * Isgn)
-        u1 = -0.01 + abs(de1) ** (2 - C2) / (A2 * C2) * (1 + A1 * C1 * abs(e1) ** (C1 - 1)) + ubar1
-        assert got1["u_bar" + n] == pytest.approx(ubar1, rel=1e-12)
-        assert got1["u" + n] == pytest.approx(u1, rel=1e-12)
+        want0, want1 = van_first_two_samples(j, x0, x1, H, printed=True)
+        assert got0["u_bar" + n] == pytest.approx(want0["u_bar"], rel=1e-12)
+        assert got0["u" + n] == pytest.approx(want0["u"], rel=1e-12)
+        assert got1["u_bar" + n] == pytest.approx(want1["u_bar"], rel=1e-12)
+        assert got1["u" + n] == pytest.approx(want1["u"], rel=1e-12)
     # joint 1 has de < 0 at k = 0: the two forms differ there
     derived = PidNftsmLaw(sample_period=H)
     assert derived.evaluate(x0)[2] != pytest.approx(got0["u[1]"], rel=1e-6)

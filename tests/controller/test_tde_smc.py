@@ -9,6 +9,7 @@ import pytest
 from controller_fmu.base import INPUT_NAMES
 from controller_fmu.tde_smc import TdeSmcLaw, TdeSmcParams
 from fmu_support.paramspec import ParameterError
+from tests.oracles.controller_laws import tde_smc_sample
 
 H = 1e-3
 
@@ -31,7 +32,7 @@ def test_metadata():
     assert [o[0] for o in TdeSmcLaw.OUTPUTS] == ["tau", "u", "s", "H_hat"]
     for f in dataclasses.fields(TdeSmcParams):
         assert "eq" in f.metadata["description"] and f.metadata["unit"], f.name
-    for base, desc, unit in TdeSmcLaw.OUTPUTS:
+    for _base, desc, unit in TdeSmcLaw.OUTPUTS:
         assert "eq" in desc and unit
 
 
@@ -60,16 +61,11 @@ def test_first_two_samples_by_hand():
         o = law.evaluate(x)
         law.commit()
         for j in (0, 1):
-            e = x[j] - x[6 + j]
-            de = x[2 + j] - x[8 + j]
-            s = de + lam[j] * e
-            sat = max(-1.0, min(1.0, s / phi[j]))
-            u = x[4 + j] + lam[j] * de + K[j] * sat
-            hhat = x[10 + j] - M * x[12 + j]
+            s, u, hhat, tau = tde_smc_sample(x, j, lam[j], K[j], phi[j], M)
             assert o[4 + j] == pytest.approx(s, rel=1e-12)
             assert o[2 + j] == pytest.approx(u, rel=1e-12)
             assert o[6 + j] == pytest.approx(hhat, rel=1e-12)
-            assert o[j] == pytest.approx(M * u + hhat, rel=1e-12)
+            assert o[j] == pytest.approx(tau, rel=1e-12)
 
 
 @pytest.mark.parametrize("j, phi", [(0, 0.1), (1, 0.05)])
