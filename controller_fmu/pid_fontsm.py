@@ -16,10 +16,11 @@ Discretisation with sample period h, at sample k:
 - y1 = GL^b1[sig(e)^c1] and y2 = GL^(b2-1)[sig(e)^c2] are Grunwald-Letnikov
   operators with zero history and a window of ``memory_length`` samples
   (:mod:`.fractional`).
-- D^(b1+1) and D^b2 of (13) are the backward differences (y_k - y_{k-1}) / h of
-  the same GL values, so that the discrete (13) differentiates the discrete (6);
-  ds1/dt is the backward difference of s1 (the paper does not say how s2 gets
-  ds1/dt). All three are 0 at k = 0.
+- D^(b1+1) and D^b2 of (9) and (13) are the backward differences
+  (y_k - y_{k-1}) / h of the same GL values, so that the discrete (9) is the
+  backward difference of the discrete (6); ds1/dt in (8) is the backward
+  difference of s1 (the paper does not say how s2 gets it). All three are 0 at
+  k = 0.
 - int s1 and int (k_hat + k_bar_1) sign(s2) use the rectangle rule
   I_k = I_{k-1} + h x_k, I_{-1} = 0; the gain stays inside the integral, as (13)
   prints it.
