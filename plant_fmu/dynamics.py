@@ -1,119 +1,37 @@
-"""Dynamics of the cable-driven 2-DOF flexible-joint manipulator.
+"""Dynamics of the cable-driven 2-DOF flexible-joint manipulator, paper eqs. (1)-(3) and (29)-(32).
 
-Equations (paper eqs. 1-3 and 29-32):
+    J ddtheta + D_m dtheta + tau_j = tau                          (1)
+    M(q) ddq + C(q, dq) dq + G(q) + F(dq) + tau_d = tau_j          (2)
+    tau_j = k_p (theta - q) + k_d (dtheta - dq)                    (3)
 
-    J ddtheta + D_m dtheta + tau_j = tau                         (1)
-    M(q) ddq + C(q, dq) dq + G(q) + F(dq) + tau_d = tau_j         (2)
-    tau_j = k_p (theta - q) + k_d (dtheta - dq)                   (3)
+with M (29), C dq (30), G (31) and F (32), sign(0) = 0. The second row of (30) is the
+physical ``l1 l2 m2 s2 dq1^2``: the printed ``l1 l2 m2 s2 dq2^2`` is not the Coriolis
+force of this M (dM/dt - 2C is then not skew-symmetric, and energy is not conserved).
 
-with, writing B = l1 l2 m2,
+The model has two forms. The methods of :class:`CablePlantModel` write it as above
+(:meth:`~CablePlantModel.derivatives`); :func:`fast_rhs` writes it as one function of
+plain floats with the constants bound, and that is what the integrator calls.
 
-    M11 = l2^2 m2 + 2 B c2 + l1^2 (m1 + m2),  M12 = M21 = l2^2 m2 + B c2,  M22 = l2^2 m2
-    C dq = [-B s2 dq2^2 - 2 B s2 dq1 dq2,  B s2 dq1^2]            (30, see below)
-    G    = [l2 m2 g c12 + l1 (m1 + m2) g c1,  l2 m2 g c12]        (31)
-    F    = [F_v1 dq1 + F_c1 sign(dq1),  F_v2 dq2 + F_c2 sign(dq2)] (32), sign(0) = 0
-
-Ambiguity 1 (design.md): the paper prints ``l1 l2 m2 s2 dq2^2`` in the second
-row of (30). That term is not the Coriolis/centrifugal force of this inertia
-matrix (it breaks the skew-symmetry of dM/dt - 2C and hence energy
-conservation). We use the physical ``l1 l2 m2 s2 dq1^2`` (Jin et al. 2009 and
-any textbook); ``tests/plant`` shows the difference through energy.
-
-Integration
------------
-The classical 4th-order Runge-Kutta method with ``n_substeps`` equal sub-steps
-per communication step, the motor torque held constant over the step
-(zero-order hold) and the disturbance evaluated at the stage times.
-
-Coulomb friction (ambiguity 9) is treated as a set-valued law (Filippov /
-Karnopp stick-slip), per joint, with friction events resolved inside the
-sub-steps:
-
-* Modes. Joint i *slips* with s_i = +-1 (friction F_v dq_i + F_c_i s_i, s_i held
-  fixed for a whole RK4 stage sequence) or is *stuck* (s_i = 0): dq_i = 0 and
-  ddq_i = 0 are imposed and its friction torque is the constraint torque that
-  keeps them, from the coupled eq. (2) with the other joint free:
-
-      joint 1 stuck:  ddq2 = (r2 - f2) / M22,   F_req1 = r1 - M12 ddq2
-      joint 2 stuck:  ddq1 = (r1 - f1) / M11,   F_req2 = r2 - M12 ddq1
-      both stuck:     F_req = r
-
-  where r = tau_j - C dq - G - tau_d is the non-friction torque. The stuck
-  flag *is* the state: a joint is stuck exactly when its velocity is 0.0 and
-  |F_req_i| <= F_c_i. Its velocity stays an exact 0.0 and its position does not
-  move. There is no hidden flag: ``state`` (8 floats) is the whole state, so a
-  plant whose ``state`` is set (tests replaying an FMU run, FMU state
-  save/restore) continues identically.
-* Mode decisions. At the start of every sub-step and at every event, each joint
-  with dq_i = 0 gets the mode that satisfies Coulomb's law: stuck if
-  |F_req_i| <= F_c_i, otherwise it slips in the direction of the net torque,
-  s_i = sign(F_req_i) (then s_i ddq_i > 0). With both joints at zero the
-  (unique, M being positive definite) consistent pair is found among the nine
-  combinations. This is also the exact-zero-velocity case of sign(0) = 0: at
-  dq_i = 0 a joint that is not held is slipping in the direction of the net
-  torque. A joint with F_c_i = 0 never sticks and has no events.
-* Fast path. A sub-step with both velocities nonzero is first integrated by the
-  original RK4 arithmetic with sign(dq) at every stage. If all four stage
-  velocities and the end velocity of each joint keep the sign of the start, it
-  is accepted as is: that is bit for bit the former integrator, and the
-  friction is smooth over it. Otherwise the sub-step is redone on the event
-  path, from its start.
-* Event path: RK4 with the modes held fixed (a smooth right-hand side) over the
-  rest of the sub-step, then a check at its end:
-  - a slipping joint whose velocity changed sign (s_i dq_i < 0) has stopped:
-    the crossing is located on the cubic Hermite interpolant of dq_i (end
-    values and accelerations of the segment; Newton with bisection safeguard),
-    the segment is integrated again by one RK4 step to that time, a first-order
-    Newton shift x += delta f(x) with delta = -dq_i / ddq_i puts it on
-    dq_i = 0 (the residual is O(delta^2), delta is tiny), dq_i is set to an
-    exact 0.0 and the modes are decided there;
-  - a stuck joint whose |F_req| exceeds F_c_i at the end is released: the time
-    of |F_req| = F_c_i is found by linear interpolation (first), then by the
-    secant through the last two points, each time integrating to it; a point
-    still below the limit stays stuck and the search goes on, one within
-    1e-9 F_c of it (or above) releases the joint in the direction of F_req.
-    A release-time error delta costs only O(delta^2) in velocity: the slip
-    acceleration starts from zero.
-  The earliest event of the two joints is taken, then the rest of the sub-step
-  is integrated the same way. The sub-step grid itself is not moved. At most
-  ``MAX_EVENTS`` events per sub-step are resolved; beyond that (never seen in
-  the tests) the rest of the sub-step is integrated with fixed modes and a
-  velocity that crossed zero is clamped to 0.0 (first order; counted in
-  ``friction_stats``). A joint released and stopped again inside one segment
-  without a forward excursion on the interpolant is held stuck to the end of
-  the sub-step (also counted).
-* Cost (default n_substeps = 4, measured by ``benchmarks/plant_reversal_accuracy.py``):
-  a smooth 1 ms step is the former arithmetic plus eight comparisons per
-  sub-step (+3 %, about 16 us); a step with a stuck joint about 1.3x (the same
-  four evaluations per sub-step, the end one doubling as the next sub-step's
-  first); a step containing a stop or a release about 3x.
-
-Accuracy: the events are located far below the RK4 error, so across reversals
-and stick phases the plant is 4th order like on smooth stretches (against the
-event-resolving reference of ``tests/plant``: 9e-9 rad over the 5 s reversal
-run at the default, where fixed-step RK4 with sign(dq) in every stage was first
-order with 9e-4 rad, and a stuck link crept at ~F_c dt / M instead of resting).
-Limits: events are detected from the sub-step's end values (and, on the fast
-path, the stage velocities), so a release whose |F_req| exceeds F_c only
-between two sub-step ends, or a velocity that touches zero and turns back
-within one sub-step, would be missed; with the sub-step of 0.25 ms against the
-cable's ~200 rad/s oscillation that takes a graze shorter than a sub-step.
-
-All arithmetic is scalar Python floats: this is a 2x2 system, and numpy's
-per-call overhead would dominate.
+:meth:`CablePlantModel.step` is classical RK4 with ``n_substeps`` equal sub-steps, the
+motor torque held over the step and the disturbance evaluated at the stage times.
+Coulomb friction is a stick-slip law: velocity reversals, sticking and release are
+located inside the sub-steps, and a stuck joint's velocity is exactly 0.0. How, and
+how it is checked: ``docs/plant.md``.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from math import cos, sin
 
 from .params import PlantParams
-
-STATE_NAMES = ("q[1]", "q[2]", "dq[1]", "dq[2]", "theta[1]", "theta[2]", "dtheta[1]", "dtheta[2]")
 
 #: friction events resolved per sub-step before the first-order fallback
 MAX_EVENTS = 12
 #: a stuck joint within this fraction of F_c (or above) at a release candidate is released
 RELEASE_RTOL = 1e-9
+
+Accelerations = tuple[float, float, float, float, float, float]
 
 
 class PlantDiverged(ArithmeticError):
@@ -123,26 +41,19 @@ class PlantDiverged(ArithmeticError):
 class CablePlantModel:
     """State, right-hand side and fixed-step integrator of the plant.
 
-    ``state`` is the list ``[q1, q2, dq1, dq2, th1, th2, dth1, dth2]``. A joint is
-    stuck (Coulomb friction holding it) when its velocity is exactly 0.0 and the
-    friction needed to hold it is within F_c; see the module docstring.
+    ``state`` is the list ``[q1, q2, dq1, dq2, th1, th2, dth1, dth2]`` (rad, rad/s) and
+    the whole state: a joint is stuck when its velocity is exactly 0.0 and the friction
+    needed to hold it is within F_c.
     """
 
     def __init__(self, params: PlantParams | None = None) -> None:
         self._params = params if params is not None else PlantParams()
-        p = self._params
-        self._A = p.l2 * p.l2 * p.m2 + p.l1 * p.l1 * (p.m1 + p.m2)
-        self._B = p.l1 * p.l2 * p.m2
-        self._C = p.l2 * p.l2 * p.m2
-        self._g1 = p.l1 * (p.m1 + p.m2) * p.g
-        self._g2 = p.l2 * p.m2 * p.g
-        self._rk4, self._accel, self._modes, self._stats = _make_rk4(self)
+        self._rk4, self._accel, self._modes, self._stats = _make_integrator(self._params)
         self.reset()
 
     @property
     def params(self) -> PlantParams:
-        """The parameters (read-only: the integrator's constants are bound at construction;
-        make a new CablePlantModel for other parameters)."""
+        """The parameters (read-only: the integrator binds them at construction)."""
         return self._params
 
     def reset(self) -> None:
@@ -154,60 +65,78 @@ class CablePlantModel:
 
     # ------------------------------------------------------------------ model
     def disturbance(self, t: float) -> float:
+        """tau_d at time t, the same on both joints (N.m)."""
         p = self.params
         return p.tau_d_amplitude * math.sin(p.tau_d_frequency * t)
 
     def mass_matrix(self, q2: float) -> tuple[float, float, float]:
-        """(M11, M12, M22) of eq. (29)."""
+        """(M11, M12, M22) of eq. (29) (kg.m2)."""
+        p = self.params
+        b = p.l1 * p.l2 * p.m2
         c2 = math.cos(q2)
-        return self._A + 2.0 * self._B * c2, self._C + self._B * c2, self._C
+        m22 = p.l2 ** 2 * p.m2
+        return m22 + 2.0 * b * c2 + p.l1 ** 2 * (p.m1 + p.m2), m22 + b * c2, m22
 
-    def joint_torque(self, x) -> tuple[float, float]:
-        """tau_j of eq. (3)."""
+    def coriolis(self, q2: float, dq1: float, dq2: float) -> tuple[float, float]:
+        """C(q, dq) dq of eq. (30), second row l1 l2 m2 s2 dq1^2 (N.m)."""
+        p = self.params
+        bs2 = p.l1 * p.l2 * p.m2 * math.sin(q2)
+        return -bs2 * dq2 ** 2 - 2.0 * bs2 * dq1 * dq2, bs2 * dq1 ** 2
+
+    def gravity(self, q1: float, q2: float) -> tuple[float, float]:
+        """G(q) of eq. (31) (N.m)."""
+        p = self.params
+        g12 = p.l2 * p.m2 * p.g * math.cos(q1 + q2)
+        return g12 + p.l1 * (p.m1 + p.m2) * p.g * math.cos(q1), g12
+
+    def friction(self, dq1: float, dq2: float) -> tuple[float, float]:
+        """F(dq) of eq. (32) with sign(0) = 0 (N.m)."""
+        p = self.params
+        return p.F_v[0] * dq1 + p.F_c[0] * _sign(dq1), p.F_v[1] * dq2 + p.F_c[1] * _sign(dq2)
+
+    def joint_torque(self, x: Sequence[float]) -> tuple[float, float]:
+        """tau_j of eq. (3) at state x (N.m)."""
         p = self.params
         return (p.k_p[0] * (x[4] - x[0]) + p.k_d[0] * (x[6] - x[2]),
                 p.k_p[1] * (x[5] - x[1]) + p.k_d[1] * (x[7] - x[3]))
 
-    def derivatives(self, t: float, x, tau1: float, tau2: float):
-        """dx/dt for state x at time t with motor torque (tau1, tau2): the smooth model.
+    def derivatives(self, t: float, x: Sequence[float], tau1: float, tau2: float) -> tuple[float, ...]:
+        """dx/dt of eqs. (1)-(3) at time t, state x, motor torque (tau1, tau2).
 
-        Friction is F_v dq + F_c sign(dq) with sign(0) = 0, as eq. (32) reads; it is
-        the right-hand side of the integrator wherever no velocity is zero. At an
-        exact zero velocity the integrator applies the stick-slip law instead (see
-        :meth:`friction_modes` and :meth:`link_acceleration`).
+        This is the smooth model, eq. (32) with sign(0) = 0. The integrator follows it
+        wherever no velocity is zero; at a zero velocity it applies the stick-slip law
+        (:meth:`friction_modes`).
         """
         p = self.params
         q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
-        s2 = math.sin(q2)
-        c2 = math.cos(q2)
-        c12 = math.cos(q1 + q2)
-        B = self._B
-        m11 = self._A + 2.0 * B * c2
-        m12 = self._C + B * c2
-        m22 = self._C
-        tj1 = p.k_p[0] * (th1 - q1) + p.k_d[0] * (dth1 - dq1)
-        tj2 = p.k_p[1] * (th2 - q2) + p.k_d[1] * (dth2 - dq2)
-        td = p.tau_d_amplitude * math.sin(p.tau_d_frequency * t)
-        bs2 = B * s2
-        cor1 = -bs2 * (dq2 * dq2 + 2.0 * dq1 * dq2)
-        cor2 = bs2 * dq1 * dq1
-        gc12 = self._g2 * c12
-        f1 = p.F_v[0] * dq1 + (p.F_c[0] if dq1 > 0.0 else (-p.F_c[0] if dq1 < 0.0 else 0.0))
-        f2 = p.F_v[1] * dq2 + (p.F_c[1] if dq2 > 0.0 else (-p.F_c[1] if dq2 < 0.0 else 0.0))
-        r1 = tj1 - cor1 - (gc12 + self._g1 * math.cos(q1)) - f1 - td
-        r2 = tj2 - cor2 - gc12 - f2 - td
+        m11, m12, m22 = self.mass_matrix(q2)
+        c1, c2 = self.coriolis(q2, dq1, dq2)
+        g1, g2 = self.gravity(q1, q2)
+        f1, f2 = self.friction(dq1, dq2)
+        tj1, tj2 = self.joint_torque(x)
+        td = self.disturbance(t)
+        r1 = tj1 - c1 - g1 - f1 - td  # eq. (2): M ddq = r
+        r2 = tj2 - c2 - g2 - f2 - td
         det = m11 * m22 - m12 * m12
-        ddq1 = (m22 * r1 - m12 * r2) / det
-        ddq2 = (m11 * r2 - m12 * r1) / det
-        ddth1 = (tau1 - p.D_m[0] * dth1 - tj1) / p.J[0]
-        ddth2 = (tau2 - p.D_m[1] * dth2 - tj2) / p.J[1]
-        return (dq1, dq2, ddq1, ddq2, dth1, dth2, ddth1, ddth2)
+        return (dq1, dq2, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det, dth1, dth2,
+                (tau1 - p.D_m[0] * dth1 - tj1) / p.J[0], (tau2 - p.D_m[1] * dth2 - tj2) / p.J[1])
 
-    def link_acceleration(self, t: float, tau1: float = 0.0, tau2: float = 0.0) -> tuple[float, float]:
-        """Exact ddq at the current state and time (it does not depend on tau); 0 for a stuck joint."""
-        return self._accel(t, self.state)
+    def energy(self, x: Sequence[float] | None = None) -> float:
+        """Total mechanical energy at state x (default: the current one): kinetic, spring, gravity (J).
 
-    def friction_modes(self, t: float, x=None) -> tuple[int, int]:
+        Gravity potential V(q) = l1 (m1 + m2) g sin(q1) + l2 m2 g sin(q1 + q2), dV/dq = G(q).
+        """
+        p = self.params
+        q1, q2, dq1, dq2, th1, th2, dth1, dth2 = self.state if x is None else x
+        m11, m12, m22 = self.mass_matrix(q2)
+        kin_link = 0.5 * (m11 * dq1 * dq1 + 2.0 * m12 * dq1 * dq2 + m22 * dq2 * dq2)
+        kin_motor = 0.5 * (p.J[0] * dth1 * dth1 + p.J[1] * dth2 * dth2)
+        spring = 0.5 * (p.k_p[0] * (th1 - q1) ** 2 + p.k_p[1] * (th2 - q2) ** 2)
+        grav = p.l1 * (p.m1 + p.m2) * p.g * math.sin(q1) + p.l2 * p.m2 * p.g * math.sin(q1 + q2)
+        return kin_link + kin_motor + spring + grav
+
+    # ------------------------------------------------------------ integrator
+    def friction_modes(self, t: float, x: Sequence[float] | None = None) -> tuple[int, int]:
         """Friction mode per joint at state x (default: the current one) and time t.
 
         +1 / -1: slipping in that direction (sign of dq, or at dq = 0 the direction
@@ -218,107 +147,71 @@ class CablePlantModel:
 
     @property
     def friction_stats(self) -> dict[str, int]:
-        """Counters since reset(): sub-steps on the event path, events, fallbacks."""
+        """Counters since reset(): sub-steps on the event path, stops, releases, fallbacks."""
         s = self._stats
         return {"event_path_substeps": s[0], "stops": s[1], "releases": s[2], "fallbacks": s[3]}
 
-    def energy(self, x=None) -> float:
-        """Total mechanical energy: link and motor kinetic, spring and gravity.
-
-        Gravity potential V(q) = l1 (m1 + m2) g sin(q1) + l2 m2 g sin(q1 + q2),
-        so that dV/dq = G(q) of eq. (31).
-        """
-        p = self.params
-        q1, q2, dq1, dq2, th1, th2, dth1, dth2 = self.state if x is None else x
-        m11, m12, m22 = self.mass_matrix(q2)
-        kin_link = 0.5 * (m11 * dq1 * dq1 + 2.0 * m12 * dq1 * dq2 + m22 * dq2 * dq2)
-        kin_motor = 0.5 * (p.J[0] * dth1 * dth1 + p.J[1] * dth2 * dth2)
-        spring = 0.5 * (p.k_p[0] * (th1 - q1) ** 2 + p.k_p[1] * (th2 - q2) ** 2)
-        grav = self._g1 * math.sin(q1) + self._g2 * math.sin(q1 + q2)
-        return kin_link + kin_motor + spring + grav
-
-    # ------------------------------------------------------------ integrator
     def step(self, t: float, h: float, tau1: float, tau2: float) -> None:
-        """Advance the state from t to t + h with tau held constant (RK4, n_substeps, stick-slip)."""
+        """Advance the state from t to t + h with tau held (RK4, n_substeps, stick-slip)."""
         x = self._rk4(t, h, tau1, tau2, self.state, self.params.n_substeps)
         if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + x[6] + x[7]):  # inf - inf is nan too
-            raise PlantDiverged(f"plant state is not finite after the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r})")
+            raise PlantDiverged(
+                f"plant state is not finite after the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r})")
         self.state = x
 
     def outputs(self, t: float) -> list[float]:
-        """[q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at time t."""
+        """[q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at time t.
+
+        ddq is the stick-slip acceleration (0.0 for a stuck joint); it does not depend on tau.
+        """
         x = self.state
         ddq1, ddq2 = self._accel(t, x)
         tj1, tj2 = self.joint_torque(x)
         return [x[0], x[1], x[2], x[3], ddq1, ddq2, x[4], x[5], x[6], x[7], tj1, tj2]
 
 
-OUTPUT_NAMES = ("q", "dq", "ddq", "theta", "dtheta", "tau_j")
+def _sign(v: float) -> float:
+    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
 
 
-def _make_rk4(plant: CablePlantModel):
-    """Closures ``(rk4, accel, modes, stats)``: the integrator and its helpers.
+def fast_rhs(p: PlantParams) -> Callable[..., Accelerations]:
+    """The right-hand side of eqs. (1)-(3), (29)-(32) in given friction modes, constants of p bound.
 
-    ``f`` is the same right-hand side as :meth:`CablePlantModel.derivatives`, written
-    out with every constant bound to a local name: this loop is the hot path of
-    a run (4 sub-steps x 4 stages = 16 evaluations per 1 ms step), and the
-    attribute look-ups would otherwise cost more than the arithmetic.
-    ``tests/plant`` checks that both agree to rounding. ``g`` is the right-hand
-    side in given friction modes (the event path).
+    ``rhs(td, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2, s1, s2)`` returns
+    ``(ddq1, ddq2, ddth1, ddth2, F1, F2)`` at disturbance td. s_i = +-1.0: joint i
+    slips, friction F_v dq_i + F_c s_i (smooth in the state for fixed s_i). s_i = 0.0:
+    joint i is stuck (its dq_i must be 0), ddq_i = 0 and F_i is the friction torque
+    that holds it, from eq. (2) with the other joint free; F_i of a slipping joint is
+    0.0. Plain floats in and out: the integrator calls it at every RK4 stage.
     """
-    p = plant.params
-    A, B, C, g1, g2 = plant._A, plant._B, plant._C, plant._g1, plant._g2
+    A = p.l2 * p.l2 * p.m2 + p.l1 * p.l1 * (p.m1 + p.m2)
+    B = p.l1 * p.l2 * p.m2
+    C = p.l2 * p.l2 * p.m2
+    B2 = 2.0 * B
+    g1 = p.l1 * (p.m1 + p.m2) * p.g
+    g2 = p.l2 * p.m2 * p.g
     kp1, kp2 = p.k_p
     kd1, kd2 = p.k_d
     fv1, fv2 = p.F_v
     fc1, fc2 = p.F_c
     dm1, dm2 = p.D_m
     ij1, ij2 = 1.0 / p.J[0], 1.0 / p.J[1]
-    amp, omega = p.tau_d_amplitude, p.tau_d_frequency
-    sin, cos = math.sin, math.cos
-    tol1, tol2 = RELEASE_RTOL * fc1, RELEASE_RTOL * fc2
-    stats = [0, 0, 0, 0]  # event-path sub-steps, stops, releases, fallbacks
 
-    B2 = 2.0 * B
-
-    def f(td, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2):
-        """Accelerations (ddq1, ddq2, ddth1, ddth2); td is the disturbance at the stage time."""
-        s2 = sin(q2)
-        c2 = cos(q2)
-        c12 = cos(q1 + q2)
-        m11 = A + B2 * c2
-        m12 = C + B * c2
-        tj1 = kp1 * (th1 - q1) + kd1 * (dth1 - dq1)
-        tj2 = kp2 * (th2 - q2) + kd2 * (dth2 - dq2)
-        bs2 = B * s2
-        gc12 = g2 * c12
-        f1 = fv1 * dq1 + (fc1 if dq1 > 0.0 else (-fc1 if dq1 < 0.0 else 0.0))
-        f2 = fv2 * dq2 + (fc2 if dq2 > 0.0 else (-fc2 if dq2 < 0.0 else 0.0))
-        r1 = tj1 + bs2 * (dq2 * dq2 + 2.0 * dq1 * dq2) - (gc12 + g1 * cos(q1)) - f1 - td
-        r2 = tj2 - bs2 * dq1 * dq1 - gc12 - f2 - td
-        det = m11 * C - m12 * m12
-        return ((C * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det,
-                (tau1 - dm1 * dth1 - tj1) * ij1, (tau2 - dm2 * dth2 - tj2) * ij2)
-
-    def g(td, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2, s1, s2):
-        """(ddq1, ddq2, ddth1, ddth2, F1, F2) in friction modes s1, s2 (+-1.0 slip, 0.0 stuck).
-
-        A slipping joint's friction is F_v dq + F_c s (s fixed: smooth in the state);
-        a stuck joint (its dq must be 0) has ddq = 0 and F = the friction torque that
-        holds it. F of a slipping joint is returned as 0.0.
-        """
+    def rhs(td, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2, s1, s2,
+            A=A, B=B, C=C, B2=B2, g1=g1, g2=g2, kp1=kp1, kp2=kp2, kd1=kd1, kd2=kd2, fv1=fv1, fv2=fv2,
+            fc1=fc1, fc2=fc2, dm1=dm1, dm2=dm2, ij1=ij1, ij2=ij2):
         sn2 = sin(q2)
         c2 = cos(q2)
         c12 = cos(q1 + q2)
-        m11 = A + B2 * c2
+        m11 = A + B2 * c2  # M (29)
         m12 = C + B * c2
-        tj1 = kp1 * (th1 - q1) + kd1 * (dth1 - dq1)
+        tj1 = kp1 * (th1 - q1) + kd1 * (dth1 - dq1)  # tau_j (3)
         tj2 = kp2 * (th2 - q2) + kd2 * (dth2 - dq2)
-        bs2 = B * sn2
-        gc12 = g2 * c12
-        e1 = (tau1 - dm1 * dth1 - tj1) * ij1
+        bs2 = B * sn2  # C dq (30)
+        gc12 = g2 * c12  # G (31)
+        e1 = (tau1 - dm1 * dth1 - tj1) * ij1  # ddtheta (1)
         e2 = (tau2 - dm2 * dth2 - tj2) * ij2
-        if s1 and s2:  # the arithmetic of f
+        if s1 and s2:  # both slip: M ddq = tau_j - C dq - G - F - tau_d (2)
             r1 = tj1 + bs2 * (dq2 * dq2 + 2.0 * dq1 * dq2) - (gc12 + g1 * cos(q1)) - (fv1 * dq1 + fc1 * s1) - td
             r2 = tj2 - bs2 * dq1 * dq1 - gc12 - (fv2 * dq2 + fc2 * s2) - td
             det = m11 * C - m12 * m12
@@ -333,12 +226,27 @@ def _make_rk4(plant: CablePlantModel):
             return (a1, 0.0, e1, e2, 0.0, r2 - m12 * a1)
         return (0.0, 0.0, e1, e2, r1, r2)
 
+    return rhs
+
+
+def _make_integrator(p: PlantParams):
+    """Closures ``(rk4, accel, modes, stats)``: the stick-slip RK4 integrator on :func:`fast_rhs`.
+
+    The method is described in docs/plant.md. ``stats`` counts event-path sub-steps,
+    stops, releases and fallbacks.
+    """
+    rhs = fast_rhs(p)
+    fc1, fc2 = p.F_c
+    amp, omega = p.tau_d_amplitude, p.tau_d_frequency
+    tol1, tol2 = RELEASE_RTOL * fc1, RELEASE_RTOL * fc2
+    stats = [0, 0, 0, 0]
+
     def enumerate_modes(td, x, tau1, tau2, c1, c2):
         """The Coulomb-consistent pair among the allowed modes c1 x c2 (least violation)."""
         best = None
         for s1 in c1:
             for s2 in c2:
-                k = g(td, *x, tau1, tau2, s1, s2)
+                k = rhs(td, *x, tau1, tau2, s1, s2)
                 viol = -math.inf
                 if len(c1) > 1:
                     viol = max(viol, abs(k[4]) - fc1 if s1 == 0.0 else -s1 * k[0])
@@ -349,7 +257,7 @@ def _make_rk4(plant: CablePlantModel):
         return best[1], best[2], best[3]
 
     def decide(td, x, tau1, tau2, force1=0.0, force2=0.0):
-        """Modes at state x and the right-hand side in them: (s1, s2, g-values).
+        """Modes at state x and the right-hand side in them: (s1, s2, rhs values).
 
         A joint with dq != 0 slips with sign(dq). A joint at dq = 0 sticks if the
         friction that holds it is within F_c and slips in the direction of the net
@@ -362,7 +270,7 @@ def _make_rk4(plant: CablePlantModel):
             c1 = (-1.0, 1.0) if force1 else ((-1.0, 0.0, 1.0) if s1 == 0.0 else (s1,))
             c2 = (-1.0, 1.0) if force2 else ((-1.0, 0.0, 1.0) if s2 == 0.0 else (s2,))
             if len(c1) == 1 or len(c2) == 1:  # one free joint: the direction of its net torque
-                k = g(td, *x, tau1, tau2, 0.0 if force1 else s1, 0.0 if force2 else s2)
+                k = rhs(td, *x, tau1, tau2, 0.0 if force1 else s1, 0.0 if force2 else s2)
                 if force1:
                     s1 = 1.0 if k[4] > 0.0 else -1.0
                     c1 = (s1,)
@@ -370,48 +278,55 @@ def _make_rk4(plant: CablePlantModel):
                     s2 = 1.0 if k[5] > 0.0 else -1.0
                     c2 = (s2,)
                 if len(c1) == 1 and len(c2) == 1:
-                    return s1, s2, g(td, *x, tau1, tau2, s1, s2)
+                    return s1, s2, rhs(td, *x, tau1, tau2, s1, s2)
             return enumerate_modes(td, x, tau1, tau2, c1, c2)
-        k = g(td, *x, tau1, tau2, s1, s2)
+        k = rhs(td, *x, tau1, tau2, s1, s2)
         if s1 and s2:
             return s1, s2, k
         if s1:  # joint 2 at zero
             if abs(k[5]) <= fc2:
                 return s1, 0.0, k
             s2 = 1.0 if k[5] > 0.0 else -1.0
-            return s1, s2, g(td, *x, tau1, tau2, s1, s2)
+            return s1, s2, rhs(td, *x, tau1, tau2, s1, s2)
         if s2:  # joint 1 at zero
             if abs(k[4]) <= fc1:
                 return 0.0, s2, k
             s1 = 1.0 if k[4] > 0.0 else -1.0
-            return s1, s2, g(td, *x, tau1, tau2, s1, s2)
+            return s1, s2, rhs(td, *x, tau1, tau2, s1, s2)
         if abs(k[4]) <= fc1 and abs(k[5]) <= fc2:  # both at zero and held
             return 0.0, 0.0, k
         return enumerate_modes(td, x, tau1, tau2, (-1.0, 0.0, 1.0), (-1.0, 0.0, 1.0))
 
-    def segment(t, L, x, tau1, tau2, s1, s2, k, tdm, tde):
-        """One RK4 step of length L from (t, x) in fixed modes; k = g at (t, x)."""
+    def segment(L, x, tau1, tau2, s1, s2, k, tdm, tde):
+        """One RK4 step of length L from x in fixed modes; k = rhs at x, tdm / tde the disturbance
+        at the middle / end. Returns (x at the end, smooth): smooth when every stage velocity and
+        the end velocity of each joint is nonzero with the sign s_i."""
         q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
         hd = 0.5 * L
         s6 = L / 6.0
         a1, a2, a3, a4 = k[0], k[1], k[2], k[3]
         v1, v2, v3, v4 = dq1 + hd * a1, dq2 + hd * a2, dth1 + hd * a3, dth2 + hd * a4
-        b1, b2, b3, b4, _, _ = g(tdm, q1 + hd * dq1, q2 + hd * dq2, v1, v2,
-                                 th1 + hd * dth1, th2 + hd * dth2, v3, v4, tau1, tau2, s1, s2)
+        b1, b2, b3, b4, _, _ = rhs(tdm, q1 + hd * dq1, q2 + hd * dq2, v1, v2,
+                                   th1 + hd * dth1, th2 + hd * dth2, v3, v4, tau1, tau2, s1, s2)
         w1, w2, w3, w4 = dq1 + hd * b1, dq2 + hd * b2, dth1 + hd * b3, dth2 + hd * b4
-        c1_, c2_, c3_, c4_, _, _ = g(tdm, q1 + hd * v1, q2 + hd * v2, w1, w2,
-                                     th1 + hd * v3, th2 + hd * v4, w3, w4, tau1, tau2, s1, s2)
-        z1, z2, z3, z4 = dq1 + L * c1_, dq2 + L * c2_, dth1 + L * c3_, dth2 + L * c4_
-        d1, d2, d3, d4, _, _ = g(tde, q1 + L * w1, q2 + L * w2, z1, z2,
-                                 th1 + L * w3, th2 + L * w4, z3, z4, tau1, tau2, s1, s2)
+        c1, c2, c3, c4, _, _ = rhs(tdm, q1 + hd * v1, q2 + hd * v2, w1, w2,
+                                   th1 + hd * v3, th2 + hd * v4, w3, w4, tau1, tau2, s1, s2)
+        z1, z2, z3, z4 = dq1 + L * c1, dq2 + L * c2, dth1 + L * c3, dth2 + L * c4
+        d1, d2, d3, d4, _, _ = rhs(tde, q1 + L * w1, q2 + L * w2, z1, z2,
+                                   th1 + L * w3, th2 + L * w4, z3, z4, tau1, tau2, s1, s2)
+        n1 = dq1 + s6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        n2 = dq2 + s6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        smooth = (((v1 > 0.0 and w1 > 0.0 and z1 > 0.0 and n1 > 0.0) if s1 > 0.0
+                   else (s1 < 0.0 and v1 < 0.0 and w1 < 0.0 and z1 < 0.0 and n1 < 0.0))
+                  and ((v2 > 0.0 and w2 > 0.0 and z2 > 0.0 and n2 > 0.0) if s2 > 0.0
+                       else (s2 < 0.0 and v2 < 0.0 and w2 < 0.0 and z2 < 0.0 and n2 < 0.0)))
         return (q1 + s6 * (dq1 + 2.0 * v1 + 2.0 * w1 + z1),
                 q2 + s6 * (dq2 + 2.0 * v2 + 2.0 * w2 + z2),
-                dq1 + s6 * (a1 + 2.0 * b1 + 2.0 * c1_ + d1),
-                dq2 + s6 * (a2 + 2.0 * b2 + 2.0 * c2_ + d2),
+                n1, n2,
                 th1 + s6 * (dth1 + 2.0 * v3 + 2.0 * w3 + z3),
                 th2 + s6 * (dth2 + 2.0 * v4 + 2.0 * w4 + z4),
-                dth1 + s6 * (a3 + 2.0 * b3 + 2.0 * c3_ + d3),
-                dth2 + s6 * (a4 + 2.0 * b4 + 2.0 * c4_ + d4))
+                dth1 + s6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
+                dth2 + s6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)), smooth
 
     def substep_events(t0, t1, td0, td1, x, tau1, tau2, cache):
         """Integrate [t0, t1] resolving stops and releases; returns (x, (s1, s2, k) at t1)."""
@@ -434,8 +349,8 @@ def _make_rk4(plant: CablePlantModel):
             if L <= 0.0:
                 return x, (s1, s2, k)
             tdm = amp * sin(omega * (t + 0.5 * L))
-            xb = segment(t, L, x, tau1, tau2, s1, s2, k, tdm, td1)
-            kb = g(td1, *xb, tau1, tau2, s1, s2)
+            xb = segment(L, x, tau1, tau2, s1, s2, k, tdm, td1)[0]
+            kb = rhs(td1, *xb, tau1, tau2, s1, s2)
             if (((s1 * xb[2] >= 0.0) if s1 else (abs(kb[4]) <= fc1))
                     and ((s2 * xb[3] >= 0.0) if s2 else (abs(kb[5]) <= fc2))):
                 return xb, (s1, s2, kb)  # no event (the common case of a stuck joint)
@@ -478,8 +393,8 @@ def _make_rk4(plant: CablePlantModel):
                 continue
             te = t + th
             tde = amp * sin(omega * te)
-            xe = segment(t, th, x, tau1, tau2, s1, s2, k, amp * sin(omega * (t + 0.5 * th)), tde)
-            ke = g(tde, *xe, tau1, tau2, s1, s2)
+            xe = segment(th, x, tau1, tau2, s1, s2, k, amp * sin(omega * (t + 0.5 * th)), tde)[0]
+            ke = rhs(tde, *xe, tau1, tau2, s1, s2)
             if ev <= 2:  # stop of joint ev - 1: Newton shift onto dq = 0
                 i = ev - 1
                 stats[1] += 1
@@ -525,7 +440,7 @@ def _make_rk4(plant: CablePlantModel):
         L = t1 - t
         if L <= 0.0:
             return x, (s1, s2, k)
-        xb = list(segment(t, L, x, tau1, tau2, s1, s2, k, amp * sin(omega * (t + 0.5 * L)), td1))
+        xb = list(segment(L, x, tau1, tau2, s1, s2, k, amp * sin(omega * (t + 0.5 * L)), td1)[0])
         if s1 * xb[2] < 0.0:
             xb[2] = 0.0
         if s2 * xb[3] < 0.0:
@@ -539,8 +454,9 @@ def _make_rk4(plant: CablePlantModel):
                 s1 = 0.0
             if hold2:
                 s2 = 0.0
-            k = g(td, *x, tau1, tau2, s1, s2)
+            k = rhs(td, *x, tau1, tau2, s1, s2)
         return s1, s2, k
+
 
     def modes(t, x):
         """Friction modes at state x, time t."""
@@ -548,118 +464,41 @@ def _make_rk4(plant: CablePlantModel):
         return s1, s2
 
     def accel(t, x):
-        """Exact link acceleration ddq at state x and time t (independent of the motor torque)."""
-        if x[2] != 0.0 and x[3] != 0.0:
-            return f(amp * sin(omega * t), *x, 0.0, 0.0)[:2]
-        k = decide(amp * sin(omega * t), tuple(x), 0.0, 0.0)[2]
+        """Link acceleration ddq at state x and time t (independent of the motor torque)."""
+        td = amp * sin(omega * t)
+        dq1, dq2 = x[2], x[3]
+        if dq1 != 0.0 and dq2 != 0.0:
+            k = rhs(td, *x, 0.0, 0.0, 1.0 if dq1 > 0.0 else -1.0, 1.0 if dq2 > 0.0 else -1.0)
+        else:
+            k = decide(td, tuple(x), 0.0, 0.0)[2]
         return k[0], k[1]
 
     def rk4(t, h, tau1, tau2, x, n):
-        q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
+        """The state after [t, t + h] in n sub-steps, tau held."""
+        x = tuple(x)
         dt = h / n
         hd = 0.5 * dt
-        s6 = dt / 6.0
         td1 = amp * sin(omega * t)
-        cache = None
+        cache = None  # (s1, s2, rhs) at the sub-step's start, from the previous one
         for j in range(n):
             t0 = t + j * dt
             td0 = td1  # the disturbance at t0 (the previous sub-step's end)
             tdm = amp * sin(omega * (t0 + hd))
             td1 = amp * sin(omega * (t0 + dt))
+            q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
             if dq1 != 0.0 and dq2 != 0.0:
-                # f inlined four times (the calls cost a quarter of the step). The Coulomb term is
-                # the start's: a sub-step whose stage velocities keep their signs is accepted below,
-                # and then f's sign(dq) is this one at every stage; any other goes to the event path.
-                cf1 = fc1 if dq1 > 0.0 else -fc1
-                cf2 = fc2 if dq2 > 0.0 else -fc2
-                s2 = sin(q2)
-                c2 = cos(q2)
-                m12 = C + B * c2
-                tj1 = kp1 * (th1 - q1) + kd1 * (dth1 - dq1)
-                tj2 = kp2 * (th2 - q2) + kd2 * (dth2 - dq2)
-                bs2 = B * s2
-                gc12 = g2 * cos(q1 + q2)
-                r1 = tj1 + bs2 * (dq2 * dq2 + 2.0 * dq1 * dq2) - (gc12 + g1 * cos(q1)) - (fv1 * dq1 + cf1) - td0
-                r2 = tj2 - bs2 * dq1 * dq1 - gc12 - (fv2 * dq2 + cf2) - td0
-                m11 = A + B2 * c2
-                det = m11 * C - m12 * m12
-                a1 = (C * r1 - m12 * r2) / det
-                a2 = (m11 * r2 - m12 * r1) / det
-                a3 = (tau1 - dm1 * dth1 - tj1) * ij1
-                a4 = (tau2 - dm2 * dth2 - tj2) * ij2
-                # stage 2: x + dt/2 k1 (velocities of k1 are the state's own)
-                v1, v2, v3, v4 = dq1 + hd * a1, dq2 + hd * a2, dth1 + hd * a3, dth2 + hd * a4
-                y1, y2, y3, y4 = q1 + hd * dq1, q2 + hd * dq2, th1 + hd * dth1, th2 + hd * dth2
-                s2 = sin(y2)
-                c2 = cos(y2)
-                m12 = C + B * c2
-                tj1 = kp1 * (y3 - y1) + kd1 * (v3 - v1)
-                tj2 = kp2 * (y4 - y2) + kd2 * (v4 - v2)
-                bs2 = B * s2
-                gc12 = g2 * cos(y1 + y2)
-                r1 = tj1 + bs2 * (v2 * v2 + 2.0 * v1 * v2) - (gc12 + g1 * cos(y1)) - (fv1 * v1 + cf1) - tdm
-                r2 = tj2 - bs2 * v1 * v1 - gc12 - (fv2 * v2 + cf2) - tdm
-                m11 = A + B2 * c2
-                det = m11 * C - m12 * m12
-                b1 = (C * r1 - m12 * r2) / det
-                b2 = (m11 * r2 - m12 * r1) / det
-                b3 = (tau1 - dm1 * v3 - tj1) * ij1
-                b4 = (tau2 - dm2 * v4 - tj2) * ij2
-                w1, w2, w3, w4 = dq1 + hd * b1, dq2 + hd * b2, dth1 + hd * b3, dth2 + hd * b4
-                y1, y2, y3, y4 = q1 + hd * v1, q2 + hd * v2, th1 + hd * v3, th2 + hd * v4
-                s2 = sin(y2)
-                c2 = cos(y2)
-                m12 = C + B * c2
-                tj1 = kp1 * (y3 - y1) + kd1 * (w3 - w1)
-                tj2 = kp2 * (y4 - y2) + kd2 * (w4 - w2)
-                bs2 = B * s2
-                gc12 = g2 * cos(y1 + y2)
-                r1 = tj1 + bs2 * (w2 * w2 + 2.0 * w1 * w2) - (gc12 + g1 * cos(y1)) - (fv1 * w1 + cf1) - tdm
-                r2 = tj2 - bs2 * w1 * w1 - gc12 - (fv2 * w2 + cf2) - tdm
-                m11 = A + B2 * c2
-                det = m11 * C - m12 * m12
-                c1_ = (C * r1 - m12 * r2) / det
-                c2_ = (m11 * r2 - m12 * r1) / det
-                c3_ = (tau1 - dm1 * w3 - tj1) * ij1
-                c4_ = (tau2 - dm2 * w4 - tj2) * ij2
-                z1, z2, z3, z4 = dq1 + dt * c1_, dq2 + dt * c2_, dth1 + dt * c3_, dth2 + dt * c4_
-                y1, y2, y3, y4 = q1 + dt * w1, q2 + dt * w2, th1 + dt * w3, th2 + dt * w4
-                s2 = sin(y2)
-                c2 = cos(y2)
-                m12 = C + B * c2
-                tj1 = kp1 * (y3 - y1) + kd1 * (z3 - z1)
-                tj2 = kp2 * (y4 - y2) + kd2 * (z4 - z2)
-                bs2 = B * s2
-                gc12 = g2 * cos(y1 + y2)
-                r1 = tj1 + bs2 * (z2 * z2 + 2.0 * z1 * z2) - (gc12 + g1 * cos(y1)) - (fv1 * z1 + cf1) - td1
-                r2 = tj2 - bs2 * z1 * z1 - gc12 - (fv2 * z2 + cf2) - td1
-                m11 = A + B2 * c2
-                det = m11 * C - m12 * m12
-                d1 = (C * r1 - m12 * r2) / det
-                d2 = (m11 * r2 - m12 * r1) / det
-                d3 = (tau1 - dm1 * z3 - tj1) * ij1
-                d4 = (tau2 - dm2 * z4 - tj2) * ij2
-                n1 = dq1 + s6 * (a1 + 2.0 * b1 + 2.0 * c1_ + d1)
-                n2 = dq2 + s6 * (a2 + 2.0 * b2 + 2.0 * c2_ + d2)
-                # smooth sub-step: no stage or end velocity left the sign of the start
-                if ((v1 > 0.0 and w1 > 0.0 and z1 > 0.0 and n1 > 0.0) if dq1 > 0.0
-                        else (v1 < 0.0 and w1 < 0.0 and z1 < 0.0 and n1 < 0.0)) and \
-                   ((v2 > 0.0 and w2 > 0.0 and z2 > 0.0 and n2 > 0.0) if dq2 > 0.0
-                        else (v2 < 0.0 and w2 < 0.0 and z2 < 0.0 and n2 < 0.0)):
-                    q1 += s6 * (dq1 + 2.0 * v1 + 2.0 * w1 + z1)
-                    q2 += s6 * (dq2 + 2.0 * v2 + 2.0 * w2 + z2)
-                    th1 += s6 * (dth1 + 2.0 * v3 + 2.0 * w3 + z3)
-                    th2 += s6 * (dth2 + 2.0 * v4 + 2.0 * w4 + z4)
-                    dq1 = n1
-                    dq2 = n2
-                    dth1 += s6 * (a3 + 2.0 * b3 + 2.0 * c3_ + d3)
-                    dth2 += s6 * (a4 + 2.0 * b4 + 2.0 * c4_ + d4)
-                    cache = None
+                # both slip: one RK4 step with the start's friction direction, accepted if no
+                # velocity left that direction (then sign(dq) is the start's at every stage)
+                s1 = 1.0 if dq1 > 0.0 else -1.0
+                s2 = 1.0 if dq2 > 0.0 else -1.0
+                k = rhs(td0, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2, s1, s2)
+                xe, smooth = segment(dt, x, tau1, tau2, s1, s2, k, tdm, td1)
+                if smooth:
+                    x, cache = xe, None
                     continue
-                cache = (1.0 if dq1 > 0.0 else -1.0, 1.0 if dq2 > 0.0 else -1.0, (a1, a2, a3, a4, 0.0, 0.0))
-            (q1, q2, dq1, dq2, th1, th2, dth1, dth2), cache = substep_events(
-                t0, t0 + dt, td0, td1, (q1, q2, dq1, dq2, th1, th2, dth1, dth2), tau1, tau2, cache)
-        return [q1, q2, dq1, dq2, th1, th2, dth1, dth2]
+                cache = (s1, s2, k)
+            x, cache = substep_events(t0, t0 + dt, td0, td1, x, tau1, tau2, cache)
+        return list(x)
 
     return rk4, accel, modes, stats
 

@@ -852,7 +852,7 @@ def test_mdot_minus_2c_is_skew_symmetric():
             cdq = _coriolis_vector_of_plant(q, dq)
             assert abs(dq @ Mdot @ dq - 2.0 * dq @ cdq) < 1e-7 * (1 + dq @ dq) ** 1.5
             # ... and not for the paper's printed eq. (30) (its power is B s2 dq2 (dq1^2 - dq2^2))
-            b = plant._B
+            b = plant.params.l1 * plant.params.l2 * plant.params.m2
             cdq_paper = cdq + np.array([0.0, b * math.sin(q2) * (dq[1] ** 2 - dq[0] ** 2)])
             expected = -2.0 * dq[1] * b * math.sin(q2) * (dq[1] ** 2 - dq[0] ** 2)
             assert math.isclose(dq @ Mdot @ dq - 2.0 * dq @ cdq_paper, expected, rel_tol=1e-6, abs_tol=1e-7)
