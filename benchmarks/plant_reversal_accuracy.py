@@ -1,8 +1,8 @@
 """Plant accuracy across Coulomb-friction reversals and stick phases, and its cost.
 
-Runs the 5 s open-loop friction-reversal case of tests/plant/test_plant_dynamics.py
-(the paper's initial state, half gravity torque plus sinusoids, tau held per 1 ms
-step) with the event-resolving stick-slip reference defined there, and prints, per
+Runs the 5 s open-loop friction-reversal case of tests/plant (the paper's initial
+state, half gravity torque plus sinusoids, tau held per 1 ms step) against the
+event-resolving stick-slip reference of tests/oracles/plant.py, and prints, per
 n_substeps:
 
 * the max |q error| over the run and the observed order between successive
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
 import math
 import pathlib
 import sys
@@ -32,16 +31,19 @@ import time
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # the project root, for tests.oracles
 
 from plant_fmu import CablePlantModel, PlantParams  # noqa: E402
-
-_spec = importlib.util.spec_from_file_location("_plant_dynamics_tests", ROOT / "tests" / "plant" / "test_plant_dynamics.py")
-T = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(T)
-
-RESTART_STEP = 100  # t = 0.1 s: after the violent start, before link 2's long stick
+from tests.oracles.plant import H, StickSlipReference, smooth_reference  # noqa: E402
+from tests.plant.cases import (  # noqa: E402
+    RESTART_STEP,
+    SMOOTH_CASES,
+    direction_changes,
+    equilibrium,
+    initial_state,
+    reversal_profile,
+    run_plant,
+)
 
 
 def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
@@ -51,7 +53,7 @@ def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
         plant = CablePlantModel(dataclasses.replace(params, n_substeps=n))
         t0 = time.perf_counter()
         for k, (t1, t2) in enumerate(taus):
-            plant.step(k * T.H, T.H, t1, t2)
+            plant.step(k * H, H, t1, t2)
         best = min(best, (time.perf_counter() - t0) / len(taus))
     return best
 
@@ -67,16 +69,18 @@ def cost_by_kind(params: PlantParams, taus, repeat: int = 5) -> dict[str, tuple[
     perf = time.perf_counter
     for r in range(repeat):
         plant = CablePlantModel(params)
-        step, stats = plant.step, plant._stats
+        step = plant.step
         for k, (t1, t2) in enumerate(taus):
-            a0, e0 = stats[0], stats[1] + stats[2]
+            before = plant.friction_stats
             t0 = perf()
-            step(k * T.H, T.H, t1, t2)
+            step(k * H, H, t1, t2)
             dt = perf() - t0
             if dt < times[k]:
                 times[k] = dt
             if r == 0:
-                kinds[k] = 2 if stats[1] + stats[2] > e0 else (1 if stats[0] > a0 else 0)
+                after = plant.friction_stats
+                events = after["stops"] + after["releases"] > before["stops"] + before["releases"]
+                kinds[k] = 2 if events else (1 if after["event_path_substeps"] > before["event_path_substeps"] else 0)
     out = {}
     for code, name in enumerate(("smooth", "stuck joint, no event", "stop or release")):
         sel = times[kinds == code]
@@ -90,15 +94,15 @@ def main() -> None:
     ap.add_argument("--max-n", type=int, default=256, help="largest n_substeps (powers of 2 from 1)")
     args = ap.parse_args()
     p = PlantParams()
-    n_steps = int(round(args.seconds / T.H))
-    taus = T.reversal_profile(p, n_steps)
-    x0 = T.initial_state(p)
+    n_steps = int(round(args.seconds / H))
+    taus = reversal_profile(p, n_steps)
+    x0 = initial_state(p)
 
     t0 = time.perf_counter()
-    ref = T.StickSlipReference(p)
+    ref = StickSlipReference(p)
     X, modes = ref.run(x0, taus)
     t_ref = time.perf_counter() - t0
-    rev = [T._direction_changes(modes[:, i]) for i in range(2)]
+    rev = [direction_changes(modes[:, i]) for i in range(2)]
     stuck = [int((modes[:, i] == 0).sum()) for i in range(2)]
     print(f"reference: {len(ref.events)} friction events in {args.seconds:g} s, direction changes {rev}, "
           f"1 ms steps stuck {stuck}; max Coulomb-law violation {ref.max_violation:.1e}; built in {t_ref:.2f} s")
@@ -117,20 +121,20 @@ def main() -> None:
     for n in ns:
         pn = dataclasses.replace(p, n_substeps=n)
         plant = CablePlantModel(pn)
-        Y, M = [list(plant.state)], []
+        states, plant_modes = [list(plant.state)], []
         for k, (t1, t2) in enumerate(taus):
-            plant.step(k * T.H, T.H, t1, t2)
-            Y.append(plant.state)
-            M.append(plant.friction_modes((k + 1) * T.H))
-        Y, M = np.array(Y), np.array(M)
+            plant.step(k * H, H, t1, t2)
+            states.append(plant.state)
+            plant_modes.append(plant.friction_modes((k + 1) * H))
+        Y, M = np.array(states), np.array(plant_modes)
         st = dict(plant.friction_stats)
         e = np.abs(Y[:, :2] - X[:, :2])
         emax = e.max()
         order = math.log2(prev / emax) if prev else float("nan")
         prev = emax
-        t_max = e.max(axis=1).argmax() * T.H
+        t_max = e.max(axis=1).argmax() * H
         # restarted from the reference state at t_k0
-        Yr = T.run_plant(pn, X[k0], [(a, b) for a, b in taus[k0:]], k_offset=k0)
+        Yr = run_plant(pn, X[k0], [(a, b) for a, b in taus[k0:]], k_offset=k0)
         er = np.abs(Yr[:, :2] - X[k0:, :2]).max()
         order_r = math.log2(prev_r / er) if prev_r else float("nan")
         prev_r = er
@@ -148,21 +152,21 @@ def main() -> None:
     print("\nat rest under gravity, default friction (F_c = 5 N.m), q = (0.3, -0.4) rad, 1 s")
     for amp in (0.0, 1.0):
         pa = PlantParams(tau_d_amplitude=amp)
-        xe, g = T._equilibrium(pa)
+        xe, g = equilibrium(pa)
         for n in (1, p.n_substeps, 16):
-            Y = T.run_plant(pa, xe, [g] * 1000, n)
+            Y = run_plant(pa, xe, [g] * 1000, n)
             dq = np.abs(Y[:, 2:4]).max()
             creep = np.abs(Y[:, :2] - np.array(xe[:2])).max()
             print(f"  tau_d amplitude {amp:3.1f} N.m, n_substeps={n:2d}: max |dq| = {dq:.1e} rad/s, "
                   f"max |q - q*| = {creep:.1e} rad")
 
     print("\nsmooth stretch for comparison (paper's initial state, 30 ms, tau = 0, no reversal)")
-    xs, ts = T.SMOOTH_CASES["paper_initial_state"]
-    R, _, _ = T.smooth_reference(p, xs, ts)
+    xs, ts = SMOOTH_CASES["paper_initial_state"]
+    R, _, _ = smooth_reference(p, xs, ts)
     prev = None
     print(f"{'n_substeps':>10} {'max|q err|':>11} {'order':>6}")
     for n in ns[:6]:
-        emax = np.abs(T.run_plant(p, xs, ts, n)[:, :2] - R[:, :2]).max()
+        emax = np.abs(run_plant(p, xs, ts, n)[:, :2] - R[:, :2]).max()
         order = math.log2(prev / emax) if prev else float("nan")
         prev = emax
         print(f"{n:>10d} {emax:>11.3e} {order:>6.2f}")

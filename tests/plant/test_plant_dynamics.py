@@ -1,30 +1,29 @@
 """Dynamics and integrator of the plant (plant_fmu.dynamics, paper eqs. 1-3 and 29-32).
 
-What is checked, and against what:
+What is checked, and against what (the references are in tests/oracles/plant.py):
 
-* the hand-optimised RK4 closure (``CablePlantModel.step``) against a plain RK4 written
-  here on ``CablePlantModel.derivatives`` (same sub-steps), on every step where no
-  velocity comes near zero (there the plant is the former smooth integrator);
+* the fast form (``CablePlantModel.step``) against plain RK4 on the readable form
+  ``CablePlantModel.derivatives`` (same sub-steps), on every step where no velocity
+  comes near zero, and ``derivatives`` against the paper's equations typed in again;
 * accuracy against scipy's DOP853 (rtol 1e-12), communication interval by interval
   (h = 1 ms, torque held), on stretches without a velocity reversal: 4th order, and
   below 1e-8 rad at the default ``n_substeps`` (the paper's initial state, with its
-  1745 N.m initial spring torque, ambiguity 7, is one of the stretches);
-* across Coulomb-friction reversals and stick phases (ambiguity 9) against an
-  event-resolving stick-slip (Filippov/Karnopp) reference built here: the plant
-  resolves stops and releases inside its sub-steps, so it is 4th order there too,
-  its friction modes equal the reference's at every step end, and a stuck link
-  has an exact zero velocity and a constant position;
+  1745 N.m initial spring torque, README decision 7, is one of the stretches);
+* across Coulomb-friction reversals and stick phases (README decision 9) against the
+  event-resolving stick-slip (Filippov/Karnopp) reference: the plant resolves stops
+  and releases inside its sub-steps, so it is 4th order there too, its friction
+  modes equal the reference's at every step end, and a stuck link has an exact zero
+  velocity and a constant position;
 * sticking: static equilibrium under gravity with the default friction and a
   disturbance below F_c holds exactly; release when the torque exceeds F_c, a
   release caused by the other link's acceleration (coupling through M), both
   links at zero velocity with one above its static limit;
 * energy conservation without dissipation, with the physical Coriolis term, and the
-  lack of it with the paper's printed second row (ambiguity 1);
+  lack of it with the paper's printed second row (README decision 1);
 * static equilibrium against gravity, parameter validation, and the structure of
   M(q) and C(q, dq).
 
 ``python -m pytest tests/plant -s`` prints the measured numbers.
-``benchmarks/plant_reversal_accuracy.py`` imports the reference from this file.
 """
 from __future__ import annotations
 
@@ -33,30 +32,28 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from fmu_support.paramspec import ParameterError, flatten, replace_flat
 from plant_fmu import CablePlantModel, PlantParams
+from tests.oracles.plant import H, StickSlipReference, gravity, model_rhs, plain_rk4, smooth_reference
+from tests.plant.cases import (
+    RESTART_STEP,
+    SMOOTH_CASES,
+    direction_changes,
+    equilibrium,
+    initial_state,
+    reversal_profile,
+    run_plant,
+    run_plant_modes,
+)
 
-H = 1e-3  # communication step (design.md section 1)
 DEFAULT_N = PlantParams().n_substeps
 
 
 # --------------------------------------------------------------------------- helpers
-def gravity(p: PlantParams, q1: float, q2: float) -> tuple[float, float]:
-    """G(q) of eq. (31)."""
-    c12 = math.cos(q1 + q2)
-    return (p.l2 * p.m2 * p.g * c12 + p.l1 * (p.m1 + p.m2) * p.g * math.cos(q1), p.l2 * p.m2 * p.g * c12)
-
-
 def gravity_potential(p: PlantParams, q1: float, q2: float) -> float:
     """V(q) with dV/dq = G(q): l1 (m1 + m2) g sin(q1) + l2 m2 g sin(q1 + q2)."""
     return p.l1 * (p.m1 + p.m2) * p.g * math.sin(q1) + p.l2 * p.m2 * p.g * math.sin(q1 + q2)
-
-
-def initial_state(p: PlantParams) -> list[float]:
-    """The state CablePlantModel.reset() sets (Table 1: q(0) = -5 deg, theta(0) = 0, ...)."""
-    return [p.q_0[0], p.q_0[1], p.dq_0[0], p.dq_0[1], p.theta_0[0], p.theta_0[1], p.dtheta_0[0], p.dtheta_0[1]]
 
 
 def mass_matrix_np(plant: CablePlantModel, q2: float) -> np.ndarray:
@@ -64,270 +61,17 @@ def mass_matrix_np(plant: CablePlantModel, q2: float) -> np.ndarray:
     return np.array([[m11, m12], [m12, m22]])
 
 
-def model_rhs(p: PlantParams, t, x, tau1, tau2, coriolis: str = "physical"):
-    """Eqs. (1)-(3), (29)-(32) written out again from the paper, independently of plant_fmu.
-
-    ``coriolis="paper"`` uses the second row of eq. (30) as printed, l1 l2 m2 s2 dq2^2;
-    ``"physical"`` uses l1 l2 m2 s2 dq1^2 (ambiguity 1).
-    """
-    q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
-    b = p.l1 * p.l2 * p.m2
-    s2, c2 = math.sin(q2), math.cos(q2)
-    m11 = p.l2 ** 2 * p.m2 + 2.0 * b * c2 + p.l1 ** 2 * (p.m1 + p.m2)
-    m12 = p.l2 ** 2 * p.m2 + b * c2
-    m22 = p.l2 ** 2 * p.m2
-    cor1 = -b * s2 * dq2 ** 2 - 2.0 * b * s2 * dq1 * dq2
-    cor2 = b * s2 * (dq1 ** 2 if coriolis == "physical" else dq2 ** 2)
-    g1, g2 = gravity(p, q1, q2)
-    f1 = p.F_v[0] * dq1 + p.F_c[0] * float(np.sign(dq1))
-    f2 = p.F_v[1] * dq2 + p.F_c[1] * float(np.sign(dq2))
-    td = p.tau_d_amplitude * math.sin(p.tau_d_frequency * t)
-    tj1 = p.k_p[0] * (th1 - q1) + p.k_d[0] * (dth1 - dq1)
-    tj2 = p.k_p[1] * (th2 - q2) + p.k_d[1] * (dth2 - dq2)
-    r1 = tj1 - cor1 - g1 - f1 - td
-    r2 = tj2 - cor2 - g2 - f2 - td
-    det = m11 * m22 - m12 * m12
-    return (dq1, dq2, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det, dth1, dth2,
-            (tau1 - p.D_m[0] * dth1 - tj1) / p.J[0], (tau2 - p.D_m[1] * dth2 - tj2) / p.J[1])
-
-
-def plain_rk4(f, t, h, x, n, tau1, tau2):
-    """Textbook classical RK4, n equal sub-steps over [t, t + h], on f(t, x, tau1, tau2)."""
-    x = list(x)
-    dt = h / n
-    hd = 0.5 * dt
-    for j in range(n):
-        t0 = t + j * dt
-        k1 = f(t0, x, tau1, tau2)
-        k2 = f(t0 + hd, [a + hd * b for a, b in zip(x, k1)], tau1, tau2)
-        k3 = f(t0 + hd, [a + hd * b for a, b in zip(x, k2)], tau1, tau2)
-        k4 = f(t0 + dt, [a + dt * b for a, b in zip(x, k3)], tau1, tau2)
-        x = [a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-    return x
-
-
-def run_plant(params: PlantParams, x0, taus, n: int | None = None, k_offset: int = 0) -> np.ndarray:
-    """States at t_k = (k_offset + k) h, k = 0..len(taus), tau held over each step; shape (N + 1, 8)."""
-    if n is not None:
-        params = dataclasses.replace(params, n_substeps=n)
-    plant = CablePlantModel(params)
-    plant.state = [float(v) for v in x0]
-    out = [list(plant.state)]
-    for k, (t1, t2) in enumerate(taus):
-        plant.step((k_offset + k) * H, H, t1, t2)
-        out.append(plant.state)
-    return np.array(out)
-
-
-def run_plant_modes(params: PlantParams, x0, taus, n: int | None = None):
-    """(states, friction modes) at t_k = k h, and the plant (for its friction_stats)."""
-    if n is not None:
-        params = dataclasses.replace(params, n_substeps=n)
-    plant = CablePlantModel(params)
-    plant.state = [float(v) for v in x0]
-    xs, ms = [list(plant.state)], [plant.friction_modes(0.0)]
-    for k, (t1, t2) in enumerate(taus):
-        plant.step(k * H, H, t1, t2)
-        xs.append(plant.state)
-        ms.append(plant.friction_modes((k + 1) * H))
-    return np.array(xs), np.array(ms), plant
-
-
-def smooth_reference(params: PlantParams, x0, taus, rtol=1e-12, atol=1e-14):
-    """DOP853 on CablePlantModel.derivatives, interval by interval with the held torque.
-
-    A terminal event at dq_i = 0 stops with an AssertionError: this reference is
-    only for stretches without a velocity reversal (where the RHS is smooth).
-    Returns the states at the interval ends and the min/max of dq over all steps.
-    """
-    plant = CablePlantModel(params)
-    events = []
-    for i in range(2):
-        ev = (lambda t, y, i=i: y[2 + i])
-        ev.terminal = True
-        events.append(ev)
-    x = np.array(x0, dtype=float)
-    out = [x.copy()]
-    lo = np.array(x[2:4])
-    hi = np.array(x[2:4])
-    for k, (t1, t2) in enumerate(taus):
-        sol = solve_ivp(lambda t, y: plant.derivatives(t, y, t1, t2), (k * H, (k + 1) * H), x,
-                        method="DOP853", rtol=rtol, atol=atol, events=events)
-        assert sol.status == 0, f"dq changes sign in the reference at t = {sol.t[-1]:.6f} s: not a smooth stretch"
-        lo = np.minimum(lo, sol.y[2:4].min(axis=1))
-        hi = np.maximum(hi, sol.y[2:4].max(axis=1))
-        x = sol.y[:, -1]
-        out.append(x.copy())
-    return np.array(out), lo, hi
-
-
-class StickSlipReference:
-    """Event-resolving reference for eq. (2) with Coulomb friction (Filippov / Karnopp).
-
-    Every joint has a mode s_i in {+1, -1, 0}. Slipping (s_i = +-1): friction
-    F_v dq_i + F_c s_i, with a terminal event when dq_i reaches 0. Stuck (s_i = 0):
-    dq_i = 0 and ddq_i = 0 are imposed, and the friction torque f_i is whatever keeps
-    them, i.e. it solves the coupled equations with the other joint free:
-
-        joint 1 stuck: ddq2 = (r2 - f2) / M22, f1 = r1 - M12 ddq2
-        both stuck:    f = r
-
-    where r is the non-friction torque tau_j - C dq - G - tau_d. A stuck joint is
-    released (terminal event) when |f_i| reaches F_c_i, in the direction of f_i. At
-    every event the modes of all joints at zero velocity are recomputed as the unique
-    combination that satisfies Coulomb's law (stuck: |f_i| <= F_c_i; starting to
-    slip with s_i: s_i ddq_i >= 0); uniqueness holds because M is positive definite
-    (it is the minimiser of 1/2 a'Ma - r'a + sum F_c_i |a_i|). Between events DOP853
-    integrates a smooth right-hand side; the torque is held over each 1 ms interval.
-    """
-
-    def __init__(self, params: PlantParams, rtol: float = 1e-11, atol: float = 1e-13) -> None:
-        self.p = params
-        self.rtol, self.atol = rtol, atol
-        p = params
-        self.b = p.l1 * p.l2 * p.m2
-        self.a = p.l2 ** 2 * p.m2 + p.l1 ** 2 * (p.m1 + p.m2)
-        self.c = p.l2 ** 2 * p.m2
-        self.events: list[tuple[float, int, str, tuple[int, int]]] = []  # (t, joint, what, modes after)
-        self.max_violation = 0.0
-
-    def _parts(self, t, x):
-        p = self.p
-        q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
-        s2, c2 = math.sin(q2), math.cos(q2)
-        m11, m12, m22 = self.a + 2.0 * self.b * c2, self.c + self.b * c2, self.c
-        tj1 = p.k_p[0] * (th1 - q1) + p.k_d[0] * (dth1 - dq1)
-        tj2 = p.k_p[1] * (th2 - q2) + p.k_d[1] * (dth2 - dq2)
-        td = p.tau_d_amplitude * math.sin(p.tau_d_frequency * t)
-        g1, g2 = gravity(p, q1, q2)
-        r1 = tj1 + self.b * s2 * (dq2 * dq2 + 2.0 * dq1 * dq2) - g1 - td
-        r2 = tj2 - self.b * s2 * dq1 * dq1 - g2 - td
-        return m11, m12, m22, r1, r2, tj1, tj2
-
-    def accelerations(self, t, x, modes):
-        """(ddq1, ddq2, f1, f2, tj1, tj2) in the given modes (f_i: friction torque on joint i)."""
-        p = self.p
-        m11, m12, m22, r1, r2, tj1, tj2 = self._parts(t, x)
-        s1, s2 = modes
-        f1 = p.F_v[0] * x[2] + p.F_c[0] * s1
-        f2 = p.F_v[1] * x[3] + p.F_c[1] * s2
-        if s1 and s2:
-            a1, a2 = r1 - f1, r2 - f2
-            det = m11 * m22 - m12 * m12
-            dd1, dd2 = (m22 * a1 - m12 * a2) / det, (m11 * a2 - m12 * a1) / det
-        elif s2:  # joint 1 stuck
-            dd1, dd2 = 0.0, (r2 - f2) / m22
-            f1 = r1 - m12 * dd2
-        elif s1:  # joint 2 stuck
-            dd1, dd2 = (r1 - f1) / m11, 0.0
-            f2 = r2 - m12 * dd1
-        else:
-            dd1 = dd2 = 0.0
-            f1, f2 = r1, r2
-        return dd1, dd2, f1, f2, tj1, tj2
-
-    def rhs(self, t, x, tau, modes):
-        p = self.p
-        dd1, dd2, _, _, tj1, tj2 = self.accelerations(t, x, modes)
-        return [x[2] if modes[0] else 0.0, x[3] if modes[1] else 0.0, dd1, dd2, x[6], x[7],
-                (tau[0] - p.D_m[0] * x[6] - tj1) / p.J[0], (tau[1] - p.D_m[1] * x[7] - tj2) / p.J[1]]
-
-    def consistent_modes(self, t, x, modes, no_stick=()):
-        """Modes for the joints at exactly zero velocity that satisfy Coulomb's law."""
-        fc = self.p.F_c
-        free = [i for i in range(2) if x[2 + i] == 0.0]
-        choices = [((-1, 1) if i in no_stick else (-1, 0, 1)) if i in free else (modes[i],) for i in range(2)]
-        best = None
-        for m in ((a, b) for a in choices[0] for b in choices[1]):
-            dd1, dd2, f1, f2, _, _ = self.accelerations(t, x, m)
-            viol = -math.inf
-            for i, dd, f in ((0, dd1, f1), (1, dd2, f2)):
-                if i in free:
-                    viol = max(viol, abs(f) - fc[i] if m[i] == 0 else -m[i] * dd)
-            if best is None or viol < best[0]:
-                best = (viol, m)
-        if free:
-            self.max_violation = max(self.max_violation, best[0])
-        return list(best[1])
-
-    def initial_modes(self, t, x):
-        return self.consistent_modes(t, x, [int(np.sign(x[2])), int(np.sign(x[3]))])
-
-    def step(self, t0, t1, x, tau, modes):
-        """Integrate [t0, t1] with tau held, resolving every reversal, stick and release."""
-        p = self.p
-        x = [float(v) for v in x]
-        modes = list(modes)
-        t = t0
-        for _ in range(100):
-            m = tuple(modes)
-            events, kinds = [], []
-            for i in range(2):
-                if m[i]:
-                    ev = (lambda tt, y, i=i, s=m[i]: s * y[2 + i])
-                    ev.terminal, ev.direction = True, -1
-                    events.append(ev)
-                    kinds.append((i, 0))
-                else:
-                    for sg in (1, -1):
-                        ev = (lambda tt, y, i=i, sg=sg, m=m: sg * self.accelerations(tt, y, m)[2 + i] - p.F_c[i])
-                        ev.terminal, ev.direction = True, 1
-                        events.append(ev)
-                        kinds.append((i, sg))
-            sol = solve_ivp(lambda tt, y: self.rhs(tt, y, tau, m), (t, t1), x, method="DOP853",
-                            rtol=self.rtol, atol=self.atol, events=events)
-            if sol.status == 0:
-                return list(sol.y[:, -1]), modes
-            assert sol.status == 1, sol.message
-            t, j = min((sol.t_events[j][0], j) for j in range(len(events)) if len(sol.t_events[j]))
-            x = list(sol.y_events[j][0])
-            i, sg = kinds[j]
-            if sg == 0:  # joint i reached zero velocity
-                x[2 + i] = 0.0
-                modes = self.consistent_modes(t, x, modes)
-                self.events.append((t, i, "stop", tuple(modes)))
-            else:  # stuck joint i breaks loose in direction sg
-                modes[i] = sg
-                modes = self.consistent_modes(t, x, modes, no_stick=(i,))
-                self.events.append((t, i, "release", tuple(modes)))
-        raise RuntimeError(f"more than 100 friction events in [{t0}, {t1}]")
-
-    def run(self, x0, taus):
-        """States and modes at t_k = k h, k = 0..len(taus)."""
-        x = [float(v) for v in x0]
-        modes = self.initial_modes(0.0, x)
-        xs, ms = [x], [tuple(modes)]
-        for k, tau in enumerate(taus):
-            x, modes = self.step(k * H, (k + 1) * H, x, tau, modes)
-            xs.append(x)
-            ms.append(tuple(modes))
-        return np.array(xs), np.array(ms)
-
-
-def reversal_profile(p: PlantParams, n_steps: int = 5000) -> list[tuple[float, float]]:
-    """Open-loop torque per 1 ms step: half the gravity torque at q(0) plus sinusoids.
-
-    With the paper's initial state this lets the arm sink from near-horizontal and
-    swing: in 5 s both links reverse several times, and link 2 (small inertia) also
-    sticks for long stretches. Only a function of t_k, so the reference and the
-    plant see the same sequence.
-    """
-    g0 = gravity(p, *p.q_0)
-    return [(0.5 * g0[0] + 15.0 * math.sin(2.0 * math.pi * k * H), 0.5 * g0[1] + 8.0 * math.sin(4.4 * k * H))
-            for k in range(n_steps)]
-
-
-# ------------------------------------------------------------- RK4 closure vs plain RK4
+# ------------------------------------------------------- fast form vs plain RK4
 @pytest.mark.parametrize("n", [1, DEFAULT_N, 7])
 def test_smooth_steps_are_plain_rk4_on_derivatives(n):
     # 1.5 s of the friction-reversal profile from the paper's initial state: the
     # violent start, reversals and stuck links. Every step on which the plant took
     # no friction-event path (no stage or end velocity of a sub-step at or across
     # zero) must be one plain RK4 step on derivatives(), the smooth model, from the
-    # same state: that is the former integrator. Not bit for bit: the closure
-    # multiplies by 1/J where derivatives() divides by J, and reuses the
-    # disturbance at a sub-step's end, (t + j dt) + dt, as the next sub-step's
-    # start, t + (j + 1) dt; both differ in the last bit only.
+    # same state. Not bit for bit: the fast form groups the constants differently,
+    # multiplies by 1/J where derivatives() divides by J, and reuses the disturbance
+    # at a sub-step's end, (t + j dt) + dt, as the next sub-step's start,
+    # t + (j + 1) dt; all differ in the last bits only.
     params = dataclasses.replace(PlantParams(), n_substeps=n)
     taus = reversal_profile(params, 1500)
     plant = CablePlantModel(params)
@@ -340,7 +84,7 @@ def test_smooth_steps_are_plain_rk4_on_derivatives(n):
             smooth += 1
             x_plain = plain_rk4(plant.derivatives, k * H, H, x, n, t1, t2)
             worst = max(worst, max(abs(a - b) / max(1.0, abs(b)) for a, b in zip(plant.state, x_plain)))
-    print(f"\nRK4 closure vs plain RK4 on derivatives, n_substeps={n}: {smooth} of {len(taus)} steps smooth, "
+    print(f"\nfast form vs plain RK4 on derivatives, n_substeps={n}: {smooth} of {len(taus)} steps smooth, "
           f"max difference {worst:.2e} (relative, absolute below 1)")
     assert smooth > 0.6 * len(taus)  # the rest: ~420 steps with a stuck link, ~10 with an event
     assert worst < 1e-13
@@ -390,31 +134,6 @@ def test_model_rhs_matches_plant_derivatives():
 
 
 # ------------------------------------------------------------------ smooth accuracy
-def _smooth_cases():
-    p = PlantParams()
-    # (a) the paper's initial state (theta(0) = 0, q(0) = -5 deg: an initial spring
-    # torque k_p1 * 5 deg = 1745 N.m and 873 N.m; ambiguity 7), tau = 0. The links
-    # keep moving forward for about 30 ms before the first reversal.
-    x_a = initial_state(p)
-    paper = (x_a, [(0.0, 0.0)] * 30)
-    # (b) an arm moving through gravity, springs pre-loaded by G(q), torque
-    # feeding friction and gravity along the nominal motion plus sinusoids: 0.5 s.
-    q, dq = (0.3, -0.4), (1.5, -2.0)
-    g = gravity(p, *q)
-    x_b = [q[0], q[1], dq[0], dq[1], q[0] + g[0] / p.k_p[0], q[1] + g[1] / p.k_p[1], dq[0], dq[1]]
-    taus = []
-    for k in range(500):
-        t = k * H
-        gk = gravity(p, q[0] + dq[0] * t, q[1] + dq[1] * t)
-        taus.append((gk[0] + p.F_v[0] * dq[0] + p.F_c[0] + 5.0 * math.sin(7.0 * t),
-                     gk[1] + p.F_v[1] * dq[1] - p.F_c[1] + 2.0 * math.sin(5.0 * t)))
-    moving = (x_b, taus)
-    return {"paper_initial_state": paper, "moving_arm": moving}
-
-
-SMOOTH_CASES = _smooth_cases()
-
-
 @pytest.mark.parametrize("case", list(SMOOTH_CASES))
 def test_fourth_order_against_dop853_without_reversal(case):
     p = PlantParams()
@@ -426,7 +145,7 @@ def test_fourth_order_against_dop853_without_reversal(case):
     assert floor < 1e-11
     ns = [1, 2, 4, 8, 16]
     errs = [np.abs(run_plant(p, x0, taus, n)[:, :2] - ref[:, :2]).max() for n in ns]
-    # no velocity comes near zero: the plant never leaves its smooth (former) arithmetic
+    # no velocity comes near zero: the plant never leaves its smooth sub-steps
     assert run_plant_modes(p, x0, taus)[2].friction_stats["event_path_substeps"] == 0
     print(f"\nsmooth stretch {case} ({len(taus)} ms, dq in [{dq_lo.min():.3g}, {dq_hi.max():.3g}] rad/s, "
           f"reference floor {floor:.1e}):")
@@ -443,7 +162,6 @@ def test_fourth_order_against_dop853_without_reversal(case):
 
 # ----------------------------------------------------------- friction reversals
 REVERSAL_NS = (1, 2, 4, 8, 16)
-RESTART_STEP = 100  # t = 0.1 s: after the violent start, just before link 2's long stick
 
 
 @pytest.fixture(scope="module")
@@ -462,17 +180,12 @@ def reversal_runs():
     return p, taus, ref, X, modes, dict(runs=runs, modes=plant_modes, stats=stats, restarts=restarts)
 
 
-def _direction_changes(modes_col: np.ndarray) -> int:
-    moving = [m for m in modes_col if m != 0]
-    return sum(1 for a, b in zip(moving, moving[1:]) if a != b)
-
-
 def test_reversal_reference_is_sound(reversal_runs):
     p, taus, ref, X, modes, _ = reversal_runs
     # Coulomb's law held at every mode decision (stuck: |f| <= F_c; slip: sign ok).
     assert ref.max_violation <= 1e-9
     # Several reversals of both links, and stick phases (the hard cases).
-    rev = [_direction_changes(modes[:, i]) for i in range(2)]
+    rev = [direction_changes(modes[:, i]) for i in range(2)]
     stuck = [int((modes[:, i] == 0).sum()) for i in range(2)]
     print(f"\nreversal profile: {len(ref.events)} friction events, direction changes {rev}, "
           f"steps stuck {stuck} of {len(taus)}")
@@ -494,8 +207,8 @@ def test_reversal_reference_is_sound(reversal_runs):
 # The first row's maximum is in the smooth violent start (t = 5 ms, the 1745 N.m
 # initial spring torque: the same numbers as the smooth stretch below); the second
 # row restarts the plant from the reference state at t = 0.1 s, so it is made of the
-# 28 stops and releases and the slower motion between them. Before (fixed-step RK4
-# with sign(dq) in every stage): 3.4e-3, 1.7e-3, 9.0e-4, 3.9e-4, 2.7e-4 rad, first
+# 28 stops and releases and the slower motion between them. Fixed-step RK4 with
+# sign(dq) in every stage gives 3.4e-3, 1.7e-3, 9.0e-4, 3.9e-4, 2.7e-4 rad, first
 # order. Bounds: 1.4x the measurements at the default.
 REVERSAL_ERROR_BOUND_DEFAULT = 1.3e-8
 RESTART_ERROR_BOUND_DEFAULT = 1.3e-10
@@ -591,7 +304,9 @@ def test_energy_conserved_with_physical_coriolis_not_with_paper_term(case):
         plant.step(k * H, H, 0.0, 0.0)
         e_phys.append(plant.energy())
     # the paper's printed second row of eq. (30), same integrator, same sub-steps
-    paper_rhs = lambda t, x, t1, t2: model_rhs(p, t, x, t1, t2, coriolis="paper")
+    def paper_rhs(t, x, t1, t2):
+        return model_rhs(p, t, x, t1, t2, coriolis="paper")
+
     x = list(x0)
     e_paper = [plant.energy(x)]
     for k in range(n_steps):
@@ -622,18 +337,12 @@ def test_energy_drift_is_integration_error():
 
 
 # ------------------------------------------------------------------ equilibrium
-def _equilibrium(p: PlantParams, q=(0.3, -0.4)):
-    g = gravity(p, *q)
-    x0 = [q[0], q[1], 0.0, 0.0, q[0] + g[0] / p.k_p[0], q[1] + g[1] / p.k_p[1], 0.0, 0.0]
-    return x0, g
-
-
 def test_static_equilibrium_against_gravity_without_coulomb():
     # theta* = q* + k_p^-1 G(q*), tau = G(q*), dq = dtheta = 0, tau_d = 0, no Coulomb
     # friction: the round-off residual of k_p (theta* - q*) - G (~1e-12 N.m) has
     # nothing to hold it, so this checks the smooth model's rest state.
     p = PlantParams(tau_d_amplitude=0.0, F_c=(0.0, 0.0))
-    x0, g = _equilibrium(p)
+    x0, g = equilibrium(p)
     X = run_plant(p, x0, [g] * 1000)
     dev = np.abs(X - np.array(x0)).max()
     print(f"\nstatic equilibrium (F_c = 0) over 1 s: max state deviation {dev:.1e}")
@@ -650,12 +359,12 @@ def test_static_equilibrium_with_default_friction_holds(amp):
 
     Default friction (F_c = 5 N.m); the disturbance (default 1 N.m, and 4.9 N.m) acts on
     both joints and stays below F_c, so the stick-slip reference keeps both links
-    stuck. Before, the plant's RK4 with sign(0) = 0 settled on a spurious fixed point
-    (round-off flipped the friction sign: dq ~ (5.9e-4, -1.6e-3) rad/s, and a creep of
+    stuck. Plain RK4 with sign(0) = 0 settles on a spurious fixed point instead
+    (round-off flips the friction sign: dq ~ (5.9e-4, -1.6e-3) rad/s, and a creep of
     1.5e-3 rad/s under the 1 N.m disturbance).
     """
     p = PlantParams(tau_d_amplitude=amp)
-    x0, g = _equilibrium(p)
+    x0, g = equilibrium(p)
     taus = [g] * 1000
     X_ref, modes = StickSlipReference(p).run(x0, taus)
     assert np.all(modes == 0)
