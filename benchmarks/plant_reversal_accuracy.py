@@ -35,15 +35,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # the proj
 
 from plant_fmu import CablePlantModel, PlantParams  # noqa: E402
 from tests.oracles.plant import H, StickSlipReference, smooth_reference  # noqa: E402
-from tests.plant.cases import (  # noqa: E402
-    RESTART_STEP,
-    SMOOTH_CASES,
-    direction_changes,
-    equilibrium,
-    initial_state,
-    reversal_profile,
-    run_plant,
-)
+from tests.plant import cases  # noqa: E402
 
 
 def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
@@ -95,14 +87,14 @@ def main() -> None:
     args = ap.parse_args()
     p = PlantParams()
     n_steps = int(round(args.seconds / H))
-    taus = reversal_profile(p, n_steps)
-    x0 = initial_state(p)
+    taus = cases.reversal_profile(p, n_steps)
+    x0 = cases.initial_state(p)
 
     t0 = time.perf_counter()
     ref = StickSlipReference(p)
     X, modes = ref.run(x0, taus)
     t_ref = time.perf_counter() - t0
-    rev = [direction_changes(modes[:, i]) for i in range(2)]
+    rev = [cases.direction_changes(modes[:, i]) for i in range(2)]
     stuck = [int((modes[:, i] == 0).sum()) for i in range(2)]
     print(f"reference: {len(ref.events)} friction events in {args.seconds:g} s, direction changes {rev}, "
           f"1 ms steps stuck {stuck}; max Coulomb-law violation {ref.max_violation:.1e}; built in {t_ref:.2f} s")
@@ -112,7 +104,7 @@ def main() -> None:
         print(f"   ... ({len(ref.events) - 8} more)")
 
     ns = [2 ** k for k in range(int(math.log2(args.max_n)) + 1)]
-    k0 = RESTART_STEP
+    k0 = cases.RESTART_STEP
     print("\nfriction reversals: error of the plant against the event-resolving reference")
     print(f"{'n_substeps':>10} {'max|q1 err|':>12} {'max|q2 err|':>12} {'max|q err|':>11} {'order':>6} "
           f"{'t of max':>9} {'from 0.1 s':>11} {'order':>6} {'|dq| stuck':>11} {'mode diff':>9} "
@@ -134,7 +126,7 @@ def main() -> None:
         prev = emax
         t_max = e.max(axis=1).argmax() * H
         # restarted from the reference state at t_k0
-        Yr = run_plant(pn, X[k0], [(a, b) for a, b in taus[k0:]], k_offset=k0)
+        Yr = cases.run_plant(pn, X[k0], [(a, b) for a, b in taus[k0:]], k_offset=k0)
         er = np.abs(Yr[:, :2] - X[k0:, :2]).max()
         order_r = math.log2(prev_r / er) if prev_r else float("nan")
         prev_r = er
@@ -152,21 +144,21 @@ def main() -> None:
     print("\nat rest under gravity, default friction (F_c = 5 N.m), q = (0.3, -0.4) rad, 1 s")
     for amp in (0.0, 1.0):
         pa = PlantParams(tau_d_amplitude=amp)
-        xe, g = equilibrium(pa)
+        xe, g = cases.equilibrium(pa)
         for n in (1, p.n_substeps, 16):
-            Y = run_plant(pa, xe, [g] * 1000, n)
+            Y = cases.run_plant(pa, xe, [g] * 1000, n)
             dq = np.abs(Y[:, 2:4]).max()
             creep = np.abs(Y[:, :2] - np.array(xe[:2])).max()
             print(f"  tau_d amplitude {amp:3.1f} N.m, n_substeps={n:2d}: max |dq| = {dq:.1e} rad/s, "
                   f"max |q - q*| = {creep:.1e} rad")
 
     print("\nsmooth stretch for comparison (paper's initial state, 30 ms, tau = 0, no reversal)")
-    xs, ts = SMOOTH_CASES["paper_initial_state"]
+    xs, ts = cases.SMOOTH_CASES["paper_initial_state"]
     R, _, _ = smooth_reference(p, xs, ts)
     prev = None
     print(f"{'n_substeps':>10} {'max|q err|':>11} {'order':>6}")
     for n in ns[:6]:
-        emax = np.abs(run_plant(p, xs, ts, n)[:, :2] - R[:, :2]).max()
+        emax = np.abs(cases.run_plant(p, xs, ts, n)[:, :2] - R[:, :2]).max()
         order = math.log2(prev / emax) if prev else float("nan")
         prev = emax
         print(f"{n:>10d} {emax:>11.3e} {order:>6.2f}")

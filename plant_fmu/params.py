@@ -14,7 +14,8 @@ Pair = tuple[float, float]
 class PlantParams:
     """Cable-driven 2-DOF manipulator (paper section 4.1, Table 1 initial state).
 
-    Defaults are the paper's values. Friction follows eq. (32) with sign(0) = 0.
+    Defaults are the paper's values. Friction follows eq. (32); at zero velocity the
+    integrator applies Coulomb's law as stick-slip (docs/plant.md).
     The disturbance is tau_d = tau_d_amplitude * sin(tau_d_frequency * t) on
     both joints (paper: sin(pi t / 2) N.m).
     """
