@@ -22,6 +22,8 @@ Storage is a ring of n + 1 samples: it does not grow with run time.
 """
 from __future__ import annotations
 
+_REST = (0.0, 0.0, 0.0, 0.0)
+
 
 class TdeBuffer:
     def __init__(self, n_delay: int, h: float) -> None:
@@ -35,13 +37,16 @@ class TdeBuffer:
         self._tau = [(0.0, 0.0)] * self._size
         self._dq = [(0.0, 0.0)] * self._size
         self._k_dq = -1  # index of the newest dq sample
-        self._dq0 = None
+        self._dq0 = (0.0, 0.0)  # dq(t_0), set by the first push_dq
+
+    def _check_order(self, k: int) -> None:
+        if k != self._k_dq + 1:
+            raise ValueError(f"dq samples must arrive in order: got k = {k} after {self._k_dq}")
 
     def push_dq(self, k: int, dq1: float, dq2: float) -> None:
         """Record the measured link velocity at t_k (call once per k, in order)."""
-        if k != self._k_dq + 1:
-            raise ValueError(f"dq samples must arrive in order: got k = {k} after {self._k_dq}")
-        if self._dq0 is None:
+        self._check_order(k)
+        if k == 0:
             self._dq0 = (dq1, dq2)
         self._dq[k % self._size] = (dq1, dq2)
         self._k_dq = k
@@ -60,9 +65,21 @@ class TdeBuffer:
         """
         j = k - self.n
         if j < 0:
-            return 0.0, 0.0, 0.0, 0.0
+            return _REST
+        return self._interval(j, self._dq_at(j + 1))
+
+    def delayed_with(self, k: int, dq1: float, dq2: float) -> tuple[float, float, float, float]:
+        """What ``push_dq(k, dq1, dq2)`` followed by ``delayed(k)`` returns, recording nothing."""
+        self._check_order(k)
+        j = k - self.n
+        if j < 0:
+            return _REST
+        return self._interval(j, (dq1, dq2) if j + 1 == k else self._dq_at(j + 1))
+
+    def _interval(self, j: int, dq_end: tuple[float, float]) -> tuple[float, float, float, float]:
+        """tau over [t_j, t_{j+1}] and the backward difference of dq over it, dq(t_{j+1}) = dq_end."""
         t1, t2 = self._tau[j % self._size]
         a1, a2 = self._dq_at(j)
-        b1, b2 = self._dq_at(j + 1)
+        b1, b2 = dq_end
         h = self.h
         return t1, t2, (b1 - a1) / h, (b2 - a2) / h

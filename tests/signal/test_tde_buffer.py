@@ -1,4 +1,6 @@
 """TDE buffer semantics, on the buffer alone (no FMU)."""
+import copy
+
 import pytest
 
 from signal_fmu.tde_buffer import TdeBuffer
@@ -25,9 +27,31 @@ def test_delayed_values_are_exact(n):
             continue
         # tau applied over [t_j, t_j+1] and the backward difference of dq over the same interval
         assert (t1, t2) == (10.0 * j + 1.0, -float(j))
-        dq = lambda m: (float(m * m), float(-3 * m))
-        assert a1 == (dq(j + 1)[0] - dq(j)[0]) / h
-        assert a2 == (dq(j + 1)[1] - dq(j)[1]) / h
+        assert a1 == (dq_of(j + 1)[0] - dq_of(j)[0]) / h
+        assert a2 == (dq_of(j + 1)[1] - dq_of(j)[1]) / h
+
+
+def dq_of(m):
+    return float(m * m), float(-3 * m)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_delayed_with_is_push_dq_then_delayed_without_recording(n):
+    """The TdeDelay FMU's read before doStep: bit for bit what push_dq + delayed give, and the buffer is unchanged."""
+    buf = TdeBuffer(n, 1e-3)
+    for k in range(12):
+        dq = (0.1 * k * k - 0.3, -0.7 * k + 0.2)
+        probe = copy.deepcopy(buf)
+        probe.push_dq(k, *dq)
+        before = copy.deepcopy(buf.__dict__)
+        assert buf.delayed_with(k, *dq) == probe.delayed(k)
+        assert buf.delayed_with(k, 5.0, -5.0) == buf.delayed_with(k, 5.0, -5.0)  # reading again changes nothing
+        assert buf.__dict__ == before
+        buf.push_dq(k, *dq)
+        assert buf.delayed(k) == probe.delayed(k)
+        buf.push_tau(k, 10.0 * k + 1.0, 5.0 - k)
+    with pytest.raises(ValueError, match="in order"):
+        buf.delayed_with(14, 0.0, 0.0)
 
 
 def test_history_before_start_is_rest_at_initial_velocity():
