@@ -1,11 +1,11 @@
-"""PythonFMU wrapper ``Pid``: tau = K_p e + K_i int e + K_d de per joint
+"""PythonFMU wrapper ``Pid``: tau = K_p e + K_i int e + K_d de per joint.
 
-A variable mapping only; the law is :class:`controller_fmu.pid.PidLaw` and the
-exchange semantics are described in :mod:`controller_fmu.controller_slave`.
+The law is :class:`controller_fmu.pid.PidLaw`; its variables and the exchange rule are
+:class:`controller_fmu.law_block.LawBlock`'s.
 """
 from pythonfmu import Fmi2Slave
 
-from controller_fmu import controller_slave
+from controller_fmu.law_block import LawBlock
 from controller_fmu.pid import PidLaw
 
 
@@ -13,10 +13,16 @@ class Pid(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        controller_slave.setup(self, PidLaw)
+        self.block = LawBlock(self, PidLaw)
 
     def exit_initialization_mode(self):
-        controller_slave.exit_initialization_mode(self)
+        self.block.exit_initialization_mode()
 
     def do_step(self, current_time, step_size):
-        return controller_slave.do_step(self, current_time, step_size)
+        return self.block.do_step(current_time, step_size)
+
+    def get_real(self, vrs):
+        return self.block.get_real(vrs)
+
+    def set_real(self, vrs, values):
+        self.block.set_real(vrs, values)

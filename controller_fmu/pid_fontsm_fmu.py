@@ -1,11 +1,11 @@
 """PythonFMU wrapper ``PidFontsm``: the proposed TDE-based adaptive PID-FONTSM control (eqs. 6-16).
 
-A variable mapping only; the law is :class:`controller_fmu.pid_fontsm.PidFontsmLaw`
-and the exchange semantics are described in :mod:`controller_fmu.controller_slave`.
+The law is :class:`controller_fmu.pid_fontsm.PidFontsmLaw`; its variables and the exchange rule are
+:class:`controller_fmu.law_block.LawBlock`'s.
 """
 from pythonfmu import Fmi2Slave
 
-from controller_fmu import controller_slave
+from controller_fmu.law_block import LawBlock
 from controller_fmu.pid_fontsm import PidFontsmLaw
 
 
@@ -13,10 +13,16 @@ class PidFontsm(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        controller_slave.setup(self, PidFontsmLaw)
+        self.block = LawBlock(self, PidFontsmLaw)
 
     def exit_initialization_mode(self):
-        controller_slave.exit_initialization_mode(self)
+        self.block.exit_initialization_mode()
 
     def do_step(self, current_time, step_size):
-        return controller_slave.do_step(self, current_time, step_size)
+        return self.block.do_step(current_time, step_size)
+
+    def get_real(self, vrs):
+        return self.block.get_real(vrs)
+
+    def set_real(self, vrs, values):
+        self.block.set_real(vrs, values)

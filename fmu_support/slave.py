@@ -1,29 +1,29 @@
-"""Shared PythonFMU glue for the project's FMU wrappers (plant and controllers).
+"""The helper object every FMU class owns: variable mapping and exchange rule.
 
-The wrappers only map FMI variables onto the FMI-free math; this module holds
-the mapping machinery so that each wrapper stays a few lines:
+:class:`Block` maps FMI variables onto plain Python values:
 
-- parameters are registered from a frozen parameter dataclass (paramspec),
-  one FMI scalar per flat name (``K_p[1]``), with its description;
-- vector inputs/outputs are registered from (base, description, unit) specs;
-- every variable's unit and every output's direct dependencies are recorded on
-  the slave (``fmi_units``, ``fmi_dependencies``) so that the build can write
-  ``UnitDefinitions``, ``unit`` attributes and a truthful ``ModelStructure``
-  (PythonFMU 0.7.0 cannot express them);
-- errors are logged with an explicit category (PythonFMU's own exception path
-  logs with a NULL category, which crashes some hosts) and turned into an
-  error status instead of an exception escaping into the C layer.
+- parameters from a frozen parameter dataclass (:mod:`fmu_support.paramspec`), one
+  FMI scalar per flat name (``K_p[1]``), or one by one;
+- vector inputs and outputs from (base, description, unit) specs: ``base[1]``, ``base[2]``,
+  stored in the lists ``x`` and ``y``;
+- the unit of every variable (``units``) and the inputs each output depends on directly
+  (``dependencies``), which the build writes into modelDescription.xml
+  (``UnitDefinitions``, ``unit`` attributes, ``ModelStructure``);
+- ``get_real``/``set_real`` with one precomputed plan per block of value references: a block
+  of outputs is one refresh and a list comprehension, a block of inputs a loop of stores and
+  one notification; any other block uses the variables' own getters and setters;
+- errors logged with the error category and turned into an error status (PythonFMU's own
+  exception path logs with a NULL category, which crashes some hosts).
 
-PythonFMU's C loader finds the slave class with the regular expression
-``^class (\\w+)\\(\\s*Fmi2Slave\\s*\\)\\s*:``: every wrapper must therefore
-derive *directly* from ``Fmi2Slave``; shared behaviour is provided by the
-functions here, not by a common base class.
+Two subclasses implement the exchange rule, each once: :class:`SampledBlock` (the control
+laws and the TDE buffer) and :class:`ContinuousBlock` (the plant and the reference).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -34,174 +34,342 @@ from fmu_support.paramspec import flatten
 PROJECT = "cable-cosim"
 LICENSE = "MIT"
 
-
-def init_support(slave: Fmi2Slave) -> None:
-    slave.author = PROJECT
-    slave.license = LICENSE
-    slave.fmi_units = {}
-    slave.fmi_dependencies = {}
-    slave.fmi_error = None
+#: (base, description, unit) of a per-joint vector: FMI variables base[1] and base[2]
+Specs = Sequence[tuple[str, str, str]]
 
 
-def register_parameters(slave: Fmi2Slave, defaults: Any) -> dict[str, float | int]:
-    """Register every flat parameter of ``defaults``; returns the live value dict."""
-    values: dict[str, float | int] = {}
-    for p in flatten(defaults):
-        values[p.name] = p.value
-        cls = Integer if p.is_integer else Real
-        slave.register_variable(cls(
-            p.name,
-            causality=Fmi2Causality.parameter,
-            variability=Fmi2Variability.fixed,
-            description=f"{p.description}; allowed: {p.allowed}",
-            getter=lambda n=p.name: values[n],
-            setter=lambda v, n=p.name: values.__setitem__(n, v),
-        ), nested=False)
-        slave.fmi_units[p.name] = p.unit
-    return values
-
-
-def register_scalar_parameter(slave: Fmi2Slave, values: dict, name: str, default: float, description: str,
-                              unit: str) -> None:
-    values[name] = default
-    slave.register_variable(Real(
-        name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed, description=description,
-        getter=lambda: values[name], setter=lambda v: values.__setitem__(name, v)), nested=False)
-    slave.fmi_units[name] = unit
-
-
-def register_inputs(slave: Fmi2Slave, specs: Sequence[tuple[str, str, str]], store: list,
-                    on_set: Callable[[], None] | None = None, start: Sequence[float] | None = None) -> None:
-    """One continuous Real input per (base, joint); values land in ``store``."""
-    k = 0
+def _vector(specs: Specs) -> Iterator[tuple[str, str, str, str, int]]:
     for base, description, unit in specs:
         for i in (1, 2):
-            name = f"{base}[{i}]"
-            if on_set is None:
-                setter = (lambda v, k=k: store.__setitem__(k, v))
-            else:
-                def setter(v, k=k):
-                    store[k] = v
-                    on_set()
+            yield f"{base}[{i}]", f"{description} (joint {i})", unit, base, i
+
+
+def require_finite(names: Sequence[str], values: Sequence[float]) -> None:
+    """Raise ValueError naming every input of ``values`` that is not finite."""
+    if not all(map(math.isfinite, values)):
+        bad = [f"{n} = {v!r}" for n, v in zip(names, values) if not math.isfinite(v)]
+        raise ValueError(f"input {', '.join(bad)} is not allowed: inputs must be finite")
+
+
+class Block:
+    """The FMI variables of one slave and their fast access; see the module docstring.
+
+    The slave creates its block in its constructor and delegates ``get_real`` and
+    ``set_real`` to it. Subclasses define the exchange rule through :meth:`refresh` (called
+    before outputs are read) and :meth:`inputs_set` (called after inputs were set).
+    """
+
+    MAX_PLANS = 256  # importers exchange a handful of blocks; the plan caches never grow beyond this
+
+    def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
+        slave.author = PROJECT
+        slave.license = LICENSE
+        if description is not None:
+            slave.description = description
+        self.slave = slave
+        self.units: dict[str, str] = {}
+        self.dependencies: dict[str, list[str]] = {}
+        self.parameters: dict[str, Any] = {}  # values of the parameters added one by one
+        self.input_names: list[str] = []
+        self.x: list[float] = []  # inputs, in registration order
+        self.y: list[float] = []  # outputs, in registration order
+        self.error: str | None = None  # the first error reported; every later doStep fails
+        self._inputs: dict[int, int] = {}  # value reference -> index in x
+        self._outputs: dict[int, int] = {}  # value reference -> index in y
+        self._get_plans: dict[tuple[int, ...], Callable[[], list[float]]] = {}
+        self._set_plans: dict[tuple[int, ...], Callable[[Sequence[float]], None]] = {}
+
+    # ------------------------------------------------------------ variables
+    def add_parameters(self, defaults: Any) -> dict[str, Any]:
+        """One parameter per flat name of the frozen dataclass ``defaults``; returns the live values."""
+        values: dict[str, Any] = {}
+        for p in flatten(defaults):
+            values[p.name] = p.value
+            self._add_parameter(values, p.name, p.is_integer, f"{p.description}; allowed: {p.allowed}", p.unit)
+        return values
+
+    def add_parameter(self, name: str, default: float | int, description: str, unit: str) -> None:
+        """One parameter kept in ``parameters[name]``: an Integer if ``default`` is an int, else a Real."""
+        self.parameters[name] = default
+        self._add_parameter(self.parameters, name, isinstance(default, int), description, unit)
+
+    def _add_parameter(self, values: dict[str, Any], name: str, integer: bool, description: str,
+                       unit: str) -> None:
+        cls = Integer if integer else Real
+        self.slave.register_variable(cls(
+            name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed, description=description,
+            getter=lambda: values[name], setter=lambda v: values.__setitem__(name, v)), nested=False)
+        self.units[name] = unit
+
+    def add_inputs(self, specs: Specs) -> None:
+        """One continuous Real input per (base, joint), appended to ``x``."""
+        for name, description, unit, _, _ in _vector(specs):
+            k = len(self.x)
+            self.x.append(0.0)
+            self.input_names.append(name)
             var = Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                       description=f"{description} (joint {i})", getter=lambda k=k: store[k], setter=setter)
-            slave.register_variable(var, nested=False)
-            slave.fmi_units[name] = unit
-            _fast_table(slave, "inputs")[var.value_reference] = (store, k, on_set)
-            k += 1
+                       description=description, getter=lambda k=k: self.x[k],
+                       setter=lambda v, k=k: self._set_input(k, v))
+            self.slave.register_variable(var, nested=False)
+            self.units[name] = unit
+            self._inputs[var.value_reference] = k
 
+    def add_outputs(self, specs: Specs, depends: Callable[[str, int], list[str]]) -> None:
+        """One continuous Real output per (base, joint), appended to ``y``.
 
-def register_outputs(slave: Fmi2Slave, specs: Sequence[tuple[str, str, str]], getter: Callable[[int], float],
-                     depends: Callable[[str, int], list[str]], values: list | None = None,
-                     refresh: Callable[[], None] | None = None) -> None:
-    """One Real output per (base, joint); ``getter(k)`` returns the k-th value.
-
-    ``depends(base, joint)`` lists the inputs the output depends on directly
-    (for ModelStructure/Outputs); an empty list means no direct feedthrough.
-    If the outputs are the list ``values`` (made current by ``refresh()``, when
-    given), :func:`install_fast_access` reads a block of them with one refresh.
-    ``getter(k)`` must then be ``refresh()`` followed by ``values[k]``.
-    """
-    k = 0
-    for base, description, unit in specs:
-        for i in (1, 2):
-            name = f"{base}[{i}]"
+        ``depends(base, joint)`` lists the inputs the output depends on directly
+        (ModelStructure/Outputs); an empty list means no direct feedthrough.
+        """
+        for name, description, unit, base, i in _vector(specs):
+            k = len(self.y)
+            self.y.append(0.0)
             var = Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                       description=f"{description} (joint {i})", getter=lambda k=k: getter(k))
-            slave.register_variable(var, nested=False)
-            slave.fmi_units[name] = unit
-            slave.fmi_dependencies[name] = depends(base, i)
-            if values is not None:
-                _fast_table(slave, "outputs")[var.value_reference] = (values, k, refresh)
-            k += 1
+                       description=description, getter=lambda k=k: self._get_output(k))
+            self.slave.register_variable(var, nested=False)
+            self.units[name] = unit
+            self.dependencies[name] = depends(base, i)
+            self._outputs[var.value_reference] = k
 
+    def _set_input(self, k: int, value: float) -> None:
+        self.x[k] = value
+        self.inputs_set()
 
-def _fast_table(slave: Fmi2Slave, kind: str) -> dict:
-    tables = slave.__dict__.setdefault("_fast_tables", {"inputs": {}, "outputs": {}})
-    return tables[kind]
+    def _get_output(self, k: int) -> float:
+        self.refresh()
+        return self.y[k]
 
+    # -------------------------------------------------------- exchange rule
+    def refresh(self) -> None:
+        """Make ``y`` current before outputs are read."""
 
-def install_fast_access(slave: Fmi2Slave) -> None:
-    """Replace PythonFMU's per-variable get_real/set_real loops by precomputed plans.
+    def inputs_set(self) -> None:
+        """React to inputs having been set."""
 
-    PythonFMU's default looks each variable up, checks its type and calls its
-    getter (or setter) in a Python loop; at 1 ms steps that bookkeeping costs
-    about as much as the model. An importer exchanges the same blocks of value
-    references every step, so each distinct block gets a plan once: a block of
-    outputs from one values list is one refresh and a list comprehension, a
-    block of inputs into one store is a loop of stores and one on_set call;
-    any other block uses the variables' own getters and setters. Call this at
-    the end of the wrapper's constructor, once every variable is registered.
-    A value reference that is not a Real still raises TypeError.
-    """
-    getters = {vr: v.getter for vr, v in slave.vars.items() if isinstance(v, Real)}
-    setters = {vr: v.setter for vr, v in slave.vars.items() if isinstance(v, Real) and v.setter is not None}
-    fast_in = _fast_table(slave, "inputs")
-    fast_out = _fast_table(slave, "outputs")
-    get_plans: dict[tuple, Callable] = {}
-    set_plans: dict[tuple, Callable] = {}
-    max_plans = 256  # importers use a handful of blocks; never let the caches grow without bound
-
-    def plan_get(key):
-        groups = {(id(fast_out[vr][0]), id(fast_out[vr][2])) for vr in key if vr in fast_out}
-        if key and len(groups) == 1 and all(vr in fast_out for vr in key):
-            values, _, refresh = fast_out[key[0]]
-            idx = [fast_out[vr][1] for vr in key]
-            if refresh is None:
-                return lambda: [values[i] for i in idx]
-
-            def run():
-                refresh()
-                return [values[i] for i in idx]
-            return run
-        try:
-            gs = [getters[vr] for vr in key]
-        except KeyError as exc:
-            raise TypeError(f"variable with valueReference={exc.args[0]} is not a Real") from None
-        return lambda: [g() for g in gs]
-
-    def plan_set(key):
-        groups = {(id(fast_in[vr][0]), id(fast_in[vr][2])) for vr in key if vr in fast_in}
-        if key and len(groups) == 1 and all(vr in fast_in for vr in key):
-            store, _, on_set = fast_in[key[0]]
-            idx = [fast_in[vr][1] for vr in key]
-
-            def run(values):
-                for i, v in zip(idx, values):
-                    store[i] = v
-                if on_set is not None:
-                    on_set()
-            return run
-        try:
-            ss = [setters[vr] for vr in key]
-        except KeyError as exc:
-            raise TypeError(f"variable with valueReference={exc.args[0]} is not a settable Real") from None
-
-        def run_generic(values):
-            for f, v in zip(ss, values):
-                f(v)
-        return run_generic
-
-    def get_real(vrs):
+    # ---------------------------------------------------------- fast access
+    def get_real(self, vrs: Sequence[int]) -> list[float]:
         key = tuple(vrs)
-        plan = get_plans.get(key)
+        plan = self._get_plans.get(key)
         if plan is None:
-            plan = plan_get(key)
-            if len(get_plans) < max_plans:
-                get_plans[key] = plan
+            plan = self._plan_get(key)
+            if len(self._get_plans) < self.MAX_PLANS:
+                self._get_plans[key] = plan
         return plan()
 
-    def set_real(vrs, values):
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         key = tuple(vrs)
-        plan = set_plans.get(key)
+        plan = self._set_plans.get(key)
         if plan is None:
-            plan = plan_set(key)
-            if len(set_plans) < max_plans:
-                set_plans[key] = plan
+            plan = self._plan_set(key)
+            if len(self._set_plans) < self.MAX_PLANS:
+                self._set_plans[key] = plan
         plan(values)
 
-    slave.get_real = get_real
-    slave.set_real = set_real
+    def _plan_get(self, key: tuple[int, ...]) -> Callable[[], list[float]]:
+        if key and all(vr in self._outputs for vr in key):
+            y, refresh, idx = self.y, self.refresh, [self._outputs[vr] for vr in key]
+
+            def read() -> list[float]:
+                refresh()
+                return [y[i] for i in idx]
+            return read
+        getters = []
+        for vr in key:
+            var = self.slave.vars.get(vr)
+            if not isinstance(var, Real):
+                raise TypeError(f"variable with valueReference={vr} is not a Real")
+            getters.append(var.getter)
+        return lambda: [g() for g in getters]
+
+    def _plan_set(self, key: tuple[int, ...]) -> Callable[[Sequence[float]], None]:
+        if key and all(vr in self._inputs for vr in key):
+            x, notify, idx = self.x, self.inputs_set, [self._inputs[vr] for vr in key]
+
+            def write(values: Sequence[float]) -> None:
+                for i, v in zip(idx, values):
+                    x[i] = v
+                notify()
+            return write
+        setters = []
+        for vr in key:
+            var = self.slave.vars.get(vr)
+            if not isinstance(var, Real) or var.setter is None:
+                raise TypeError(f"variable with valueReference={vr} is not a settable Real")
+            setters.append(var.setter)
+
+        def write_each(values: Sequence[float]) -> None:
+            for f, v in zip(setters, values):
+                f(v)
+        return write_each
+
+    # --------------------------------------------------------------- errors
+    def fail(self, where: str, exc: BaseException) -> bool:
+        """Log ``exc`` with the error category, remember it, and return False (the error status)."""
+        slave = self.slave
+        msg = f"{slave.instance_name}: {where}: {type(exc).__name__}: {exc}"
+        self.error = msg
+        slave.log(msg, Fmi2Status.error, "logStatusError")
+        detail = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=4))
+        slave.log(detail, Fmi2Status.error, "logStatusError")
+        return False
+
+
+class SampledBlock(Block):
+    """Exchange rule of a sampled-data block with sample period h (parameter ``sample_period``).
+
+    - The outputs are a function of the committed state and the current inputs. Reading an
+      output after inputs were set evaluates the current sample (direct feedthrough, as
+      ModelStructure declares); reading again changes nothing and commits nothing.
+    - ``doStep(t_k, h)`` evaluates the sample if it was not evaluated since the inputs were
+      set, then commits the state to t_{k+1}. The outputs keep the values of t_k (held over
+      the step) until new inputs are set: a Gauss-Seidel master that sets the inputs at t_k
+      and reads gets the outputs of t_k at once, a Jacobi master that reads after the step
+      gets them one step later.
+    - The communication step must equal ``sample_period``.
+    - Inputs must be finite. With ``CHECK_ON_READ`` (the control laws) the evaluation rejects
+      a non-finite input; otherwise (the TDE buffer) doStep rejects it before the sample is
+      taken, and reads pass it through.
+
+    Subclasses add the variables, call :meth:`reset` at the end of their constructor and
+    implement :meth:`build`, :meth:`outputs` and :meth:`commit`.
+    """
+
+    #: the block in messages: "differs from the controller's sample_period"
+    OWNER = "block"
+    #: what an evaluation error names: "evaluating the control law"
+    EVALUATING = "evaluating the block"
+    CHECK_ON_READ = True
+
+    def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
+        super().__init__(slave, description)
+        self.h = 1e-3
+        self.dirty = True  # the inputs changed since the outputs were last evaluated
+        self.pending = True  # the current sample has not been evaluated yet
+
+    def add_sample_period(self, description: str) -> None:
+        self.add_parameter("sample_period", 1e-3, description, "s")
+
+    def build(self) -> None:
+        """(Re)create the state from the parameters as set; raise if one is not allowed."""
+        raise NotImplementedError
+
+    def outputs(self) -> Sequence[float]:
+        """The outputs of the current sample, from the committed state and ``x``; changes no state."""
+        raise NotImplementedError
+
+    def commit(self) -> None:
+        """Advance the state by one sample, with the inputs of the last evaluation."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Build the state from the parameters as set; the next sample is the first."""
+        self.build()
+        self.h = float(self.parameters["sample_period"])
+        self.dirty = self.pending = True
+
+    def refresh(self) -> None:
+        if self.dirty:
+            self.evaluate()
+
+    def inputs_set(self) -> None:
+        self.dirty = self.pending = True
+
+    def evaluate(self) -> None:
+        if self.error is not None:
+            return
+        try:
+            if self.CHECK_ON_READ:
+                require_finite(self.input_names, self.x)
+            self.y[:] = self.outputs()
+        except Exception as exc:
+            self.fail(self.EVALUATING, exc)
+        self.dirty = self.pending = False
+
+    def exit_initialization_mode(self) -> None:
+        try:
+            self.reset()
+        except Exception as exc:  # reported through the FMI logger; doStep then fails
+            self.fail("exitInitializationMode", exc)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.error is not None:
+            return False
+        if not math.isclose(step_size, self.h, rel_tol=1e-9, abs_tol=0.0):
+            return self.fail("doStep", ValueError(
+                f"communication step {step_size!r} s differs from the {self.OWNER}'s sample_period {self.h!r} s"))
+        try:
+            if not self.CHECK_ON_READ:
+                require_finite(self.input_names, self.x)
+            if self.pending:
+                self.evaluate()
+                if self.error is not None:
+                    return False
+            self.commit()
+        except Exception as exc:
+            return self.fail(f"doStep at t = {current_time!r} s", exc)
+        self.dirty = False
+        self.pending = True
+        return True
+
+
+class ContinuousBlock(Block):
+    """Exchange rule of a continuous-time block on the communication grid: the plant and the reference.
+
+    No direct feedthrough: the outputs are functions of the state and the time only. In
+    initialization mode they follow the parameters as they are set (as InitialUnknowns
+    declares; while a value is not allowed, those of the last allowed ones); after
+    ``setupExperiment(t0)`` they are the values at t0, after ``doStep(t, h)`` those at t + h.
+    Inputs are held constant over each communication step (zero-order hold).
+
+    Subclasses add the variables, call :meth:`build` and :meth:`evaluate` at the end of their
+    constructor and implement :meth:`build`, :meth:`evaluate` and :meth:`advance`.
+    """
+
+    def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
+        super().__init__(slave, description)
+        self.t = 0.0
+        self.grid = CommunicationGrid(0.0)
+        self.initializing = True  # until exitInitializationMode
+
+    def build(self) -> None:
+        """(Re)create the model from the parameters as set; raise if one is not allowed."""
+        raise NotImplementedError
+
+    def evaluate(self) -> None:
+        """Set ``y`` to the outputs of the model at ``t``."""
+        raise NotImplementedError
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        """Advance the model over the communication step and set ``t`` to its end."""
+        raise NotImplementedError
+
+    def refresh(self) -> None:
+        if self.initializing:
+            with contextlib.suppress(Exception):  # a value not allowed is reported by exitInitializationMode
+                self.build()
+            self.evaluate()
+
+    def setup_experiment(self, start_time: float) -> None:
+        self.t = float(start_time)
+        self.grid = CommunicationGrid(self.t)
+        self.evaluate()
+
+    def exit_initialization_mode(self) -> None:
+        self.initializing = False
+        try:
+            self.build()
+            self.evaluate()
+        except Exception as exc:  # reported through the FMI logger; doStep then fails
+            self.fail("exitInitializationMode", exc)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.error is not None:
+            return False
+        try:
+            self.advance(current_time, step_size)
+            self.evaluate()
+        except Exception as exc:
+            return self.fail(f"doStep at t = {current_time!r} s", exc)
+        return True
 
 
 class CommunicationGrid:
@@ -233,27 +401,13 @@ class CommunicationGrid:
 
     def snap(self, t: float, h: float) -> tuple[float, float]:
         k = self.index(t, h)
-        return (t, h) if k is None else (self.t0 + k * self.h0, self.h0)
+        if k is None or self.h0 is None:
+            return t, h
+        return self.t0 + k * self.h0, self.h0
 
     def end_of_step(self, t: float, h: float) -> float:
         """The communication point after the step (t, h): t0 + (k + 1) h0 on the grid, else t + h."""
         k = self.index(t, h)
-        return t + h if k is None else self.t0 + (k + 1) * self.h0
-
-
-def step_matches(slave: Fmi2Slave, step_size: float, sample_period: float, owner: str) -> bool:
-    """True if a sampled-data FMU's communication step equals its sample period; else report it."""
-    if math.isclose(step_size, sample_period, rel_tol=1e-9, abs_tol=0.0):
-        return True
-    return report_error(slave, "doStep", ValueError(
-        f"communication step {step_size!r} s differs from the {owner}'s sample_period {sample_period!r} s"))
-
-
-def report_error(slave: Fmi2Slave, where: str, exc: BaseException) -> bool:
-    """Log ``exc`` with the error category, remember it, and return False (error status)."""
-    msg = f"{slave.instance_name}: {where}: {type(exc).__name__}: {exc}"
-    slave.fmi_error = msg
-    slave.log(msg, Fmi2Status.error, "logStatusError")
-    detail = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=4))
-    slave.log(detail, Fmi2Status.error, "logStatusError")
-    return False
+        if k is None or self.h0 is None:
+            return t + h
+        return self.t0 + (k + 1) * self.h0

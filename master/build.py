@@ -13,8 +13,11 @@ After PythonFMU has built an FMU we therefore rewrite its modelDescription:
 - a build stamp (hash of the sources) in ``resources/cable_cosim_build.json``
   so that stale FMUs are rebuilt.
 
-The FMUs carry copies of the math packages (``plant_fmu``, ``controller_fmu``)
-under ``resources/``; PythonFMU prepends that folder to ``sys.path``.
+Units and dependencies are those the wrapper's helper object records
+(``slave.block.units``, ``slave.block.dependencies``, see :mod:`fmu_support.slave`):
+the build instantiates the wrapper class in this process to read them. Each FMU
+carries a copy of its own package and of ``fmu_support`` under ``resources/``;
+PythonFMU prepends that folder to ``sys.path``.
 """
 from __future__ import annotations
 
@@ -29,11 +32,15 @@ import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import controller_fmu
 import fmu_support
 import plant_fmu
 import signal_fmu
+
+if TYPE_CHECKING:
+    from fmu_support.slave import Block
 
 PLANT_DIR = Path(plant_fmu.__file__).resolve().parent
 CONTROLLER_DIR = Path(controller_fmu.__file__).resolve().parent
@@ -123,23 +130,22 @@ def is_stale(path: Path, digest: str | None = None) -> bool:
 
 
 # --------------------------------------------------------------- the build
-def _slave_metadata(spec: FmuSpec):
-    """Instantiate the wrapper class in this process to read its variable metadata."""
+def _block(spec: FmuSpec) -> Block:
+    """The helper object of the wrapper class, instantiated in this process."""
     name = f"_cable_cosim_build_{spec.model_identifier}"
     mod_spec = importlib.util.spec_from_file_location(name, spec.script)
+    assert mod_spec is not None and mod_spec.loader is not None, spec.script
     module = importlib.util.module_from_spec(mod_spec)
     mod_spec.loader.exec_module(module)
-    slave = getattr(module, spec.model_identifier)(instance_name="build")
-    return slave
+    return getattr(module, spec.model_identifier)(instance_name="build").block
 
 
-def _complete_model_description(xml_bytes: bytes, slave) -> bytes:
+def _complete_model_description(xml_bytes: bytes, block: Block) -> bytes:
     root = ET.fromstring(xml_bytes)
-    mv = root.find("ModelVariables")
-    svs = list(mv.findall("ScalarVariable"))
-    index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
+    svs = root.findall("ModelVariables/ScalarVariable")
+    index = {sv.attrib["name"]: i + 1 for i, sv in enumerate(svs)}
     # units
-    units = sorted(set(slave.fmi_units.values()))
+    units = sorted(set(block.units.values()))
     ud = ET.Element("UnitDefinitions")
     for u in units:
         ue = ET.SubElement(ud, "Unit", name=u)
@@ -150,23 +156,23 @@ def _complete_model_description(xml_bytes: bytes, slave) -> bytes:
     root.insert(pos, ud)
     for sv in svs:
         real = sv.find("Real")
-        name = sv.get("name")
-        if real is not None and name in slave.fmi_units:
-            real.set("unit", slave.fmi_units[name])
+        name = sv.attrib["name"]
+        if real is not None and name in block.units:
+            real.set("unit", block.units[name])
         if sv.get("causality") == "output":
             sv.set("initial", "calculated")
     # model structure
-    old = root.find("ModelStructure")
-    root.remove(old)
+    for old in root.findall("ModelStructure"):
+        root.remove(old)
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
     init = ET.SubElement(ms, "InitialUnknowns")
-    params = [index[sv.get("name")] for sv in svs if sv.get("causality") == "parameter"]
+    params = [index[sv.attrib["name"]] for sv in svs if sv.get("causality") == "parameter"]
     for sv in svs:
         if sv.get("causality") != "output":
             continue
-        name = sv.get("name")
-        deps = sorted(index[d] for d in slave.fmi_dependencies[name])
+        name = sv.attrib["name"]
+        deps = sorted(index[d] for d in block.dependencies[name])
         attrs = {"index": str(index[name]), "dependencies": " ".join(map(str, deps))}
         if deps:
             attrs["dependenciesKind"] = " ".join("dependent" for _ in deps)
@@ -185,7 +191,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     digest = digest or source_hash()
-    slave = _slave_metadata(spec)
+    block = _block(spec)
     with tempfile.TemporaryDirectory(prefix="cable_cosim_build_") as tmp:
         raw = FmuBuilder.build_FMU(
             spec.script, dest=Path(tmp) / spec.filename,
@@ -197,11 +203,9 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
         final_tmp = Path(tmp) / "final.fmu"
         with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(final_tmp, "w", zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
-                if "__pycache__" in item.filename or item.filename.endswith((".pyc", "_build.json")):
-                    continue
                 data = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
-                    data = _complete_model_description(data, slave)
+                    data = _complete_model_description(data, block)
                 zout.writestr(item, data)
             zout.writestr(BUILD_STAMP, json.dumps({
                 "model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,

@@ -9,7 +9,8 @@ feed the controller FMUs (the project's own master evaluates the same classes di
   :data:`signal_fmu.reference.SCENARIOS`. Every parameter of both dataclasses is a
   parameter of the FMU (``amplitude_1[1]`` ... for the sine, ``amplitude[1]`` ... for
   the triangle); only those of the selected scenario are used.
-- No inputs. The outputs are functions of time only (no direct feedthrough): after
+- No inputs. The exchange rule is :class:`fmu_support.slave.ContinuousBlock`'s: the
+  outputs are functions of time only (no direct feedthrough): after
   ``setupExperiment(t0)`` they are the values at t0 (in initialization mode they follow
   the parameters as they are set, as InitialUnknowns declares), after ``doStep(t, h)``
   the values at t + h. So a Jacobi master that reads the outputs after the step at t_{k-1}
@@ -23,17 +24,10 @@ feed the controller FMUs (the project's own master evaluates the same classes di
   exactly t0 + k h0: bit for bit the values our master computes, whatever the importer.
 """
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer
+from pythonfmu import Fmi2Slave
 
 from fmu_support.paramspec import replace_flat
-from fmu_support.slave import (
-    CommunicationGrid,
-    init_support,
-    install_fast_access,
-    register_outputs,
-    register_parameters,
-    report_error,
-)
+from fmu_support.slave import ContinuousBlock
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS, SineReference, TriangleReference
 
 #: FMI value of the ``scenario`` parameter per scenario name (1-based, in SCENARIOS order)
@@ -46,6 +40,37 @@ OUTPUT_SPECS = (
 assert tuple(f"{b}[{i}]" for b, _, _ in OUTPUT_SPECS for i in (1, 2)) == REFERENCE_OUTPUTS
 
 
+class ReferenceBlock(ContinuousBlock):
+    """The helper object of ``Reference``: parameter ``scenario``, both trajectories' parameters, the outputs."""
+
+    def __init__(self, slave):
+        super().__init__(slave)
+        self.codes = {code: name for name, code in SCENARIO_CODES.items()}
+        self.add_parameter("scenario", SCENARIO_CODES["sine"],
+                           "trajectory: " + ", ".join(f"{c} = {n}" for n, c in SCENARIO_CODES.items())
+                           + f"; allowed: one of {', '.join(map(str, self.codes))}", "1")
+        self.defaults = {"sine": SineReference(), "triangle": TriangleReference()}
+        assert set(self.defaults) == set(SCENARIOS)
+        self.params = {name: self.add_parameters(d) for name, d in self.defaults.items()}
+        self.add_outputs(OUTPUT_SPECS, lambda base, i: [])
+        self.build()
+        self.evaluate()
+
+    def build(self):
+        code = self.parameters["scenario"]
+        if code not in self.codes:
+            raise ValueError(f"reference parameter scenario = {code!r} is not allowed: must be one of "
+                             + ", ".join(f"{c} ({n})" for c, n in self.codes.items()))
+        name = self.codes[code]
+        self.reference = replace_flat(self.defaults[name], self.params[name], "reference")
+
+    def evaluate(self):
+        self.y[:] = self.reference.evaluate(np.array([self.t]))[0].tolist()
+
+    def advance(self, current_time, step_size):
+        self.t = self.grid.end_of_step(current_time, step_size)
+
+
 class Reference(Fmi2Slave):
 
     description = ("Reference trajectories qd, dqd, ddqd of the paper's simulations "
@@ -53,67 +78,19 @@ class Reference(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        init_support(self)
-        self._codes = {code: name for name, code in SCENARIO_CODES.items()}
-        self._scenario = [SCENARIO_CODES["sine"]]
-        self.register_variable(Integer(
-            "scenario", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description="trajectory: " + ", ".join(f"{c} = {n}" for n, c in SCENARIO_CODES.items())
-                        + f"; allowed: one of {', '.join(map(str, self._codes))}",
-            getter=lambda: self._scenario[0], setter=lambda v: self._scenario.__setitem__(0, v)), nested=False)
-        self.fmi_units["scenario"] = "1"
-        self._defaults = {"sine": SineReference(), "triangle": TriangleReference()}
-        assert set(self._defaults) == set(SCENARIOS)
-        self._par = {name: register_parameters(self, d) for name, d in self._defaults.items()}
-        self._ref = self._defaults["sine"]
-        self._t = 0.0
-        self._grid = CommunicationGrid(0.0)
-        self._initializing = True  # until exitInitializationMode: outputs follow the parameters
-        self._y = [0.0] * len(REFERENCE_OUTPUTS)
-        register_outputs(self, OUTPUT_SPECS, self._output, lambda base, i: [])
-        install_fast_access(self)
-        self._evaluate()
-
-    def _selected(self):
-        """The trajectory of the current parameter values (raises ParameterError/ValueError)."""
-        code = self._scenario[0]
-        if code not in self._codes:
-            raise ValueError(f"reference parameter scenario = {code!r} is not allowed: must be one of "
-                             + ", ".join(f"{c} ({n})" for c, n in self._codes.items()))
-        name = self._codes[code]
-        return replace_flat(self._defaults[name], self._par[name], "reference")
-
-    def _evaluate(self) -> None:
-        self._y[:] = self._ref.evaluate(np.array([self._t]))[0].tolist()
-
-    def _output(self, k: int) -> float:
-        if self._initializing:
-            try:
-                self._ref = self._selected()
-            except Exception:  # a bad value is reported by exitInitializationMode
-                pass
-            self._evaluate()
-        return self._y[k]
+        self.block = ReferenceBlock(self)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._t = float(start_time)
-        self._grid = CommunicationGrid(self._t)
-        self._evaluate()
+        self.block.setup_experiment(start_time)
 
     def exit_initialization_mode(self):
-        self._initializing = False
-        try:
-            self._ref = self._selected()
-            self._evaluate()
-        except Exception as exc:  # reported through the FMI logger; doStep then fails
-            report_error(self, "exitInitializationMode", exc)
+        self.block.exit_initialization_mode()
 
     def do_step(self, current_time, step_size):
-        if self.fmi_error is not None:
-            return False
-        try:
-            self._t = self._grid.end_of_step(current_time, step_size)
-            self._evaluate()
-        except Exception as exc:
-            return report_error(self, f"doStep at t = {current_time!r} s", exc)
-        return True
+        return self.block.do_step(current_time, step_size)
+
+    def get_real(self, vrs):
+        return self.block.get_real(vrs)
+
+    def set_real(self, vrs, values):
+        self.block.set_real(vrs, values)

@@ -1,0 +1,47 @@
+"""The FMI variables of a :class:`controller_fmu.base.ControlLaw`, for the controller FMUs.
+
+Parameters: every field of the law's ``Params`` (flat names, ``K_p[1]`` ...) and
+``sample_period``; inputs: :data:`controller_fmu.base.INPUTS`; outputs: the law's
+``OUTPUTS``, each depending directly on the inputs of its own joint that
+``feedthrough()`` names. The exchange rule is :class:`fmu_support.slave.SampledBlock`'s.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from pythonfmu import Fmi2Slave
+
+from fmu_support.paramspec import replace_flat
+from fmu_support.slave import SampledBlock
+
+from .base import INPUTS, ControlLaw
+
+
+class LawBlock(SampledBlock):
+    """The helper object of a controller FMU: ``self.block = LawBlock(self, PidLaw)``."""
+
+    OWNER = "controller"
+    EVALUATING = "evaluating the control law"
+
+    def __init__(self, slave: Fmi2Slave, law_cls: type[ControlLaw]) -> None:
+        title = law_cls.__doc__.strip().splitlines()[0] if law_cls.__doc__ else law_cls.name
+        super().__init__(slave, description=title.split("; see ")[0])
+        self.law_cls = law_cls
+        self.defaults = law_cls.Params()
+        self.params = self.add_parameters(self.defaults)
+        self.add_sample_period(
+            "sample period h of the discrete control law; the communication step must equal it; allowed: > 0")
+        self.add_inputs(INPUTS)
+        feed = law_cls.feedthrough()
+        self.add_outputs(law_cls.OUTPUTS, lambda base, i: [f"{b}[{i}]" for b in feed[base]])
+        self.reset()
+
+    def build(self) -> None:
+        self.law = self.law_cls(replace_flat(self.defaults, self.params, "controller"),
+                                self.parameters["sample_period"])
+
+    def outputs(self) -> Sequence[float]:
+        return self.law.evaluate(self.x)
+
+    def commit(self) -> None:
+        self.law.commit()
