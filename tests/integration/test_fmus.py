@@ -1,6 +1,7 @@
 """The built FMUs: validity, units, model structure, stamps, and their own error handling."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -8,6 +9,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from master.build import FMUS, fmu_stamp, is_stale, source_hash
@@ -172,3 +175,38 @@ def test_mixed_and_partial_blocks_read_and_write_like_single_variables(fmu_dir):
         assert list(inst.real_port(["q[2]", "K_p[1]"]).read()) == [0.125, 61.0]
     finally:
         inst.close()
+
+
+@pytest.mark.parametrize("name", sorted(FMUS))
+def test_every_fmu_can_be_instantiated_again_and_again_in_one_process(fmu_dir, name):
+    """PythonFMU's loader runs the script again at every instantiation (see fmu_support): same outputs each time."""
+    path = fmu_dir / f"{name}.fmu"
+    md = read_model_description(str(path))
+    inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+    outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    h = 1e-3  # the default sample_period of the sampled FMUs
+    unzip = extract(str(path))
+    runs = []
+    try:
+        for n in range(3):
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                            instanceName=f"{name}{n}")
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            rows = []
+            for k in range(5):
+                if inputs:
+                    fmu.setReal(inputs, [0.01 * (k + 1) * (j + 1) for j in range(len(inputs))])
+                rows.append(fmu.getReal(outputs))
+                fmu.doStep(k * h, h)
+                rows.append(fmu.getReal(outputs))
+            fmu.terminate()
+            fmu.freeInstance()
+            runs.append(rows)
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+    assert any(any(row) for row in runs[0]), "the outputs never leave 0: the test would prove nothing"
+    assert runs[1] == runs[0]
+    assert runs[2] == runs[0]
