@@ -27,6 +27,7 @@ import importlib.util
 import json
 import os
 import re
+import shutil
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
@@ -101,13 +102,12 @@ def base_unit(unit: str) -> dict[str, int]:
 
 # ----------------------------------------------------------------- sources
 def source_hash() -> str:
+    """Hash of PythonFMU's version, every package an FMU carries, and this build script."""
+    from pythonfmu import __version__
+
     h = hashlib.sha256()
     h.update(f"format {BUILD_FORMAT}".encode())
-    try:
-        import pythonfmu
-        h.update(pythonfmu.__version__.encode())
-    except Exception:  # pragma: no cover - version attribute missing
-        pass
+    h.update(__version__.encode())
     for d in PACKAGE_DIRS:
         for f in sorted(d.glob("*.py")):
             h.update(f.name.encode())
@@ -213,8 +213,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
             }, indent=1))
         dest = out_dir / spec.filename
         tmp_dest = out_dir / f".{spec.filename}.tmp{os.getpid()}"
-        with open(final_tmp, "rb") as src, open(tmp_dest, "wb") as dst:
-            dst.write(src.read())
+        shutil.copyfile(final_tmp, tmp_dest)
         os.replace(tmp_dest, dest)
     return dest
 
