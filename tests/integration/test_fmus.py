@@ -1,6 +1,7 @@
 """The built FMUs: validity, units, model structure, stamps, and their own error handling."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -8,6 +9,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from master.build import FMUS, fmu_stamp, is_stale, source_hash
@@ -103,16 +106,17 @@ def test_controller_fmu_rejects_a_step_that_is_not_its_sample_period(fmu_dir):
 
 
 def test_math_packages_never_import_fmi_libraries():
-    """The math imports neither fmpy nor pythonfmu: only the *_fmu.py wrappers and *slave* modules do."""
+    """The math imports neither fmpy nor pythonfmu: only the *_fmu.py wrappers and the law's FMU helper do."""
     code = ("import sys, plant_fmu.dynamics, plant_fmu.params, controller_fmu.pid_fontsm, controller_fmu.pid_nftsm, "
-            "controller_fmu.pid, controller_fmu.tde_smc, controller_fmu.fractional, controller_fmu.adaptive; "
+            "controller_fmu.pid, controller_fmu.tde_smc, controller_fmu.fractional, controller_fmu.adaptive, "
+            "signal_fmu.reference, signal_fmu.tde_buffer; "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('fmpy', 'pythonfmu')]; print(bad); "
             "sys.exit(1 if bad else 0)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    for pkg in ("plant_fmu", "controller_fmu"):
+    for pkg in ("plant_fmu", "controller_fmu", "signal_fmu"):
         for f in (ROOT / pkg).glob("*.py"):
-            if f.name.endswith("_fmu.py") or "slave" in f.name:
+            if f.name.endswith("_fmu.py") or f.name == "law_block.py":
                 continue
             text = f.read_text()
             assert "import fmpy" not in text and "from fmpy" not in text, f
@@ -171,3 +175,38 @@ def test_mixed_and_partial_blocks_read_and_write_like_single_variables(fmu_dir):
         assert list(inst.real_port(["q[2]", "K_p[1]"]).read()) == [0.125, 61.0]
     finally:
         inst.close()
+
+
+@pytest.mark.parametrize("name", sorted(FMUS))
+def test_every_fmu_can_be_instantiated_again_and_again_in_one_process(fmu_dir, name):
+    """PythonFMU's loader runs the script again at every instantiation (see fmu_support): same outputs each time."""
+    path = fmu_dir / f"{name}.fmu"
+    md = read_model_description(str(path))
+    inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+    outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    h = 1e-3  # the default sample_period of the sampled FMUs
+    unzip = extract(str(path))
+    runs = []
+    try:
+        for n in range(3):
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                            instanceName=f"{name}{n}")
+            fmu.instantiate()
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            rows = []
+            for k in range(5):
+                if inputs:
+                    fmu.setReal(inputs, [0.01 * (k + 1) * (j + 1) for j in range(len(inputs))])
+                rows.append(fmu.getReal(outputs))
+                fmu.doStep(k * h, h)
+                rows.append(fmu.getReal(outputs))
+            fmu.terminate()
+            fmu.freeInstance()
+            runs.append(rows)
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+    assert any(any(row) for row in runs[0]), "the outputs never leave 0: the test would prove nothing"
+    assert runs[1] == runs[0]
+    assert runs[2] == runs[0]
