@@ -26,8 +26,8 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-import zipfile
 import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 SOURCE = Path(__file__).resolve().parents[1] / "fmu_support" / "native" / "cable_cosim_fmi2.c"
@@ -101,7 +101,7 @@ def _key(cc: str, py_inc: Path, fmi_inc: Path) -> str:
     return h.hexdigest()[:20]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _compiled(cache: Path) -> Path | None:
     cc, py_inc, fmi_inc = compiler(), python_include(), fmi_include()
     if cc is None or py_inc is None or fmi_inc is None:
