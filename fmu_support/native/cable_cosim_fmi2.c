@@ -174,14 +174,18 @@ static int category_enabled(const Instance *c, const LogEntry *e) {
 
 /* Pass the queued messages to the host's logger (without the GIL) and empty the queue. */
 static void flush_log(Instance *c) {
-    for (size_t i = 0; i < c->n_log; i++) {
-        LogEntry *e = &c->log[i];
+    LogEntry *log = c->log; /* detached first: a logger that calls into this FMU queues into a new list */
+    size_t n = c->n_log;
+    c->log = NULL;
+    c->n_log = c->cap_log = 0;
+    for (size_t i = 0; i < n; i++) {
+        LogEntry *e = &log[i];
         if (c->cb.logger && category_enabled(c, e))
             c->cb.logger(c->cb.componentEnvironment, c->name, e->status, e->category, e->message);
         free(e->category);
         free(e->message);
     }
-    c->n_log = 0;
+    free(log);
 }
 
 /* A message before an instance exists (fmi2Instantiate failures). */
