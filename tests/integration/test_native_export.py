@@ -39,6 +39,12 @@ pytestmark = pytest.mark.fmu
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 FMU_NAMES = ("CablePlant", "PidFontsm", "PidNftsm", "Pid", "TdeSmc", "Reference", "TdeDelay")
+FMI2_CS_FUNCTIONS = [f"fmi2{n}" for n in (
+    "GetTypesPlatform GetVersion SetDebugLogging Instantiate FreeInstance SetupExperiment EnterInitializationMode "
+    "ExitInitializationMode Terminate Reset GetReal GetInteger GetBoolean GetString SetReal SetInteger SetBoolean "
+    "SetString GetFMUstate SetFMUstate FreeFMUstate SerializedFMUstateSize SerializeFMUstate DeSerializeFMUstate "
+    "GetDirectionalDerivative SetRealInputDerivatives GetRealOutputDerivatives DoStep CancelStep GetStatus "
+    "GetRealStatus GetIntegerStatus GetBooleanStatus GetStringStatus").split()]
 EXIT_RUNS = 20  # normal exits per FMU, plus DLCLOSE_RUNS that also unload the library
 DLCLOSE_RUNS = 3
 
@@ -358,6 +364,40 @@ elif args["mode"] == "instantiate":
             lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
             lib.fmi2FreeInstance(c)
 
+elif args["mode"] == "types":
+    from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2String
+    rz = Raw(args["raiser"], "raiser")
+    rz.prepare("step")
+
+    def refs(*names):
+        return (fmi2ValueReference * len(names))(*[rz.vr[n] for n in names])
+
+    ints, bools, strs = (fmi2Integer * 1)(), (fmi2Boolean * 1)(), (fmi2String * 2)()
+    checks = {}
+    checks["set_boolean"] = rz("fmi2SetBoolean", refs("flag"), 1, (fmi2Boolean * 1)(1))
+    checks["get_boolean"] = [rz("fmi2GetBoolean", refs("flag"), 1, bools), bools[0]]
+    checks["set_string"] = rz("fmi2SetString", refs("label"), 1, (fmi2String * 1)("h\u00e9llo %s".encode()))
+    checks["get_string"] = [rz("fmi2GetString", refs("label", "label"), 2, strs),
+                            [x.decode() for x in strs]]
+    assert rz("fmi2DoStep", 0.0, 1e-3, 1) == 0
+    checks["get_integer"] = [rz("fmi2GetInteger", refs("n"), 1, ints), ints[0]]
+    checks["nvr_0"] = rz("fmi2GetReal", None, 0, None)
+    checks["set_null_string"] = rz("fmi2SetString", refs("label"), 1, (fmi2String * 1)(None))
+    rz.prepare("step")
+    checks["integer_of_a_real"] = rz("fmi2GetInteger", refs("y"), 1, ints)
+    rz.prepare("step")
+    checks["set_integer_on_a_real"] = rz("fmi2SetInteger", refs("x"), 1, (fmi2Integer * 1)(3))
+    checks["directional_derivative"] = rz("fmi2GetDirectionalDerivative", None, 0, None, 0, None, None)
+    checks["cancel_step"] = rz("fmi2CancelStep")
+    rz.prepare("step")
+    t, flag = ctypes.c_double(), fmi2Boolean()
+    checks["status_kinds"] = [rz("fmi2GetRealStatus", 2, ctypes.byref(t)), t.value,
+                              rz("fmi2GetBooleanStatus", 3, ctypes.byref(flag)), flag.value,
+                              rz("fmi2GetIntegerStatus", 0, ints),
+                              rz("fmi2GetStatus", 0, ctypes.byref(ctypes.c_int()))]
+    rz.fmu.freeInstance()
+    result.update(checks=checks, log=LOG)
+
 elif args["mode"] in ("state", "restore"):
     rz = Raw(args["raiser"], "raiser")
     h = 1e-3
@@ -483,6 +523,38 @@ def test_instantiate_refuses_invalid_arguments_without_a_crash(native_dir, libra
         r = res[case]
         assert r["null"] is True, case
         assert any(needle in e[3] and e[2] == "logStatusError" and e[1] == 3 for e in r["log"]), (case, r["log"])
+
+
+def test_integer_boolean_string_values_and_unsupported_functions(raiser, tmp_path):
+    res = _script(tmp_path, "types", raiser=str(raiser))
+    c = res["checks"]
+    assert c["set_boolean"] == 0 and c["get_boolean"] == [0, 1]
+    assert c["set_string"] == 0 and c["get_string"] == [0, ["h\u00e9llo %s", "h\u00e9llo %s"]]
+    assert c["get_integer"] == [0, 1]
+    assert c["nvr_0"] == 0
+    assert c["set_null_string"] == 3
+    assert c["integer_of_a_real"] == 3 and c["set_integer_on_a_real"] == 3
+    assert c["directional_derivative"] == 3 and c["cancel_step"] == 3
+    assert c["status_kinds"] == [0, 0.0, 0, 0, 2, 2]  # last successful time, not terminated, two Discards
+    text = "\n".join(e[3] for e in res["log"])
+    assert "value[0] is NULL" in text and "is not of type Integer" in text
+    assert "fmi2GetDirectionalDerivative is not supported" in text
+    assert all(e[2] for e in res["log"])
+
+
+def test_library_is_not_linked_to_libpython_and_exports_only_fmi2_functions(library):
+    readelf = shutil.which("readelf")
+    if readelf is None:  # pragma: no cover - binutils comes with gcc
+        pytest.skip("readelf is not installed")
+    dyn = subprocess.run([readelf, "-d", str(library)], capture_output=True, text=True, check=True).stdout
+    needed = re.findall(r"\(NEEDED\)\s+Shared library: \[(.+?)\]", dyn)
+    assert needed and not [n for n in needed if "python" in n], needed
+    syms = subprocess.run([readelf, "--dyn-syms", "-W", str(library)], capture_output=True, text=True,
+                          check=True).stdout
+    exported = sorted({ln.split()[-1] for ln in syms.splitlines()
+                       if " FUNC " in ln and " GLOBAL " in ln and " UND " not in ln})
+    assert exported and all(name.startswith("fmi2") for name in exported), exported
+    assert exported == sorted(FMI2_CS_FUNCTIONS)
 
 
 def test_fmu_state_survives_serialization_into_a_fresh_instance_in_another_process(raiser, tmp_path):
