@@ -30,7 +30,9 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-SOURCE = Path(__file__).resolve().parents[1] / "fmu_support" / "native" / "cable_cosim_fmi2.c"
+import fmu_support
+
+SOURCE = Path(fmu_support.__file__).resolve().parent / "native" / "cable_cosim_fmi2.c"
 FLAGS = ["-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
 NO_COMPILER = ("cable-cosim: no C compiler found; the FMUs use PythonFMU's stock library, which may abort some "
                "native hosts at exit (see fmu_support/native/README.md)")
@@ -79,8 +81,8 @@ def cache_dir() -> Path:
 
 
 def source_digest() -> str:
-    """sha256 of the library's C source (for build stamps)."""
-    return hashlib.sha256(SOURCE.read_bytes()).hexdigest()
+    """sha256 of the library's C source (for build stamps); "missing" if the source is not installed."""
+    return hashlib.sha256(SOURCE.read_bytes()).hexdigest() if SOURCE.is_file() else "missing"
 
 
 def _compiler_version(cc: str) -> str:
@@ -103,6 +105,10 @@ def _key(cc: str, py_inc: Path, fmi_inc: Path) -> str:
 
 @functools.cache
 def _compiled(cache: Path) -> Path | None:
+    if not SOURCE.is_file():
+        _warn(f"cable-cosim: {SOURCE} is not installed; the FMUs use PythonFMU's stock library, which may abort "
+              "some native hosts at exit (see fmu_support/native/README.md)")
+        return None
     cc, py_inc, fmi_inc = compiler(), python_include(), fmi_include()
     if cc is None or py_inc is None or fmi_inc is None:
         _warn(NO_COMPILER if cc is None else NO_COMPILER.replace(
