@@ -398,6 +398,29 @@ elif args["mode"] == "types":
     rz.fmu.freeInstance()
     result.update(checks=checks, log=LOG)
 
+elif args["mode"] == "threads":
+    import threading
+    insts = [Raw(args["raiser"], f"raiser{i}") for i in range(4)]
+    out = {}
+
+    def work(i, inst):
+        inst.prepare("step")
+        assert inst.set_real(["x"], [0.5 + i]) == 0
+        for k in range(2000):
+            assert inst("fmi2DoStep", k * 1e-3, 1e-3, 1) == 0
+            status, y = inst.get_real(["y"])
+            assert status == 0
+        out[i] = y[0]
+
+    threads = [threading.Thread(target=work, args=(i, inst)) for i, inst in enumerate(insts)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for inst in insts:
+        inst.fmu.freeInstance()
+    result.update(y=[out.get(i) for i in range(4)])
+
 elif args["mode"] in ("state", "restore"):
     rz = Raw(args["raiser"], "raiser")
     h = 1e-3
@@ -540,6 +563,17 @@ def test_integer_boolean_string_values_and_unsupported_functions(raiser, tmp_pat
     assert "value[0] is NULL" in text and "is not of type Integer" in text
     assert "fmi2GetDirectionalDerivative is not supported" in text
     assert all(e[2] for e in res["log"])
+
+
+def test_instances_stepped_from_several_threads_at_once(raiser, tmp_path):
+    res = _script(tmp_path, "threads", raiser=str(raiser))
+    expected = []
+    for i in range(4):
+        y = 0.0
+        for _ in range(2000):
+            y = y + 1e-3 / (0.5 + i)
+        expected.append(y)
+    assert res["y"] == expected
 
 
 def test_library_is_not_linked_to_libpython_and_exports_only_fmi2_functions(library):
