@@ -241,7 +241,10 @@ static int names_ready(void) {
 
 /* UTF-8 text of str(obj), or NULL (no exception left set). */
 static char *str_of(PyObject *obj) {
-    if (!obj) return NULL;
+    if (!obj) {
+        PyErr_Clear(); /* the failed call that produced no object */
+        return NULL;
+    }
     PyObject *s = PyObject_Str(obj);
     char *out = NULL;
     if (s) {
