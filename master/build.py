@@ -39,6 +39,7 @@ import controller_fmu
 import fmu_support
 import plant_fmu
 import signal_fmu
+from master import native
 
 if TYPE_CHECKING:
     from fmu_support.slave import Block
@@ -102,10 +103,12 @@ def base_unit(unit: str) -> dict[str, int]:
 
 # ----------------------------------------------------------------- sources
 def source_hash() -> str:
-    """Hash of PythonFMU's version, every package an FMU carries, and this build script."""
+    """Hash of PythonFMU's version, every package an FMU carries, the FMI library and this build script."""
     from pythonfmu import __version__
 
     h = hashlib.sha256()
+    h.update(native.source_digest().encode())
+    h.update(b"native" if native.library_bytes() is not None else b"stock")
     h.update(f"format {BUILD_FORMAT}".encode())
     h.update(__version__.encode())
     for d in PACKAGE_DIRS:
@@ -185,7 +188,11 @@ def _complete_model_description(xml_bytes: bytes, block: Block) -> bytes:
 
 
 def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
-    """Build one FMU into out_dir atomically; returns its path."""
+    """Build one FMU into out_dir atomically; returns its path.
+
+    The FMU's Linux binary is the project's FMI library (:mod:`master.native`) when a C
+    compiler is available, else PythonFMU's stock library.
+    """
     from pythonfmu.builder import FmuBuilder
 
     out_dir = Path(out_dir)
@@ -202,8 +209,11 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
         sys.modules.pop(spec.script.stem, None)
         final_tmp = Path(tmp) / "final.fmu"
         with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(final_tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+            library = native.library_bytes()
             for item in zin.infolist():
                 data = zin.read(item.filename)
+                if library is not None and item.filename == native.linux_member(spec.model_identifier):
+                    data = library
                 if item.filename == "modelDescription.xml":
                     data = _complete_model_description(data, block)
                 zout.writestr(item, data)

@@ -392,19 +392,19 @@ def test_native_host_needs_libpython_preloaded(fmu_dir, tmp_path, native_host):
     env["PATH"] = os.environ.get("PATH", "/usr/bin:/bin")
     proc = subprocess.run([str(native_host)] + args, capture_output=True, text=True, env=env, timeout=60)
     assert proc.returncode == 3
-    assert "undefined symbol: _Py" in proc.stderr
+    assert "undefined symbol: Py" in proc.stderr or "undefined symbol: _Py" in proc.stderr
 
 
 def test_native_host_gets_python_errors_through_the_fmi_logger(fmu_dir, tmp_path, native_host):
-    """An error inside the Python model reaches a native host as a failed fmi2DoStep (PythonFMU maps the
-    wrapper's False to fmi2Discard) plus a log message with status Error and the logStatusError category,
-    naming the variable (no crash, no NULL category)."""
+    """An error inside the Python model reaches a native host as fmi2DoStep returning fmi2Error plus a log
+    message with status Error and the logStatusError category, naming the variable (no crash, no NULL
+    category)."""
     _, _, args = _plant_call(fmu_dir, tmp_path, (float("nan"), 0.0), 3)
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), **env_from_cli()}
     proc = subprocess.run([str(native_host)] + args, capture_output=True, text=True, env=env, timeout=60)
     assert proc.returncode == 4, proc.stdout + proc.stderr
     assert "[Error] native logStatusError" in proc.stderr and "tau" in proc.stderr
-    assert "fmi2DoStep returned Discard" in proc.stderr
+    assert "fmi2DoStep returned Error" in proc.stderr
     assert len(proc.stdout.splitlines()) == 1  # the values at t_0, then the failed step
 
 
