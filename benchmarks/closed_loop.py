@@ -45,7 +45,7 @@ def main() -> None:
 
     entry = get_controller(args.controller)
     with tempfile.TemporaryDirectory() as tmp:
-        build_all(tmp, names={"CablePlantModel", entry.fmu}, log=None)
+        build_all(tmp, names={"CablePlant", entry.fmu}, log=None)
         cfg = RunConfig(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time,
                         fmu_dir=tmp, progress=False)
         n = cfg.n_steps()
