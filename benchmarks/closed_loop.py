@@ -48,19 +48,17 @@ def main() -> None:
         build_all(tmp, names={"CablePlant", entry.fmu}, log=None)
         cfg = RunConfig(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time,
                         fmu_dir=tmp, progress=False)
-        n = cfg.n_steps()
-        loops, walls = [], []
-        res = None
-        for _ in range(args.repeat):
-            res = run(cfg)
-            assert res.ok, res.message
-            loops.append(res.timing["loop_s"])
-            walls.append(res.wall_time)
+        params = cfg.validate()
+        runs = [run(params) for _ in range(args.repeat)]
+    for r in runs:
+        assert r.ok, r.message
+    res = runs[-1]
+    n = cfg.n_steps()
     h = cfg.step
-    loop = min(loops)
+    loop = min(r.timing["loop_s"] for r in runs)
+    wall = min(r.wall_time for r in runs)
     tau = np.column_stack([res.column("controller.tau[1]"), res.column("controller.tau[2]")]).tolist()
     x_in = inputs_matrix(res)
-    params = cfg.validate()
 
     def time_plant():
         plant = CablePlantModel(params.plant)
@@ -102,8 +100,8 @@ def main() -> None:
           f"plant n_substeps = {params.plant.n_substeps}")
     print(f"  {'through FMI (fmpy + PythonFMU), loop only':44s} {us(loop):7.1f} us/step   "
           f"real-time factor {sim / loop:6.1f}x")
-    print(f"  {'  whole run incl. FMU load and setup':44s} {us(min(walls)):7.1f} us/step   "
-          f"real-time factor {sim / min(walls):6.1f}x")
+    print(f"  {'  whole run incl. FMU load and setup':44s} {us(wall):7.1f} us/step   "
+          f"real-time factor {sim / wall:6.1f}x")
     print(f"  {'  plant math (RK4 sub-steps)':44s} {us(plant_s):7.1f} us/step   {100 * plant_s / loop:5.1f} %")
     print(f"  {'  controller law (evaluate + commit)':44s} {us(law_s):7.1f} us/step   {100 * law_s / loop:5.1f} %")
     over = loop - plant_s - law_s

@@ -1,42 +1,13 @@
 """The co-simulation master: plant FMU + controller FMU + reference + TDE buffer.
 
-Coupling at communication points t_k = k h (k an integer counter; time is
-never accumulated by t += h):
-
-Gauss-Seidel (default, the paper's sampled-data controller, no extra delay)::
-
-    y_k   = plant outputs at t_k
-    d_k   = TDE buffer: tau(t_k - L), ddq(t_k - L) (see master.tde)
-    set controller inputs (reference at t_k, q_k, dq_k, d_k); read tau_k
-    controller.doStep(t_k, h)            # commits its memory with the sample t_k
-    plant.tau = tau_k; plant.doStep(t_k, h)   # tau_k held over [t_k, t_k + h]
-
-Jacobi (what third-party masters do): exactly the FMU graph Reference ->
-controller <- TdeDelay, controller -> plant and TdeDelay (see master.portable)
-stepped by a fixed-step Jacobi engine such as libcosim or a container FMU
-(tests/integration/test_third_party.py compares them with this loop, signal by
-signal). At every t_k all outputs are read first (the values after every FMU's
-step at t_{k-1}), then all inputs are set from them and every FMU steps::
-
-    y_k   = plant outputs at t_k; r_k = reference at t_k (a function of time)
-    d     = delayed(k - 1): the TdeDelay FMU's output after its step at t_{k-1},
-            so the TDE signals arrive one exchange late (L + h); 0 at t_0
-    tau   = controller output read at t_k: tau_{k-1}, held since its step at t_{k-1}
-    controller.doStep(t_k, h) on (r_k, y_k, d); plant.doStep(t_k, h) on tau
-
-with an initial exchange at t_0 (the engines' initialization mode): the
-controller gets (r_0, y_0, 0) before anything steps, so tau read at t_0 is
-tau_0, which the plant then applies over the first two steps. Actuation is
-one step late; the TDE buffer is fed with the torque the plant applies.
-
-Row k of the recorded table holds the values at t_k: reference, plant outputs,
-the TDE signals delivered at t_k, and the controller outputs read at t_k (with
-Gauss-Seidel: computed from the sample t_k; the torque is the one applied over
-[t_k, t_k + h]). The last row (t = stop time) is evaluated but not stepped.
+``RunConfig.validate()`` checks a configuration and resolves its parameter
+sets (:class:`ResolvedConfig`); ``run`` executes one resolved run and records
+every signal at the communication points t_k = k h in the order of
+``RunResult.columns``. The couplings (Gauss-Seidel, Jacobi) and their timing
+are described in :mod:`master.coupling`.
 """
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import math
 import sys
@@ -46,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from controller_fmu.base import INPUT_NAMES
 from fmu_support.paramspec import ParameterError, flat_dict, replace_flat
 from plant_fmu.params import PlantParams
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
@@ -64,12 +34,10 @@ class ConfigError(ValueError):
     """A run configuration value that is not allowed (the message names it)."""
 
 
-class Diverged(RuntimeError):
-    pass
-
-
 @dataclasses.dataclass
 class RunConfig:
+    """The settings of one run (the CLI's run options); ``validate`` checks and resolves them."""
+
     controller: str = "pid_fontsm"
     scenario: str = "sine"
     stop_time: float = 20.0
@@ -83,6 +51,7 @@ class RunConfig:
 
     # -------------------------------------------------------------- checks
     def n_steps(self) -> int:
+        """n = stop_time / h: the rows t_0 .. t_n."""
         return int(round(self.stop_time / self.step))
 
     def validate(self) -> ResolvedConfig:
@@ -133,6 +102,8 @@ class RunConfig:
 
 @dataclasses.dataclass
 class ResolvedConfig:
+    """A validated RunConfig with its controller and its plant, controller and reference parameters."""
+
     config: RunConfig
     entry: ControllerEntry
     plant: PlantParams
@@ -151,6 +122,8 @@ class ResolvedConfig:
 
 @dataclasses.dataclass
 class RunResult:
+    """The recorded table of one run (row k at t_k) and how the run ended."""
+
     resolved: ResolvedConfig
     columns: list[str]
     data: np.ndarray  # rows completed, all columns
@@ -168,6 +141,8 @@ class RunResult:
 
 
 class _Progress:
+    """A progress bar on stderr, shown once a run has taken 2 s."""
+
     def __init__(self, total: int, enabled: bool | None) -> None:
         self.total = total
         self.enabled = sys.stderr.isatty() if enabled is None else enabled
@@ -192,11 +167,16 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None) -> RunResult:
-    """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status)."""
+def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = None) -> RunResult:
+    """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status).
+
+    A RunConfig is validated first (ConfigError); a ResolvedConfig is used as it is.
+    """
+    from .coupling import STEPS, ClosedLoop, Divergence
     from .fmi import FmuError, FmuInstance
 
-    resolved = config.validate()
+    resolved = config if isinstance(config, ResolvedConfig) else config.validate()
+    config = resolved.config
     entry = resolved.entry
     fmu_dir = Path(config.fmu_dir)
     plant_path = (fmu_paths or {}).get("CablePlant", fmu_dir / "CablePlant.fmu")
@@ -205,17 +185,15 @@ def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None) -> RunResul
     h = config.step
     n = config.n_steps()
     t_grid = np.arange(n + 1, dtype=float) * h
-    ref = resolved.reference.evaluate(t_grid)
-    out_names = list(entry.law.output_names())
     columns = (["time"] + [f"reference.{c}" for c in REFERENCE_OUTPUTS] + [f"plant.{c}" for c in PLANT_OUTPUTS]
-               + [f"tde.{c}" for c in TDE_OUTPUTS] + [f"controller.{c}" for c in out_names])
+               + [f"tde.{c}" for c in TDE_OUTPUTS] + [f"controller.{c}" for c in entry.law.output_names()])
     data = np.full((n + 1, len(columns)), np.nan)
     data[:, 0] = t_grid
-    data[:, 1:7] = ref
-    P0, T0, C0 = 7, 7 + len(PLANT_OUTPUTS), 7 + len(PLANT_OUTPUTS) + len(TDE_OUTPUTS)
+    data[:, 1:7] = resolved.reference.evaluate(t_grid)
+    step = STEPS[config.coupling]
 
     status, message = "ok", ""
-    k_done = -1
+    k = k_done = -1
     timing = {}
     plant = ctrl = None
     progress = _Progress(n, config.progress)
@@ -226,148 +204,36 @@ def run(config: RunConfig, fmu_paths: dict[str, Path] | None = None) -> RunResul
         p_start, c_start = resolved.fmu_start_values()
         plant.initialize(0.0, config.stop_time, p_start)
         ctrl.initialize(0.0, config.stop_time, c_start)
-        p_out = plant.real_port(PLANT_OUTPUTS)
-        p_in = plant.real_port(["tau[1]", "tau[2]"])
-        c_in = ctrl.real_port(INPUT_NAMES)
-        c_out = ctrl.real_port(out_names)
-        tde = TdeBuffer(config.tde_delay_steps, h)
+        loop = ClosedLoop(plant, ctrl, TdeBuffer(config.tde_delay_steps, h), data, columns, h,
+                          config.divergence_limit)
         timing["setup_s"] = time.perf_counter() - wall0
         loop0 = time.perf_counter()
-        k_done = _loop(config.coupling, n, h, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out,
-                       tde, config.divergence_limit, progress)
+        for k in range(n + 1):
+            step(loop, k)
+            if k % 1000 == 0 and k < n:
+                progress.update(k, k * h)
         timing["loop_s"] = time.perf_counter() - loop0
-    except _Stop as stop:
-        status, message = stop.status, stop.message
-        # a failure can strike between writing a row and stepping: keep complete rows only
-        k_done = stop.k_done if stop.status == "diverged" else _last_complete_row(data[: stop.k_done + 1], C0)
+        k_done = n
+    except Divergence as exc:
+        status, message, k_done = "diverged", str(exc), k
     except FmuError as exc:
-        status, message = "failed", str(exc)
+        status, message = "failed", f"at t = {k * h:.6g} s (step {k}): {exc}" if k >= 0 else str(exc)
     except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted by the user"
+        status, message = "interrupted", "interrupted by the user" + (f" at t = {k * h:.6g} s" if k >= 0 else "")
     finally:
         progress.close()
         for inst in (ctrl, plant):
             if inst is not None:
                 inst.close()
-    if status == "ok":
-        k_done = n
-    elif k_done < 0 and status != "diverged":
-        k_done = _last_complete_row(data, C0)
+    if status in ("failed", "interrupted"):
+        # a failure can strike between writing a row and stepping: keep complete rows only
+        k_done = _last_complete_row(data[: k + 1])
     wall = time.perf_counter() - wall0
     timing["wall_s"] = wall
     return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing)
 
 
-def _last_complete_row(data: np.ndarray, c0: int) -> int:
-    done = np.flatnonzero(np.isfinite(data[:, c0:]).all(axis=1) & np.isfinite(data[:, 7:c0]).all(axis=1))
+def _last_complete_row(data: np.ndarray) -> int:
+    """Index of the last row whose FMU columns (plant, tde, controller) are all finite; -1 if none."""
+    done = np.flatnonzero(np.isfinite(data[:, 1 + len(REFERENCE_OUTPUTS):]).all(axis=1))
     return int(done[-1]) if done.size else -1
-
-
-class _Stop(Exception):
-    def __init__(self, k_done: int, status: str, message: str) -> None:
-        super().__init__(message)
-        self.k_done, self.status, self.message = k_done, status, message
-
-
-def _loop(coupling, n, h, data, P0, T0, C0, plant, ctrl, p_out, p_in, c_in, c_out, tde, limit,
-          progress) -> int:
-    """The stepping loop; values travel between the FMUs and the result table without copies.
-
-    ``data`` is C-contiguous: row k starts at ``base = address + k * row_bytes``, the plant's
-    outputs are read straight into row k's plant columns and the controller's into its
-    controller columns; the plant's torque is sent from there. The controller's inputs
-    (reference, q, dq, TDE) are gathered into one buffer: the reference and the plant's q, dq
-    are adjacent in the row (columns 1..10) and go over with one memmove.
-    """
-    from .fmi import FmuError
-
-    if data.dtype != np.float64 or not data.flags.c_contiguous:
-        raise ValueError("the result table must be a C-contiguous float64 array")
-    ncol = data.shape[1]
-    row_bytes = 8 * ncol
-    addr0 = data.ctypes.data
-    # flat[k * ncol + j] is data[k, j]; a memoryview gives and takes Python floats (numpy scalars are slower)
-    flat = memoryview(data.reshape(-1)).cast("B").cast("d")
-    memmove = ctypes.memmove
-    pc, cc = plant._component, ctrl._component
-    p_get, p_set, p_step = plant.get_real_at, plant.set_real_at, plant.do_step_raw
-    c_get, c_set, c_step = ctrl.get_real_at, ctrl.set_real_at, ctrl.do_step_raw
-    p_out_vr, p_out_n = p_out.vr_address, p_out.n
-    p_in_vr = p_in.vr_address
-    c_in_vr, c_in_addr, c_in_n = c_in.vr_address, c_in.address, c_in.n
-    c_out_vr, c_out_n = c_out.vr_address, c_out.n
-    cin = c_in._buf  # ctypes array: element stores are cheap
-    assert P0 == 7 and c_in_n == 14  # reference (1..6) and q, dq (7..10) are adjacent in a row
-    gauss_seidel = coupling == "gauss-seidel"
-    isfinite = math.isfinite
-    delayed, push_dq, push_tau = tde.delayed, tde.push_dq, tde.push_tau
-    d_next = None
-    k = 0
-
-    def check(status, inst, what):
-        if status > 1:
-            inst._fail(what, status)
-
-    try:
-        for k in range(n + 1):
-            t = k * h
-            base = addr0 + k * row_bytes
-            off = k * ncol
-            st = p_get(pc, p_out_vr, p_out_n, base + 8 * P0)  # plant outputs at t_k -> row k
-            if st > 1:
-                check(st, plant, "getReal")
-            q1, q2, dq1, dq2 = flat[off + 7], flat[off + 8], flat[off + 9], flat[off + 10]
-            push_dq(k, dq1, dq2)
-            d = delayed(k)
-            if not gauss_seidel:
-                # Jacobi, as an FMI engine runs the FMU graph (Reference, TdeDelay, controller, plant):
-                # the TDE signals reach the controller one exchange late, delayed(k - 1) (the TdeDelay
-                # FMU's output after its step at t_{k-1}); at t_0 an initial exchange (the engines'
-                # initialization mode) gives the controller its inputs at t_0 and 0 for the TDE signals.
-                if k == 0:
-                    d_next, d = d, (0.0, 0.0, 0.0, 0.0)
-                else:
-                    d, d_next = d_next, d
-            flat[off + T0], flat[off + T0 + 1], flat[off + T0 + 2], flat[off + T0 + 3] = d
-            if gauss_seidel or k == 0:
-                memmove(c_in_addr, base + 8, 80)  # qd, dqd, ddqd, q, dq
-                cin[10], cin[11], cin[12], cin[13] = d
-                st = c_set(cc, c_in_vr, c_in_n, c_in_addr)
-                if st > 1:
-                    check(st, ctrl, "setReal")
-            # Gauss-Seidel: tau_k for the inputs just set; Jacobi (k >= 1): held since the step at t_{k-1}
-            st = c_get(cc, c_out_vr, c_out_n, base + 8 * C0)
-            if st > 1:
-                check(st, ctrl, "getReal")
-            tau1, tau2 = flat[off + C0], flat[off + C0 + 1]
-            if not (abs(q1) < limit and abs(q2) < limit and isfinite(dq1) and isfinite(dq2)):
-                raise _Stop(k, "diverged", f"the plant diverged at t = {t:.6g} s: q = ({q1:.6g}, {q2:.6g}) rad, "
-                            f"dq = ({dq1:.6g}, {dq2:.6g}) rad/s (limit |q| < {limit} rad)")
-            if not (isfinite(tau1) and isfinite(tau2)):
-                raise _Stop(k, "diverged", f"the controller's torque is not finite at t = {t:.6g} s: "
-                            f"tau = ({tau1!r}, {tau2!r}) N.m")
-            if k == n:
-                break
-            if not gauss_seidel:  # the controller's sample k: (r_k, y_k, delayed(k - 1))
-                memmove(c_in_addr, base + 8, 80)
-                cin[10], cin[11], cin[12], cin[13] = d
-                st = c_set(cc, c_in_vr, c_in_n, c_in_addr)
-                if st > 1:
-                    check(st, ctrl, "setReal")
-            push_tau(k, tau1, tau2)
-            st = p_set(pc, p_in_vr, 2, base + 8 * C0)  # tau_k, straight from row k
-            if st > 1:
-                check(st, plant, "setReal")
-            st = c_step(cc, t, h, 1)
-            if st > 1:
-                check(st, ctrl, f"doStep(t = {t:.6g} s, h = {h:g} s)")
-            st = p_step(pc, t, h, 1)
-            if st > 1:
-                check(st, plant, f"doStep(t = {t:.6g} s, h = {h:g} s)")
-            if k % 1000 == 0:
-                progress.update(k, t)
-    except FmuError as exc:
-        raise _Stop(k, "failed", f"at t = {k * h:.6g} s (step {k}): {exc}") from None
-    except KeyboardInterrupt:
-        raise _Stop(k, "interrupted", f"interrupted by the user at t = {k * h:.6g} s") from None
-    return n

@@ -1,11 +1,10 @@
 """A thin layer over fmpy's FMU2Slave for a fixed-step co-simulation loop.
 
-fmpy's convenience methods (``getReal``/``setReal``) allocate ctypes arrays on
-every call; in a 1 ms loop that costs more than the FMU itself. Here each
-exchange is bound once to preallocated value-reference and value arrays and
-the FMI C functions that fmpy loaded are called directly, with the status
-checked here. Log messages of the FMU are collected so that an error can be
-reported with the FMU's own explanation.
+fmpy's ``getReal``/``setReal`` allocate ctypes arrays on every call. Here each
+exchange is a :class:`RealPort`, bound once to preallocated value-reference and
+value arrays, that calls the FMI C functions fmpy loaded and checks the status.
+The FMU's log messages are collected so that an error carries the FMU's own
+explanation.
 """
 from __future__ import annotations
 
@@ -14,8 +13,9 @@ import ctypes
 import os
 import shutil
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from fmpy import extract, read_model_description
@@ -27,16 +27,12 @@ STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pendi
 def hard_exit(code: int):
     """End the process after Python's own clean-up but before the C-level exit handlers.
 
-    PythonFMU 0.7.0's binaries keep a static ``std::shared_ptr`` to their
-    interpreter state and also reset it from a library destructor. At process
-    exit the C++ static destructor runs first (``__run_exit_handlers``), then
-    the library destructor (``_dl_fini``) releases the same control block a
-    second time: valgrind shows the invalid access in
-    ``finalizePythonInterpreter``, and glibc aborts now and then with
-    "corrupted double-linked list" (exit status 134) in any process that
-    loaded a PythonFMU FMU. The libraries cannot be unloaded earlier (they
-    hold STB_GNU_UNIQUE symbols), so processes that ran FMUs end here: Python's
-    atexit functions run, streams are flushed, then ``os._exit``.
+    PythonFMU 0.7.0's binaries release their interpreter state twice at exit
+    (a C++ static destructor, then a library destructor), which makes glibc
+    abort now and then ("corrupted double-linked list", exit status 134) in
+    any process that loaded one of its FMUs. The libraries cannot be unloaded
+    earlier (they hold STB_GNU_UNIQUE symbols), so processes that ran FMUs end
+    here: atexit functions run, streams are flushed, then ``os._exit``.
     """
     try:
         atexit._run_exitfuncs()
@@ -80,12 +76,6 @@ class FmuInstance:
         self._do_step = self.fmu._functions["fmi2DoStep"]
         self._get_real = self.fmu._functions["fmi2GetReal"]
         self._set_real = self.fmu._functions["fmi2SetReal"]
-        # the same C functions with every pointer argument as a plain address: the co-simulation loop
-        # passes addresses inside its result table, so values go to and from the FMU without copies
-        proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
-        self.get_real_at = proto(ctypes.cast(self._get_real, ctypes.c_void_p).value)
-        self.set_real_at = proto(ctypes.cast(self._set_real, ctypes.c_void_p).value)
-        self.do_step_raw = self._do_step
         self._alive = True
 
     # ---------------------------------------------------------------- errors
@@ -115,16 +105,6 @@ class FmuInstance:
                 self.call(f"setInteger({name})", self.fmu.setInteger, [v.valueReference], [int(value)])
             else:
                 self.call(f"setReal({name})", self.fmu.setReal, [v.valueReference], [float(value)])
-
-    def get_values(self, names: Sequence[str]) -> list:
-        out = []
-        for name in names:
-            v = self.variables[name]
-            if v.type == "Integer":
-                out.append(self.fmu.getInteger([v.valueReference])[0])
-            else:
-                out.append(self.fmu.getReal([v.valueReference])[0])
-        return out
 
     def initialize(self, start_time: float, stop_time: float | None, start_values: dict) -> None:
         self.call("setupExperiment", self.fmu.setupExperiment, None, start_time, stop_time)
@@ -156,8 +136,23 @@ class FmuInstance:
         shutil.rmtree(self._unzip, ignore_errors=True)
 
 
+# fmi2GetReal/fmi2SetReal with every pointer argument as a plain address
+_REAL_AT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+
+
+def _at(fn: Any) -> Callable[[int, int, int, int], int]:
+    address = ctypes.cast(fn, ctypes.c_void_p).value
+    assert address is not None
+    return _REAL_AT(address)
+
+
 class RealPort:
-    """A fixed list of Real variables with preallocated buffers and a numpy view."""
+    """A fixed list of Real variables of one FMU, with preallocated C arrays.
+
+    ``read``/``write`` exchange through ``values`` (a numpy view of the port's
+    buffer); ``read_into``/``write_from`` exchange directly with ``n`` doubles
+    at a memory address, such as a row of a C-contiguous float64 array.
+    """
 
     def __init__(self, inst: FmuInstance, vrs: Sequence[int]) -> None:
         self.inst = inst
@@ -168,8 +163,10 @@ class RealPort:
         self._c = inst._component
         self._get = inst._get_real
         self._set = inst._set_real
-        self.vr_address = ctypes.addressof(self._vr)
-        self.address = ctypes.addressof(self._buf)
+        self._get_at = _at(inst._get_real)
+        self._set_at = _at(inst._set_real)
+        self._vr_address = ctypes.addressof(self._vr)
+        self._address = ctypes.addressof(self._buf)
 
     def read(self) -> np.ndarray:
         status = self._get(self._c, self._vr, self.n, self._buf)
@@ -180,5 +177,26 @@ class RealPort:
     def write(self) -> None:
         """Send the current contents of ``values`` to the FMU."""
         status = self._set(self._c, self._vr, self.n, self._buf)
+        if status > 1:
+            self.inst._fail("setReal", status)
+
+    def read_into(self, address: int) -> None:
+        """getReal into the ``n`` doubles at ``address``."""
+        status = self._get_at(self._c, self._vr_address, self.n, address)
+        if status > 1:
+            self.inst._fail("getReal", status)
+
+    def write_from(self, address: int, tail: Sequence[float] = ()) -> None:
+        """setReal from the ``n - len(tail)`` doubles at ``address``, followed by ``tail``.
+
+        With a tail, both parts are gathered in the port's buffer first: one
+        setReal for all ``n`` variables.
+        """
+        if tail:
+            m = self.n - len(tail)
+            ctypes.memmove(self._address, address, 8 * m)
+            self._buf[m:] = tail
+            address = self._address
+        status = self._set_at(self._c, self._vr_address, self.n, address)
         if status > 1:
             self.inst._fail("setReal", status)

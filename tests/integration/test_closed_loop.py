@@ -43,6 +43,14 @@ def inputs_rows(res):
     return np.column_stack([res.column(c) for c in names])
 
 
+def test_a_resolved_config_runs_as_it_is(fmu_dir, monkeypatch):
+    resolved = RunConfig(stop_time=0.01, fmu_dir=str(fmu_dir), progress=False).validate()
+    monkeypatch.setattr(RunConfig, "validate", lambda self: pytest.fail("validated again"))
+    res = run(resolved)
+    assert res.ok, res.message
+    assert res.resolved is resolved and len(res.data) == 11
+
+
 def test_full_closed_loop_runs_and_tracks(gs_run):
     res = gs_run
     assert res.ok, res.message

@@ -1,0 +1,164 @@
+"""The exchanges of the closed loop at the communication points t_k = k h.
+
+k is an integer counter: time is never accumulated by t += h. A coupling is a
+function ``step(loop, k)`` over a :class:`ClosedLoop`: it fills row k of the
+result table (the values at t_k) and, for k < n, steps both FMUs from t_k to
+t_k + h; the last row (t_n = stop time) is evaluated but not stepped. ``y`` are
+the plant's outputs, ``r`` the reference, ``d`` the TDE signals (tau(t - L),
+ddq(t - L), eq. 15, from :class:`~signal_fmu.tde_buffer.TdeBuffer`).
+
+Gauss-Seidel (the paper's sampled-data controller, no extra delay)::
+
+    y_k = plant outputs at t_k;  d_k = delayed(k)
+    set controller inputs (r_k, q_k, dq_k, d_k); read tau_k
+    controller.doStep(t_k, h)                  # commits its memory with the sample t_k
+    plant.tau = tau_k; plant.doStep(t_k, h)    # tau_k held over [t_k, t_k + h]
+
+Jacobi, as a fixed-step FMI engine (libcosim, a container FMU) runs the FMU
+graph Reference -> controller <- TdeDelay, controller -> plant and TdeDelay
+(see master.portable): at every t_k all outputs are read first (the values
+after every FMU's step at t_{k-1}), then all inputs are set and every FMU steps::
+
+    y_k = plant outputs at t_k;  r_k = reference at t_k (a function of time)
+    d   = delayed(k - 1): the TdeDelay FMU's output after its step at t_{k-1},
+          so the TDE signals arrive one exchange late (L + h); 0 at t_0
+    tau = controller output read at t_k: tau_{k-1}, held since its step at t_{k-1}
+    controller.doStep(t_k, h) on (r_k, y_k, d); plant.doStep(t_k, h) on tau
+
+with an initial exchange at t_0 (the engines' initialization mode): the
+controller gets (r_0, y_0, 0) before anything steps, so tau read at t_0 is
+tau_0, which the plant then applies over the first two steps. Actuation is one
+step late; the TDE buffer is fed with the torque the plant applies.
+
+Row k holds the reference, the plant outputs, the TDE signals delivered at t_k
+and the controller outputs read at t_k (with Gauss-Seidel computed from the
+sample t_k); the torque in row k is the one applied over [t_k, t_k + h].
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from controller_fmu.base import INPUT_NAMES
+from signal_fmu.tde_buffer import TdeBuffer
+
+from .fmi import FmuInstance
+
+NO_TDE = (0.0, 0.0, 0.0, 0.0)
+
+
+class Divergence(Exception):
+    """The plant's state or the controller's torque left the admissible range (the message says how)."""
+
+
+class ClosedLoop:
+    """Plant and controller FMUs, the TDE buffer and the result table ``data`` of one run.
+
+    ``data`` is C-contiguous float64 with the columns ``columns`` (time,
+    reference.*, plant.*, tde.*, controller.*); the FMUs' ports read into and
+    write from its rows. The controller's first ten inputs (reference, q, dq)
+    are adjacent in a row and are sent from there.
+    """
+
+    def __init__(self, plant: FmuInstance, controller: FmuInstance, tde: TdeBuffer, data: np.ndarray,
+                 columns: Sequence[str], h: float, limit: float) -> None:
+        if data.dtype != np.float64 or not data.flags.c_contiguous:
+            raise ValueError("the result table must be a C-contiguous float64 array")
+        block: dict[str, list[str]] = {}
+        for c in columns:
+            comp, _, name = c.partition(".")
+            block.setdefault(comp, []).append(name)
+        col = list(columns).index
+        self.plant, self.controller, self.tde = plant, controller, tde
+        self.n, self.h, self.limit = data.shape[0] - 1, h, limit
+        self.y = plant.real_port(block["plant"])  # q, dq first
+        self.tau = plant.real_port(["tau[1]", "tau[2]"])
+        self.u = controller.real_port(INPUT_NAMES)
+        self.out = controller.real_port(block["controller"])  # tau first
+        self.y0, self.d0, self.out0 = col("plant.q[1]"), col("tde.tau_delayed[1]"), col("controller.tau[1]")
+        self.u0 = col("reference.qd[1]")
+        if [c.partition(".")[2] for c in columns[self.u0: self.u0 + 10]] != list(INPUT_NAMES[:10]) \
+                or list(INPUT_NAMES[10:]) != block["tde"] or block["controller"][:2] != ["tau[1]", "tau[2]"]:
+            raise ValueError("columns: reference, q, dq must be adjacent in the controller's input order")
+        self.ncol = data.shape[1]
+        self.values = data.data.cast("B").cast("d")  # values[k * ncol + j]: data[k, j] as a Python float
+        # address of a block in row k: its address in row 0 + k * row_bytes
+        address0, self._row_bytes = data.ctypes.data, 8 * self.ncol
+        self._y_at, self._u_at, self._out_at = (address0 + 8 * j for j in (self.y0, self.u0, self.out0))
+        self.tde_pending = NO_TDE  # Jacobi: the TDE signals the controller gets at the next exchange
+
+    # ------------------------------------------------------------ exchanges
+    def read_plant(self, k: int) -> tuple[float, float, float, float]:
+        """Plant outputs at t_k into row k; dq_k into the TDE buffer. Returns (q_1, q_2, dq_1, dq_2)."""
+        self.y.read_into(self._y_at + k * self._row_bytes)
+        v, j = self.values, k * self.ncol + self.y0
+        y = v[j], v[j + 1], v[j + 2], v[j + 3]
+        self.tde.push_dq(k, y[2], y[3])
+        return y
+
+    def record_tde(self, k: int, d: tuple[float, float, float, float]) -> None:
+        """The TDE signals delivered at t_k into row k."""
+        v, j = self.values, k * self.ncol + self.d0
+        v[j], v[j + 1], v[j + 2], v[j + 3] = d
+
+    def set_controller_inputs(self, k: int, d: tuple[float, float, float, float]) -> None:
+        """Controller inputs (r_k, q_k, dq_k, d): the first ten straight from row k."""
+        self.u.write_from(self._u_at + k * self._row_bytes, d)
+
+    def read_controller(self, k: int) -> tuple[float, float]:
+        """Controller outputs into row k. Returns the torque (tau_1, tau_2)."""
+        self.out.read_into(self._out_at + k * self._row_bytes)
+        v, j = self.values, k * self.ncol + self.out0
+        return v[j], v[j + 1]
+
+    def check(self, k: int, y: tuple[float, float, float, float], tau: tuple[float, float]) -> None:
+        """Raise Divergence unless |q_i| < limit, dq finite and tau finite."""
+        q1, q2, dq1, dq2 = y
+        limit, isfinite = self.limit, math.isfinite
+        if not (abs(q1) < limit and abs(q2) < limit and isfinite(dq1) and isfinite(dq2)):
+            raise Divergence(f"the plant diverged at t = {k * self.h:.6g} s: q = ({q1:.6g}, {q2:.6g}) rad, "
+                             f"dq = ({dq1:.6g}, {dq2:.6g}) rad/s (limit |q| < {limit} rad)")
+        if not (isfinite(tau[0]) and isfinite(tau[1])):
+            raise Divergence(f"the controller's torque is not finite at t = {k * self.h:.6g} s: "
+                             f"tau = ({tau[0]!r}, {tau[1]!r}) N.m")
+
+    def apply_torque(self, k: int, tau: tuple[float, float]) -> None:
+        """tau (row k's) over [t_k, t_k + h]: into the TDE buffer and the plant's input."""
+        self.tde.push_tau(k, tau[0], tau[1])
+        self.tau.write_from(self._out_at + k * self._row_bytes)
+
+
+# -------------------------------------------------------------- couplings
+def gauss_seidel_step(loop: ClosedLoop, k: int) -> None:
+    """The controller samples y_k and d_k; its tau_k acts over [t_k, t_k + h]."""
+    y = loop.read_plant(k)
+    d = loop.tde.delayed(k)
+    loop.record_tde(k, d)
+    loop.set_controller_inputs(k, d)
+    tau = loop.read_controller(k)
+    loop.check(k, y, tau)
+    if k < loop.n:
+        loop.apply_torque(k, tau)
+        loop.controller.do_step(k * loop.h, loop.h)
+        loop.plant.do_step(k * loop.h, loop.h)
+
+
+def jacobi_step(loop: ClosedLoop, k: int) -> None:
+    """All outputs first (tau held since t_{k-1}, d = delayed(k - 1)), then all inputs, then the steps."""
+    y = loop.read_plant(k)
+    d, loop.tde_pending = loop.tde_pending, loop.tde.delayed(k)
+    loop.record_tde(k, d)
+    if k == 0:
+        loop.set_controller_inputs(k, d)  # the initial exchange: (r_0, y_0, 0)
+    tau = loop.read_controller(k)
+    loop.check(k, y, tau)
+    if k < loop.n:
+        loop.set_controller_inputs(k, d)
+        loop.apply_torque(k, tau)
+        loop.controller.do_step(k * loop.h, loop.h)
+        loop.plant.do_step(k * loop.h, loop.h)
+
+
+STEPS: dict[str, Callable[[ClosedLoop, int], None]] = {"gauss-seidel": gauss_seidel_step, "jacobi": jacobi_step}
