@@ -51,7 +51,7 @@ def joint_metrics(table: Mapping[str, np.ndarray], joint: int, m_bar: float | No
         "max_abs_tau": float(np.max(np.abs(tau))),
         "chattering": _rms(np.diff(tau)),
     }
-    names = set(table.keys()) if hasattr(table, "keys") else set(table.columns)
+    names = set(table.keys())
     if f"controller.k_hat[{i}]" in names:
         k_hat = np.asarray(table[f"controller.k_hat[{i}]"])
         out["k_hat_final"] = float(k_hat[-1])
