@@ -86,7 +86,7 @@ class ClosedLoop:
         self.values = data.data.cast("B").cast("d")  # values[k * ncol + j]: data[k, j] as a Python float
         # address of a block in row k: its address in row 0 + k * row_bytes
         address0, self._row_bytes = data.ctypes.data, 8 * self.ncol
-        self._y_at, self._u_at, self._out_at = (address0 + 8 * j for j in (self.y0, self.u0, self.out0))
+        self._y_at, self._out_at = address0 + 8 * self.y0, address0 + 8 * self.out0
         self.tde_pending = NO_TDE  # Jacobi: the TDE signals the controller gets at the next exchange
 
     # ------------------------------------------------------------ exchanges
@@ -105,7 +105,8 @@ class ClosedLoop:
 
     def set_controller_inputs(self, k: int, d: tuple[float, float, float, float]) -> None:
         """Controller inputs (r_k, q_k, dq_k, d): the first ten straight from row k."""
-        self.u.write_from(self._u_at + k * self._row_bytes, d)
+        j = k * self.ncol + self.u0
+        self.u.write_joined(self.values[j: j + 10], d)
 
     def read_controller(self, k: int) -> tuple[float, float]:
         """Controller outputs into row k. Returns the torque (tau_1, tau_2)."""

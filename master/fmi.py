@@ -151,7 +151,8 @@ class RealPort:
 
     ``read``/``write`` exchange through ``values`` (a numpy view of the port's
     buffer); ``read_into``/``write_from`` exchange directly with ``n`` doubles
-    at a memory address, such as a row of a C-contiguous float64 array.
+    at a memory address, such as a row of a C-contiguous float64 array;
+    ``write_joined`` gathers its values in the buffer first.
     """
 
     def __init__(self, inst: FmuInstance, vrs: Sequence[int]) -> None:
@@ -165,8 +166,8 @@ class RealPort:
         self._set = inst._set_real
         self._get_at = _at(inst._get_real)
         self._set_at = _at(inst._set_real)
-        self._vr_address = ctypes.addressof(self._vr)
-        self._address = ctypes.addressof(self._buf)
+        self._vr_address, self._address = ctypes.addressof(self._vr), ctypes.addressof(self._buf)
+        self._doubles = memoryview(self._buf).cast("B").cast("d")
 
     def read(self) -> np.ndarray:
         status = self._get(self._c, self._vr, self.n, self._buf)
@@ -186,17 +187,17 @@ class RealPort:
         if status > 1:
             self.inst._fail("getReal", status)
 
-    def write_from(self, address: int, tail: Sequence[float] = ()) -> None:
-        """setReal from the ``n - len(tail)`` doubles at ``address``, followed by ``tail``.
-
-        With a tail, both parts are gathered in the port's buffer first: one
-        setReal for all ``n`` variables.
-        """
-        if tail:
-            m = self.n - len(tail)
-            ctypes.memmove(self._address, address, 8 * m)
-            self._buf[m:] = tail
-            address = self._address
+    def write_from(self, address: int) -> None:
+        """setReal from the ``n`` doubles at ``address``."""
         status = self._set_at(self._c, self._vr_address, self.n, address)
+        if status > 1:
+            self.inst._fail("setReal", status)
+
+    def write_joined(self, head: memoryview[float], tail: Sequence[float]) -> None:
+        """setReal from the doubles of ``head`` (e.g. a slice of a table row) followed by ``tail``."""
+        m = len(head)
+        self._doubles[:m] = head
+        self._buf[m:] = tail
+        status = self._set_at(self._c, self._vr_address, self.n, self._address)
         if status > 1:
             self.inst._fail("setReal", status)

@@ -26,9 +26,11 @@ class Port:
         ctypes.memmove(address, (ctypes.c_double * len(values))(*values), 8 * len(values))
         self.fmu.log.append((self.fmu.name, "get", tuple(values)))
 
-    def write_from(self, address: int, tail: tuple[float, ...] = ()) -> None:
-        m = len(self.names) - len(tail)
-        values = tuple((ctypes.c_double * m).from_address(address)) + tuple(tail)
+    def write_from(self, address: int) -> None:
+        self.write_joined(memoryview((ctypes.c_double * len(self.names)).from_address(address)).cast("B").cast("d"), ())
+
+    def write_joined(self, head: memoryview, tail: tuple[float, ...]) -> None:
+        values = tuple(head.tolist()) + tuple(tail)
         self.fmu.set(dict(zip(self.names, values, strict=True)))
         self.fmu.log.append((self.fmu.name, "set", values))
 
