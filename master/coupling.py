@@ -5,7 +5,9 @@ function ``step(loop, k)`` over a :class:`ClosedLoop`: it fills row k of the
 result table (the values at t_k) and, for k < n, steps both FMUs from t_k to
 t_k + h; the last row (t_n = stop time) is evaluated but not stepped. ``y`` are
 the plant's outputs, ``r`` the reference, ``d`` the TDE signals (tau(t - L),
-ddq(t - L), eq. 15, from :class:`~signal_fmu.tde_buffer.TdeBuffer`).
+ddq(t - L), eq. 15, from :class:`~signal_fmu.tde_buffer.TdeBuffer`). The
+couplings differ only in the order of ClosedLoop's exchanges; another order
+(e.g. dependency-ordered) is another such function in ``STEPS``.
 
 Gauss-Seidel (the paper's sampled-data controller, no extra delay)::
 
