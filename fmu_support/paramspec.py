@@ -75,7 +75,8 @@ def check_value(owner: str, name: str, value: Any, check: str) -> None:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be a number, {allowed}") from None
+        raise ParameterError(
+            f"{owner} parameter {name} = {value!r} is not allowed: must be a number, {allowed}") from None
     if not math.isfinite(v) or not ok(v):
         raise ParameterError(f"{owner} parameter {name} = {value!r} is not allowed: must be finite and {allowed}")
 

@@ -26,7 +26,7 @@ def cmd_run(args) -> int:
     resolved = cfg.validate()  # before any build: bad input fails fast
     entry = resolved.entry
     build_all(args.fmu_dir, names={"CablePlant", entry.fmu}, log=lambda m: print(m, file=sys.stderr))
-    result = run(resolved.config)  # TODO(merge): run(resolved)
+    result = run(resolved)
     m = tracking_metrics(result)
     paths = write_run(result, args.out, plot=not args.no_plot, metrics=m)
     sim = result.data[-1, 0] if len(result.data) else 0.0

@@ -1,5 +1,5 @@
-"""The math imports no FMI library: only the FMU wrappers (*_fmu.py, controller_slave.py, fmu_support's slave
-support) load pythonfmu or fmpy."""
+"""The math imports no FMI library: only the FMU wrappers (*_fmu.py), controller_fmu/law_block.py and
+fmu_support/slave.py load pythonfmu or fmpy."""
 from __future__ import annotations
 
 import subprocess
@@ -10,12 +10,16 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
-FMI_FREE = (
-    "controller_fmu.base", "controller_fmu.pid_fontsm", "controller_fmu.pid_nftsm", "controller_fmu.pid",
-    "controller_fmu.tde_smc", "controller_fmu.fractional", "controller_fmu.adaptive",
-    "plant_fmu.dynamics", "plant_fmu.params", "signal_fmu.reference", "signal_fmu.tde_buffer",
-    "fmu_support.paramspec",
-)
+FMI_GLUE = {"law_block.py", "slave.py"}
+FMI_FREE = tuple(sorted(
+    f"{pkg}.{f.stem}" for pkg in ("controller_fmu", "plant_fmu", "signal_fmu", "fmu_support")
+    for f in (ROOT / pkg).glob("*.py")
+    if not f.name.endswith("_fmu.py") and f.name not in FMI_GLUE and f.name != "__init__.py"))
+
+
+def test_the_fmi_free_modules_are_the_math():
+    assert {"controller_fmu.pid_fontsm", "plant_fmu.dynamics", "signal_fmu.tde_buffer",
+            "fmu_support.paramspec"} <= set(FMI_FREE)
 
 
 @pytest.mark.parametrize("module", FMI_FREE)

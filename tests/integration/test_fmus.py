@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -103,24 +101,6 @@ def test_controller_fmu_rejects_a_step_that_is_not_its_sample_period(fmu_dir):
             inst.do_step(0.0, 0.002)
     finally:
         inst.close()
-
-
-def test_math_packages_never_import_fmi_libraries():
-    """The math imports neither fmpy nor pythonfmu: only the *_fmu.py wrappers and the law's FMU helper do."""
-    code = ("import sys, plant_fmu.dynamics, plant_fmu.params, controller_fmu.pid_fontsm, controller_fmu.pid_nftsm, "
-            "controller_fmu.pid, controller_fmu.tde_smc, controller_fmu.fractional, controller_fmu.adaptive, "
-            "signal_fmu.reference, signal_fmu.tde_buffer; "
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('fmpy', 'pythonfmu')]; print(bad); "
-            "sys.exit(1 if bad else 0)")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    for pkg in ("plant_fmu", "controller_fmu", "signal_fmu"):
-        for f in (ROOT / pkg).glob("*.py"):
-            if f.name.endswith("_fmu.py") or f.name == "law_block.py":
-                continue
-            text = f.read_text()
-            assert "import fmpy" not in text and "from fmpy" not in text, f
-            assert "import pythonfmu" not in text and "from pythonfmu" not in text, f
 
 
 def test_info_lists_variables_with_units(fmu_dir, capsys):

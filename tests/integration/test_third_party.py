@@ -583,7 +583,8 @@ def test_reference_fmu_initial_outputs_follow_the_parameters_and_bad_ones_are_na
         inst.close()
     inst = _instance(fmu_dir, "Reference")
     try:
-        with pytest.raises(FmuError, match=r"reference parameter scenario = 3 is not allowed: must be one of 1 \(sine\)"):
+        with pytest.raises(FmuError,
+                           match=r"reference parameter scenario = 3 is not allowed: must be one of 1 \(sine\)"):
             inst.initialize(0.0, 1.0, {"scenario": 3})
     finally:
         inst.close()
