@@ -1,6 +1,6 @@
 """``cable-cosim compare``: the paper's comparison (section 4) through the FMUs.
 
-Runs the five controllers on both simulations, in parallel processes, and
+Runs the five controllers on both simulations as a study on Dask, and
 writes into the output folder:
 
 - ``<scenario>_<controller>.csv`` (+ ``.json`` sidecar) for every run;
@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,7 +23,7 @@ import numpy as np
 from .controllers import CONTROLLERS
 from .cosim import RunConfig
 from .metrics import METRIC_COLUMNS, run_metrics
-from .results import atomic_write, read_csv
+from .results import atomic_write, read_csv, tracking_metrics, write_run
 
 SCENARIOS_ORDER = ("sine", "triangle")
 CONTROLLERS_ORDER = ("pid_fontsm", "pid_nftsm", "pid1", "pid2", "tde_smc")
@@ -38,72 +36,57 @@ FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, 
 }
 
 
-def _run_command(cfg: RunConfig, out_dir: Path) -> list[str]:
-    return [sys.executable, "-m", "master.cli", "run", "--controller", cfg.controller, "--scenario", cfg.scenario,
-            "--stop-time", repr(cfg.stop_time), "--step", repr(cfg.step), "--tde-delay-steps",
-            str(cfg.tde_delay_steps), "--coupling", cfg.coupling, "--fmu-dir", str(cfg.fmu_dir), "--out",
-            str(out_dir), "--no-plot", "--progress", "off"]
-
-
 def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, step: float = 1e-3,
             tde_delay_steps: int = 1, coupling: str = "gauss-seidel", fmu_dir: str = "fmus",
             controllers=CONTROLLERS_ORDER, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
-            figures: bool = True, log=print) -> dict[str, Any]:
-    """Run every (scenario, controller) as its own ``cable-cosim run`` process, then analyse the CSVs.
+            figures: bool = True, log=print, client=None) -> dict[str, Any]:
+    """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the CSVs.
 
-    Separate processes run in parallel, and a run that crashes (or a PythonFMU
-    fault) cannot take the others down; each run's CSV and sidecar are
-    written by the run itself, atomically.
+    ``jobs`` local worker processes run the 10 runs (or ``client``'s cluster); each run's CSV and
+    sidecar are the files of ``cable-cosim run``, written atomically as the run finishes.
     """
     from .build import build_all
+    from .study import execute, open_client
+    from .study_file import run_id
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    configs = [RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
-                         coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
-               for s in scenarios for c in controllers]
-    for cfg in configs:
-        cfg.validate()
+    specs = []
+    for s in scenarios:
+        for c in controllers:
+            cfg = RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
+                            coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
+            cfg.validate()
+            config = {"controller": c, "scenario": s, "stop_time": stop_time, "step": step, "coupling": coupling,
+                      "tde_delay_steps": tde_delay_steps, "divergence_limit": cfg.divergence_limit, "overrides": {}}
+            specs.append({**config, "run_id": run_id(config), "sample": 0, "varied": {}})
     build_all(fmu_dir, names={"CablePlant"} | {CONTROLLERS[c].fmu for c in controllers},
               log=(lambda m: log(m)) if log else None)
-    jobs = jobs or max(1, min(len(configs), os.cpu_count() or 1))
+    jobs = jobs or max(1, min(len(specs), os.cpu_count() or 1))
     if jobs < 1:
         raise ValueError(f"jobs = {jobs!r} is not allowed: must be >= 1")
     t0 = time.perf_counter()
     runs: list[dict] = []
-    pending = list(configs)
-    running: dict[subprocess.Popen, tuple[RunConfig, float]] = {}
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    while pending or running:
-        while pending and len(running) < jobs:
-            cfg = pending.pop(0)
-            proc = subprocess.Popen(_run_command(cfg, out_dir), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    text=True, env=env)
-            running[proc] = (cfg, time.perf_counter())
-        done = [p for p in running if p.poll() is not None]
-        if not done:
-            time.sleep(0.05)
-            continue
-        for proc in done:
-            cfg, started = running.pop(proc)
-            output, _ = proc.communicate()
-            stem = f"{cfg.scenario}_{cfg.controller}"
-            meta_path = out_dir / f"{stem}.json"
-            r = {"controller": cfg.controller, "scenario": cfg.scenario, "wall_s": time.perf_counter() - started,
-                 "csv": str(out_dir / f"{stem}.csv"), "json": str(meta_path), "returncode": proc.returncode}
-            try:
-                meta = json.loads(meta_path.read_text())
-                r.update(status=meta["status"], message=meta["message"], rows=meta["rows"])
-            except (OSError, ValueError, KeyError):
-                r.update(status="failed", rows=0, csv=None,
-                         message=f"the run process exited with {proc.returncode}: {output.strip()[-500:]}")
-            if proc.returncode not in (0, 2) and r["status"] == "ok":
-                r.update(status="failed", message=f"the run process exited with {proc.returncode}")
-            runs.append(r)
-            if log:
-                log(f"  [{len(runs):2d}/{len(configs)}] {r['scenario']:8s} {r['controller']:10s} {r['status']:8s} "
-                    f"{r['wall_s']:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
-                    + (f"  {r['message']}" if r["status"] != "ok" else ""))
+
+    def on_done(spec, outcome):
+        row, result = outcome["row"], outcome["result"]
+        stem = f"{spec['scenario']}_{spec['controller']}"
+        r = {"controller": spec["controller"], "scenario": spec["scenario"], "wall_s": row["wall_s"],
+             "csv": None, "json": None, "status": row["status"], "message": row["message"], "rows": 0}
+        if result is not None:
+            paths = write_run(result, out_dir, plot=False, metrics=tracking_metrics(result))
+            r.update(csv=str(paths["csv"]), json=str(paths["json"]), rows=len(result.data))
+        else:
+            for stale in (out_dir / f"{stem}.csv", out_dir / f"{stem}.json"):
+                stale.unlink(missing_ok=True)
+        runs.append(r)
+        if log:
+            log(f"  [{len(runs):2d}/{len(specs)}] {r['scenario']:8s} {r['controller']:10s} {r['status']:8s} "
+                f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
+                + (f"  {r['message']}" if r["status"] != "ok" else ""))
+
+    with open_client(client, workers=jobs) as (c, _):
+        execute(specs, c, fmu_dir, True, on_done)
     wall = time.perf_counter() - t0
     tables = {}
     for r in runs:
