@@ -400,7 +400,8 @@ def _culprit(message: str, study: Study) -> str:
     """The section and key a RunConfig error message is about, if it names one."""
     for key in [*study.grid, *(d.name for d in study.distributions), *study.fixed]:
         comp, _, var = key.partition(".")
-        if f"{comp} parameter {var} " in message or f"--set {key}" in message or key in message:
+        if (f"{comp} parameter {var} " in message or f"{comp} has no parameter named {var!r}" in message
+                or f"--set {key}" in message):
             section = "grid" if key in study.grid else "fixed" if key in study.fixed else "monte_carlo"
             return f"[{section}] {key}"
     return ""
