@@ -47,6 +47,7 @@ import shutil
 import sys
 import tempfile
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -191,7 +192,7 @@ def execute(specs: list[dict[str, Any]], client, fmu_dir: str | Path, keep_serie
     futures = {}
     for spec in specs:
         fut = client.submit(execute_run, spec, payloads["CablePlant"], payloads[CONTROLLERS[spec["controller"]].fmu],
-                            str(fmu_dir), keep_series, key=f"run-{spec['run_id']}", pure=False)
+                            str(fmu_dir), keep_series, key=f"run-{spec['run_id']}-{uuid.uuid4().hex[:8]}")
         futures[fut] = spec
     ac = as_completed(futures)
     try:

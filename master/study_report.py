@@ -54,12 +54,12 @@ def _spearman(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def influence(df, study: Study) -> list[dict[str, Any]]:
-    """Spearman rank correlation of each varied parameter with the steady RMS error, per controller and joint."""
+    """Spearman rank correlation of each varied parameter with the steady RMS error, per controller x scenario."""
     out = []
-    for c in study.controllers:
-        ok = df[(df["controller"] == c) & (df["status"] == "ok")]
+    for c, s in ((c, s) for c in study.controllers for s in study.scenarios):
+        ok = df[(df["controller"] == c) & (df["scenario"] == s) & (df["status"] == "ok")]
         for name in study.varied:
-            r: dict[str, Any] = {"controller": c, "parameter": name}
+            r: dict[str, Any] = {"controller": c, "scenario": s, "parameter": name}
             for j in (1, 2):
                 sub = ok[[name, f"{METRIC}[{j}]"]].dropna()
                 r[f"rho[{j}]"] = _spearman(sub[name].to_numpy(dtype=float), sub[f"{METRIC}[{j}]"].to_numpy(dtype=float))
@@ -115,11 +115,14 @@ def write_report(df, study: Study, out_dir: Path) -> list[Path]:
                      f"| {100 * r['diverged'] / n:.1f} % | " + " | ".join(
                          _g(r[f"{k}[{j}]"]) for j in (1, 2) for k in ("median", "p90", "max")) + " |")
     if study.varied and len(df) > 2:
-        lines += ["", "Influence on the steady RMS error: Spearman rank correlation over the ok runs "
-                      "(per controller, both scenarios):", "",
-                  "| controller | parameter | rho[1] | rho[2] |", "|---|---|---|---|"]
-        for r in sorted(influence(df, study), key=lambda r: (r["controller"], -abs(np.nan_to_num(r["rho[1]"])))):
-            lines.append(f"| {r['controller']} | {r['parameter']} | {_g(r['rho[1]'])} | {_g(r['rho[2]'])} |")
+        lines += ["", "Influence on the steady RMS error: Spearman rank correlation over the ok runs, per controller "
+                      "and scenario, strongest (joint 1) first:", "",
+                  "| controller | scenario | parameter | rho[1] | rho[2] |", "|---|---|---|---|---|"]
+        order = {c: k for k, c in enumerate(study.controllers)}
+        for r in sorted(influence(df, study), key=lambda r: (order[r["controller"]], r["scenario"],
+                                                             -abs(np.nan_to_num(r["rho[1]"])))):
+            lines.append(f"| {r['controller']} | {r['scenario']} | {r['parameter']} | {_g(r['rho[1]'])} "
+                         f"| {_g(r['rho[2]'])} |")
     if study.sampling == "sobol":
         idx = sobol_indices(df, study)
         lines += ["", "Sobol indices of log10 steady RMS error, joint 1 (SALib, first order S1 and total ST):", "",
