@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import mmap
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -122,55 +123,136 @@ class ResolvedConfig:
 
 @dataclasses.dataclass
 class RunResult:
-    """The recorded table of one run (row k at t_k) and how the run ended."""
+    """The recorded table of one run (row k at t_k) and how the run ended.
+
+    ``data`` holds every completed row, or, for a run given a ``sink``, the
+    last block written to it; ``n_rows`` counts the completed rows either way.
+    """
 
     resolved: ResolvedConfig
     columns: list[str]
-    data: np.ndarray  # rows completed, all columns
+    data: np.ndarray  # rows completed (with a sink: the last block), all columns
     status: str  # "ok" | "failed" | "diverged" | "interrupted"
     message: str
     wall_time: float
     timing: dict[str, float]
+    n_rows: int = -1  # -1: len(data)
+
+    def __post_init__(self) -> None:
+        if self.n_rows < 0:
+            self.n_rows = len(self.data)
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
 
+    @property
+    def sim_time(self) -> float:
+        """The time of the last completed row [s] (0 if none)."""
+        return float(self.data[-1, 0]) if len(self.data) else 0.0
+
     def column(self, name: str) -> np.ndarray:
         return self.data[:, self.columns.index(name)]
 
 
-class _Progress:
-    """A progress bar on stderr, shown once a run has taken 2 s."""
+class StopRequest:
+    """A request to stop a run at the next step boundary; ``set`` may be called from a signal handler or thread.
 
-    def __init__(self, total: int, enabled: bool | None) -> None:
-        self.total = total
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self.t0 = time.perf_counter()
-        self.shown = False
+    ``run`` accepts this or a ``threading.Event``: anything with ``is_set()``.
+    """
 
-    def update(self, k: int, t: float) -> None:
-        if not self.enabled:
+    __slots__ = ("_set",)
+
+    def __init__(self) -> None:
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def clear(self) -> None:
+        self._set = False
+
+    def is_set(self) -> bool:
+        return self._set
+
+
+class Sink(Protocol):
+    """Where ``run`` streams the completed rows: ``open``, then ``write`` per block, then ``close``."""
+
+    def open(self, columns: list[str]) -> None: ...
+
+    def write(self, block: np.ndarray) -> None: ...  # float64, shape (m, len(columns))
+
+    def close(self, status: str) -> None: ...
+
+
+BLOCK_ROWS = 1000  # rows per block streamed to a sink, and per progress update
+_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0)  # reserve no swap for the rows not yet reached
+
+
+class _Table:
+    """The result table of n + 1 rows that ClosedLoop fills, prepared block by block.
+
+    Without a sink it is an ordinary array. With a sink it is an anonymous
+    memory map reserved for all rows: a block's pages are released once the
+    block is written, so the resident memory stays that of a few blocks.
+    """
+
+    def __init__(self, n_rows: int, columns: list[str], reference: Any, h: float, streamed: bool) -> None:
+        self.ncol, self.reference, self.h = len(columns), reference, h
+        if streamed:
+            self._map: mmap.mmap | None = mmap.mmap(-1, max(n_rows * self.ncol * 8, 1),
+                                                    flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | _NORESERVE)
+            self.data = np.frombuffer(self._map, dtype=np.float64, count=n_rows * self.ncol).reshape(n_rows, self.ncol)
+            self._released = 0  # bytes of the map released so far (page aligned)
+        else:
+            self._map = None
+            self.data = np.full((n_rows, self.ncol), np.nan)
+            t = np.arange(n_rows, dtype=float) * h
+            self.data[:, 0] = t
+            self.data[:, 1:7] = reference.evaluate(t)
+
+    def prepare(self, k0: int, k1: int) -> None:
+        """Rows k0 .. k1 - 1 before they are stepped: time and reference set, every other value NaN."""
+        if self._map is None:
             return
-        elapsed = time.perf_counter() - self.t0
-        if not self.shown and elapsed < 2.0:
+        t = np.arange(k0, k1, dtype=float) * self.h
+        rows = self.data[k0:k1]
+        rows[:, 7:] = np.nan
+        rows[:, 0] = t
+        rows[:, 1:7] = self.reference.evaluate(t)
+
+    def release(self, k1: int) -> None:
+        """Give back the memory of the rows before k1 (already written to the sink)."""
+        if self._map is None:
             return
-        self.shown = True
-        frac = k / self.total
-        bar = "#" * int(30 * frac)
-        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
-        sys.stderr.write(f"\r  [{bar:<30}] {100 * frac:5.1f}%  t = {t:7.3f} s  eta {eta:5.1f} s ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.shown:
-            sys.stderr.write("\n")
+        end = k1 * self.ncol * 8 // mmap.PAGESIZE * mmap.PAGESIZE
+        if end > self._released:
+            self._map.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
+            self._released = end
 
 
-def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = None) -> RunResult:
+def _progress_bar(total: int, enabled: bool | None):
+    """A tqdm bar on stderr over the steps; ``enabled`` None: when stderr is a terminal, once the run has taken 2 s."""
+    from tqdm import tqdm
+    show = sys.stderr.isatty() if enabled is None else enabled
+    return tqdm(total=total, disable=not show, delay=2.0 if enabled is None else 0.0, unit="step",
+                unit_scale=True, file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+
+
+def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = None, *,
+        instances: tuple[Any, Any] | None = None, sink: Sink | None = None,
+        stop: StopRequest | Any | None = None) -> RunResult:
     """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status).
 
     A RunConfig is validated first (ConfigError); a ResolvedConfig is used as it is.
+    ``instances``: an instantiated ``(plant, controller)`` pair of
+    :class:`master.fmi.FmuInstance`, reset and initialized here and left to the
+    caller (not freed); by default the FMUs are instantiated and freed here.
+    ``sink``: receives the completed rows in blocks of ``BLOCK_ROWS`` as the run
+    proceeds, then ``close(status)``; ``RunResult.data`` then holds only the
+    last block. ``stop``: checked once per step (between FMU calls); when set,
+    the run ends with status "interrupted" after the rows completed so far.
     """
     from .coupling import STEPS, ClosedLoop, Divergence
     from .fmi import FmuError, FmuInstance
@@ -184,23 +266,30 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
 
     h = config.step
     n = config.n_steps()
-    t_grid = np.arange(n + 1, dtype=float) * h
     columns = (["time"] + [f"reference.{c}" for c in REFERENCE_OUTPUTS] + [f"plant.{c}" for c in PLANT_OUTPUTS]
                + [f"tde.{c}" for c in TDE_OUTPUTS] + [f"controller.{c}" for c in entry.law.output_names()])
-    data = np.full((n + 1, len(columns)), np.nan)
-    data[:, 0] = t_grid
-    data[:, 1:7] = resolved.reference.evaluate(t_grid)
+    table = _Table(n + 1, columns, resolved.reference, h, streamed=sink is not None)
+    data = table.data
     step = STEPS[config.coupling]
+    stopped = (stop if stop is not None else StopRequest()).is_set
 
     status, message = "ok", ""
     k = k_done = -1
+    written = 0  # rows given to the sink
     timing = {}
     plant = ctrl = None
-    progress = _Progress(n, config.progress)
+    progress = _progress_bar(n, config.progress)
     wall0 = time.perf_counter()
     try:
-        plant = FmuInstance(plant_path, "plant")
-        ctrl = FmuInstance(ctrl_path, "controller")
+        if sink is not None:
+            sink.open(columns)
+        if instances is None:
+            plant = FmuInstance(plant_path, "plant")
+            ctrl = FmuInstance(ctrl_path, "controller")
+        else:
+            plant, ctrl = instances
+            plant.reset()
+            ctrl.reset()
         p_start, c_start = resolved.fmu_start_values()
         plant.initialize(0.0, config.stop_time, p_start)
         ctrl.initialize(0.0, config.stop_time, c_start)
@@ -208,12 +297,23 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
                           config.divergence_limit)
         timing["setup_s"] = time.perf_counter() - wall0
         loop0 = time.perf_counter()
-        for k in range(n + 1):
-            step(loop, k)
-            if k % 1000 == 0 and k < n:
-                progress.update(k, k * h)
+        for k0 in range(0, n + 1, BLOCK_ROWS):
+            k1 = min(k0 + BLOCK_ROWS, n + 1)
+            table.prepare(k0, k1)
+            for k in range(k0, k1):
+                step(loop, k)
+                if stopped():
+                    raise _Stopped
+            if sink is not None:
+                sink.write(data[k0:k1])
+                written = k1
+                table.release(k1)
+            progress.set_postfix_str(f"t = {(k1 - 1) * h:.3f} s", refresh=False)
+            progress.update(min(k1, n) - progress.n)
         timing["loop_s"] = time.perf_counter() - loop0
         k_done = n
+    except _Stopped:
+        status, message, k_done = "interrupted", f"stopped at t = {k * h:.6g} s (step {k} of {n})", k
     except Divergence as exc:
         status, message, k_done = "diverged", str(exc), k
     except FmuError as exc:
@@ -222,15 +322,26 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
         status, message = "interrupted", "interrupted by the user" + (f" at t = {k * h:.6g} s" if k >= 0 else "")
     finally:
         progress.close()
-        for inst in (ctrl, plant):
-            if inst is not None:
-                inst.close()
-    if status in ("failed", "interrupted"):
+        if instances is None:
+            for inst in (ctrl, plant):
+                if inst is not None:
+                    inst.close()
+    if status in ("failed", "interrupted") and k_done < 0:
         # a failure can strike between writing a row and stepping: keep complete rows only
-        k_done = _last_complete_row(data[: k + 1])
+        k_done = max(_last_complete_row(data[written: k + 1]) + written, written - 1)
     wall = time.perf_counter() - wall0
     timing["wall_s"] = wall
-    return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing)
+    if sink is None:
+        return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing)
+    if k_done + 1 > written:
+        sink.write(data[written: k_done + 1])
+    last = data[max(k_done + 1 - BLOCK_ROWS, 0): k_done + 1].copy()
+    sink.close(status)
+    return RunResult(resolved, columns, last, status, message, wall, timing, n_rows=k_done + 1)
+
+
+class _Stopped(Exception):
+    """The stop request was seen after a step."""
 
 
 def _last_complete_row(data: np.ndarray) -> int:

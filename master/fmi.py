@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import hashlib
 import os
 import shutil
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -45,6 +47,51 @@ def hard_exit(code: int):
         os._exit(int(code))
 
 
+def cache_dir() -> Path:
+    """The per-user cache of unpacked FMUs: $XDG_CACHE_HOME/cable-cosim/fmu (default ~/.cache)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "cable-cosim" / "fmu"
+
+
+def unpacked(fmu: Path | str) -> str:
+    """The folder of the FMU unpacked, keyed by the sha256 of its bytes; unpacked on first use.
+
+    An FMU is unpacked into ``.tmp-<pid>-*`` and renamed into place, so
+    concurrent processes never see half a folder; such temporary folders of
+    processes that no longer run are removed here.
+    """
+    digest = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
+    root = cache_dir()
+    target = root / digest
+    if target.is_dir():
+        return str(target)
+    root.mkdir(parents=True, exist_ok=True)
+    for stale in root.glob(".tmp-*"):
+        if not pid_alive(int(stale.name.split("-")[1])):
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = tempfile.mkdtemp(prefix=f".tmp-{os.getpid()}-", dir=root)
+    try:
+        extract(str(fmu), unzipdir=tmp)
+        os.rename(tmp, target)
+    except OSError:
+        if not target.is_dir():  # else another process unpacked the same FMU first
+            raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return str(target)
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this id runs (a zombie counts as running)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 class FmuError(RuntimeError):
     """An FMI call returned Error/Fatal/Discard; the message carries the FMU's log."""
 
@@ -55,7 +102,7 @@ class FmuInstance:
         self.name = instance_name
         self.md = read_model_description(str(self.path), validate=False)
         self.variables = {v.name: v for v in self.md.modelVariables}
-        self._unzip = extract(str(self.path))
+        self._unzip = unpacked(self.path)
         self.messages: list[str] = []
 
         def logger(env, instance, status, category, message):
@@ -122,7 +169,13 @@ class FmuInstance:
         if status > 1:
             self._fail(f"doStep(t = {t:.6g} s, h = {h:g} s)", status)
 
+    def reset(self) -> None:
+        """fmi2Reset: back to the instantiated state, with the collected log cleared."""
+        self.messages.clear()
+        self.call("reset", self.fmu.reset)
+
     def close(self) -> None:
+        """Terminate and free the instance (its unpacked FMU stays in the cache)."""
         if self._alive:
             self._alive = False
             try:
@@ -133,7 +186,6 @@ class FmuInstance:
                 self.fmu.freeInstance()
             except Exception:
                 pass
-        shutil.rmtree(self._unzip, ignore_errors=True)
 
 
 # fmi2GetReal/fmi2SetReal with every pointer argument as a plain address
