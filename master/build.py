@@ -10,17 +10,29 @@ After PythonFMU has built an FMU we therefore rewrite its modelDescription:
   outputs depend on no input (they are functions of the state), each
   controller output depends on its own joint's inputs;
 - ``ModelStructure/InitialUnknowns`` for every output (initial="calculated");
-- a build stamp (hash of the sources) in ``resources/cable_cosim_build.json``
-  so that stale FMUs are rebuilt.
+- start values written with ``repr`` (they round-trip to the float64 defaults);
+- ``DefaultExperiment`` (0 to 20 s, step 1 ms: ``cable-cosim run``'s defaults) and
+  ``canGetAndSetFMUstate``/``canSerializeFMUstate``;
+- a build stamp in ``resources/cable_cosim_build.json``: the hash of the sources (stale
+  FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt,
+  :func:`verify_fmu`).
+
+Each FMU is self-contained: it carries a copy of its own package and of
+``fmu_support`` under ``resources/``, renamed to a private, versioned name of its
+own (:func:`private_name`, e.g. ``cable_cosim_1a2b3c4d5e6f_CablePlant_plant_fmu``),
+with the imports of the copies and of the wrapper script rewritten to match.
+Whatever the host has imported, the FMU runs the code it carries, tracebacks point
+into its resources, and FMUs built from different sources run side by side in one
+process.
 
 Units and dependencies are those the wrapper's helper object records
 (``slave.block.units``, ``slave.block.dependencies``, see :mod:`fmu_support.slave`):
-the build instantiates the wrapper class in this process to read them. Each FMU
-carries a copy of its own package and of ``fmu_support`` under ``resources/``;
-PythonFMU prepends that folder to ``sys.path``.
+the build instantiates the bundled wrapper class in this process to read them and the
+start values.
 """
 from __future__ import annotations
 
+import ast
 import dataclasses
 import hashlib
 import importlib.util
@@ -32,6 +44,7 @@ import sys
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
+import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -42,15 +55,19 @@ import signal_fmu
 from master import native
 
 if TYPE_CHECKING:
-    from fmu_support.slave import Block
+    from pythonfmu import Fmi2Slave
 
 PLANT_DIR = Path(plant_fmu.__file__).resolve().parent
 CONTROLLER_DIR = Path(controller_fmu.__file__).resolve().parent
 SIGNAL_DIR = Path(signal_fmu.__file__).resolve().parent
 SUPPORT_DIR = Path(fmu_support.__file__).resolve().parent
-PACKAGE_DIRS = (PLANT_DIR, CONTROLLER_DIR, SIGNAL_DIR, SUPPORT_DIR)
+PACKAGES = {"plant_fmu": PLANT_DIR, "controller_fmu": CONTROLLER_DIR, "signal_fmu": SIGNAL_DIR,
+            "fmu_support": SUPPORT_DIR}
+PACKAGE_DIRS = tuple(PACKAGES.values())
 BUILD_STAMP = "resources/cable_cosim_build.json"
-BUILD_FORMAT = 1
+BUILD_FORMAT = 2
+#: every modelDescription's DefaultExperiment: cable-cosim run's defaults
+DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +136,47 @@ def source_hash() -> str:
     return h.hexdigest()
 
 
+def _hashed(name: str) -> bool:
+    return (name == "modelDescription.xml" or name.startswith("resources/")) and name != BUILD_STAMP \
+        and not name.endswith("/")
+
+
+def content_hash(files: dict[str, bytes]) -> str:
+    """Hash of an FMU's modelDescription.xml and every file under resources/ but the build stamp."""
+    h = hashlib.sha256()
+    for name in sorted(n for n in files if _hashed(n)):
+        h.update(name.encode() + b"\0")
+        h.update(files[name])
+    return h.hexdigest()
+
+
+def verify_fmu(path: Path | str) -> str | None:
+    """One line naming what is wrong with a built FMU, or None when it is sound.
+
+    Checks the zip archive, the CRC of every member, the build stamp and the hash of the
+    bundled files it records, and that modelDescription.xml parses.
+    """
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+            if bad is not None:
+                return f"{path}: member {bad} is corrupt (CRC check failed)"
+            try:
+                stamp = json.loads(z.read(BUILD_STAMP))
+            except (KeyError, ValueError):
+                return f"{path}: no readable build stamp {BUILD_STAMP}"
+            if stamp.get("content_hash") != content_hash({n: z.read(n) for n in z.namelist() if _hashed(n)}):
+                return f"{path}: the bundled files differ from those recorded in its build stamp"
+            ET.fromstring(z.read("modelDescription.xml"))
+    except FileNotFoundError:
+        return f"{path}: no such file"
+    except ET.ParseError as exc:
+        return f"{path}: modelDescription.xml is not well-formed XML ({exc})"
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        return f"{path}: not a readable FMU archive ({exc})"
+    return None
+
+
 def fmu_stamp(path: Path) -> dict | None:
     try:
         with zipfile.ZipFile(path) as z:
@@ -132,21 +190,82 @@ def is_stale(path: Path, digest: str | None = None) -> bool:
     return stamp is None or stamp.get("source_hash") != (digest or source_hash())
 
 
-# --------------------------------------------------------------- the build
-def _block(spec: FmuSpec) -> Block:
-    """The helper object of the wrapper class, instantiated in this process."""
-    name = f"_cable_cosim_build_{spec.model_identifier}"
-    mod_spec = importlib.util.spec_from_file_location(name, spec.script)
-    assert mod_spec is not None and mod_spec.loader is not None, spec.script
+# -------------------------------------------------------------- bundling
+def private_name(name: str, digest: str, model_identifier: str) -> str:
+    """The private, versioned name under which one FMU carries a project package or its script."""
+    return f"cable_cosim_{digest[:12]}_{model_identifier}_{name}"
+
+
+def rewrite_imports(source: str, digest: str, model_identifier: str) -> str:
+    """``source`` with its absolute imports of the project's packages renamed to their private names.
+
+    Only ``from PACKAGE[.module] import ...`` is rewritten; ``import PACKAGE`` is refused.
+    """
+    lines = source.splitlines(keepends=True)
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import) and any(a.name.split(".")[0] in PACKAGES for a in node.names):
+            raise ValueError(f"line {node.lineno}: write 'from PACKAGE import NAME' for a project package")
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
+                and node.module.split(".")[0] in PACKAGES:
+            top = node.module.split(".")[0]
+            i = node.lineno - 1
+            private = private_name(top, digest, model_identifier)
+            line, n = re.subn(rf"\bfrom(\s+){top}\b", rf"from\g<1>{private}", lines[i], count=1)
+            if n != 1:
+                raise ValueError(f"line {node.lineno}: cannot rewrite the import of {node.module}")
+            lines[i] = line
+    return "".join(lines)
+
+
+def _bundle(spec: FmuSpec, digest: str, folder: Path) -> tuple[Path, list[Path]]:
+    """Rewritten copies of the wrapper script and of the packages it carries, under ``folder``.
+
+    Returns (script, package folders) for PythonFMU's builder.
+    """
+    packages = []
+    for name in (spec.script.parent.name, "fmu_support"):
+        dest = folder / "packages" / private_name(name, digest, spec.model_identifier)
+        dest.mkdir(parents=True)
+        for f in sorted(PACKAGES[name].glob("*.py")):
+            (dest / f.name).write_text(rewrite_imports(f.read_text(), digest, spec.model_identifier))
+        packages.append(dest)
+    script = folder / "script" / f"{private_name(spec.script.stem, digest, spec.model_identifier)}.py"
+    script.parent.mkdir()
+    script.write_text(rewrite_imports(spec.script.read_text(), digest, spec.model_identifier))
+    return script, packages
+
+
+def _forget(spec: FmuSpec, digest: str, paths: list[str]) -> None:
+    """Drop the bundle's modules from sys.modules and its folders from sys.path."""
+    prefix = private_name("", digest, spec.model_identifier)
+    for name in [m for m in sys.modules if m.startswith(prefix)]:
+        del sys.modules[name]
+    sys.path[:] = [p for p in sys.path if p not in paths]
+
+
+def _slave(spec: FmuSpec, script: Path) -> Fmi2Slave:
+    """The bundled wrapper class, instantiated in this process (its packages must be importable)."""
+    mod_spec = importlib.util.spec_from_file_location(script.stem, script)
+    assert mod_spec is not None and mod_spec.loader is not None, script
     module = importlib.util.module_from_spec(mod_spec)
     mod_spec.loader.exec_module(module)
-    return getattr(module, spec.model_identifier)(instance_name="build").block
+    return getattr(module, spec.model_identifier)(instance_name="build")
 
 
-def _complete_model_description(xml_bytes: bytes, block: Block) -> bytes:
+def _complete_model_description(xml_bytes: bytes, slave: Fmi2Slave) -> bytes:
+    block = slave.block
     root = ET.fromstring(xml_bytes)
     svs = root.findall("ModelVariables/ScalarVariable")
     index = {sv.attrib["name"]: i + 1 for i, sv in enumerate(svs)}
+    # capabilities and the default experiment
+    cs = root.find("CoSimulation")
+    assert cs is not None
+    cs.set("canGetAndSetFMUstate", "true")
+    cs.set("canSerializeFMUstate", "true")
+    for old in root.findall("DefaultExperiment"):
+        root.remove(old)
+    names = [c.tag for c in root]
+    root.insert(names.index("ModelVariables"), ET.Element("DefaultExperiment", DEFAULT_EXPERIMENT))
     # units
     units = sorted(set(block.units.values()))
     ud = ET.Element("UnitDefinitions")
@@ -162,6 +281,8 @@ def _complete_model_description(xml_bytes: bytes, block: Block) -> bytes:
         name = sv.attrib["name"]
         if real is not None and name in block.units:
             real.set("unit", block.units[name])
+        if real is not None and "start" in real.attrib:
+            real.set("start", repr(float(slave.get_real([int(sv.attrib["valueReference"])])[0])))
         if sv.get("causality") == "output":
             sv.set("initial", "calculated")
     # model structure
@@ -198,29 +319,36 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     digest = digest or source_hash()
-    block = _block(spec)
     with tempfile.TemporaryDirectory(prefix="cable_cosim_build_") as tmp:
-        raw = FmuBuilder.build_FMU(
-            spec.script, dest=Path(tmp) / spec.filename,
-            project_files=[spec.script.parent, SUPPORT_DIR],
-            needsExecutionTool=False,
-            canHandleVariableCommunicationStepSize=spec.variable_step,
-        )
-        sys.modules.pop(spec.script.stem, None)
-        final_tmp = Path(tmp) / "final.fmu"
-        with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(final_tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        script, packages = _bundle(spec, digest, Path(tmp))
+        paths = [str(packages[0].parent), str(script.parent)]
+        _forget(spec, digest, paths)
+        sys.path.insert(0, paths[0])
+        try:
+            slave = _slave(spec, script)
+            raw = FmuBuilder.build_FMU(
+                script, dest=Path(tmp) / spec.filename, project_files=packages,
+                needsExecutionTool=False,
+                canHandleVariableCommunicationStepSize=spec.variable_step,
+            )
+            final_tmp = Path(tmp) / "final.fmu"
             library = native.library_bytes()
-            for item in zin.infolist():
-                data = zin.read(item.filename)
+            with zipfile.ZipFile(raw) as zin:
+                members = [(item, zin.read(item.filename)) for item in zin.infolist()]
+            for i, (item, data) in enumerate(members):
                 if library is not None and item.filename == native.linux_member(spec.model_identifier):
-                    data = library
+                    members[i] = item, library
                 if item.filename == "modelDescription.xml":
-                    data = _complete_model_description(data, block)
-                zout.writestr(item, data)
-            zout.writestr(BUILD_STAMP, json.dumps({
-                "model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
-                "python": sys.version.split()[0],
-            }, indent=1))
+                    members[i] = item, _complete_model_description(data, slave)
+            stamp = {"model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
+                     "python": sys.version.split()[0],
+                     "content_hash": content_hash({item.filename: data for item, data in members})}
+            with zipfile.ZipFile(final_tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+                for item, data in members:
+                    zout.writestr(item, data)
+                zout.writestr(BUILD_STAMP, json.dumps(stamp, indent=1))
+        finally:
+            _forget(spec, digest, paths)
         dest = out_dir / spec.filename
         tmp_dest = out_dir / f".{spec.filename}.tmp{os.getpid()}"
         shutil.copyfile(final_tmp, tmp_dest)
@@ -237,9 +365,11 @@ def build_all(out_dir: Path | str = "fmus", force: bool = False, names=None, log
         if names is not None and name not in names:
             continue
         path = out_dir / spec.filename
-        if force or not path.exists() or is_stale(path, digest):
+        fresh = not force and path.exists() and not is_stale(path, digest)
+        problem = verify_fmu(path) if fresh else None
+        if not fresh or problem:
             build_fmu(spec, out_dir, digest)
             if log:
-                log(f"built {path}")
+                log(f"rebuilt {problem}" if problem else f"built {path}")
         result[name] = path
     return result

@@ -6,8 +6,8 @@ result table (the values at t_k) and, for k < n, steps both FMUs from t_k to
 t_k + h; the last row (t_n = stop time) is evaluated but not stepped. ``y`` are
 the plant's outputs, ``r`` the reference, ``d`` the TDE signals (tau(t - L),
 ddq(t - L), eq. 15, from :class:`~signal_fmu.tde_buffer.TdeBuffer`). The
-couplings differ only in the order of ClosedLoop's exchanges; another order
-(e.g. dependency-ordered) is another such function in ``STEPS``.
+couplings differ only in the order of ClosedLoop's exchanges; another order is
+another such function in ``STEPS``.
 
 Gauss-Seidel (the paper's sampled-data controller, no extra delay)::
 
@@ -32,6 +32,17 @@ controller gets (r_0, y_0, 0) before anything steps, so tau read at t_0 is
 tau_0, which the plant then applies over the first two steps. Actuation is one
 step late; the TDE buffer is fed with the torque the plant applies.
 
+Dependency-ordered, as OMSimulator's weakly coupled master runs the FMU graph
+(:class:`DependencyMaster`): after every step, each FMU's outputs that depend on no
+input are read first, then inputs are set and the dependent outputs read in a
+topological order of the graph (connections, and each output's declared
+``ModelStructure`` dependencies on its FMU's inputs)::
+
+    plant y_k (no input dependencies) -> TDE delayed(k) (depends on dq_k)
+    -> controller tau_k (depends on r_k, y_k, d_k) -> plant.tau, TDE tau; every FMU steps
+
+On this graph that is the Gauss-Seidel sequence of ClosedLoop's exchanges.
+
 Row k holds the reference, the plant outputs, the TDE signals delivered at t_k
 and the controller outputs read at t_k (with Gauss-Seidel computed from the
 sample t_k); the torque in row k is the one applied over [t_k, t_k + h].
@@ -39,7 +50,8 @@ sample t_k); the torque in row k is the one applied over [t_k, t_k + h].
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -164,4 +176,101 @@ def jacobi_step(loop: ClosedLoop, k: int) -> None:
         loop.plant.do_step(k * loop.h, loop.h)
 
 
-STEPS: dict[str, Callable[[ClosedLoop, int], None]] = {"gauss-seidel": gauss_seidel_step, "jacobi": jacobi_step}
+def dependency_step(loop: ClosedLoop, k: int) -> None:
+    """Direct feedthrough propagated in dependency order (see the module docstring): plant outputs,
+    TDE signals, controller outputs, then the plant's torque; every FMU then steps."""
+    gauss_seidel_step(loop, k)
+
+
+STEPS: dict[str, Callable[[ClosedLoop, int], None]] = {"gauss-seidel": gauss_seidel_step, "jacobi": jacobi_step,
+                                                       "dependency": dependency_step}
+
+
+# ------------------------------------------------- a generic FMU-graph master
+Port = tuple[str, str]  # (component, variable)
+
+
+def dependency_order(inputs: Mapping[str, Iterable[str]], outputs: Mapping[str, Mapping[str, Iterable[str]]],
+                     connections: Iterable[tuple[str, str, str, str]]) -> list[tuple[str, Port]]:
+    """The exchange order of a weakly coupled master: ("get", output) and ("set", input) steps.
+
+    ``inputs``: component -> its connected input names; ``outputs``: component -> {output:
+    the inputs it depends on (ModelStructure)}; ``connections``: (start component, output,
+    end component, input). Outputs that depend on no input come first, in component
+    order; then every port as soon as what it depends on is done (Kahn's algorithm in
+    declaration order). An algebraic loop raises ValueError.
+    """
+    before: dict[Port, list[Port]] = {}
+    for comp, outs in outputs.items():
+        for out, deps in outs.items():
+            before[(comp, out)] = [(comp, d) for d in deps if d in set(inputs.get(comp, ()))]
+    for a, ac, b, bc in connections:
+        before.setdefault((b, bc), []).append((a, ac))
+    done: set[Port] = set()
+    order: list[tuple[str, Port]] = []
+    pending = [p for p in before if not before[p]] + [p for p in before if before[p]]
+    while pending:
+        ready = [p for p in pending if all(q in done for q in before[p])]
+        if not ready:
+            raise ValueError(f"algebraic loop through {', '.join('.'.join(p) for p in pending)}")
+        for p in ready:
+            order.append(("get" if p[1] in outputs.get(p[0], {}) else "set", p))
+            done.add(p)
+        pending = [p for p in pending if p not in done]
+    return order
+
+
+class DependencyMaster:
+    """A fixed-step master over fmpy FMU2Slave instances that exchanges in :func:`dependency_order`.
+
+    ``fmus``: component -> (instance, fmpy model description), instantiated, with their
+    parameters set. :meth:`initialize` runs the first exchange in initialization mode;
+    each :meth:`step` steps every FMU from t_k = k h (in component order) and exchanges at
+    t_{k+1}. Real variables only.
+    """
+
+    def __init__(self, fmus: Mapping[str, tuple[Any, Any]], connections: Sequence[tuple[str, str, str, str]]) -> None:
+        self.fmus = {c: inst for c, (inst, _) in fmus.items()}
+        vr = {c: {v.name: v.valueReference for v in md.modelVariables} for c, (_, md) in fmus.items()}
+        outputs = {c: {u.variable.name: self._dependencies(u, md) for u in md.outputs} for c, (_, md) in fmus.items()}
+        inputs: dict[str, list[str]] = {}
+        source: dict[Port, Port] = {}
+        for a, ac, b, bc in connections:
+            inputs.setdefault(b, []).append(bc)
+            source[(b, bc)] = (a, ac)
+        self.order = [(kind, comp, vr[comp][name], source.get((comp, name)))
+                      for kind, (comp, name) in dependency_order(inputs, outputs, connections)]
+        self.vr = vr
+        self.values: dict[Port, float] = {}
+
+    @staticmethod
+    def _dependencies(unknown, md) -> list[str]:
+        """The inputs an output depends on; no ``dependencies`` attribute means every input (FMI 2.0)."""
+        if unknown.dependencies is None:
+            return [v.name for v in md.modelVariables if v.causality == "input"]
+        return [d.name for d in unknown.dependencies]
+
+    def exchange(self) -> None:
+        """Read every output and set every input, in dependency order."""
+        values, vr = self.values, self.vr
+        for kind, comp, ref, src in self.order:
+            if kind == "get":
+                values[(comp, ref)] = self.fmus[comp].getReal([ref])[0]
+            elif src is not None:
+                self.fmus[comp].setReal([ref], [values[(src[0], vr[src[0]][src[1]])]])
+
+    def initialize(self, start_time: float, stop_time: float) -> None:
+        for inst in self.fmus.values():
+            inst.setupExperiment(startTime=start_time, stopTime=stop_time)
+            inst.enterInitializationMode()
+        self.exchange()
+        for inst in self.fmus.values():
+            inst.exitInitializationMode()
+
+    def step(self, t: float, h: float) -> None:
+        for inst in self.fmus.values():
+            inst.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        self.exchange()
+
+    def read(self, comp: str, names: Sequence[str]) -> list[float]:
+        return self.fmus[comp].getReal([self.vr[comp][n] for n in names])
