@@ -3,8 +3,8 @@
 - :func:`export_ssp` writes ``SystemStructure.ssd`` with the four components
   (``reference``, ``tde``, ``controller``, ``plant``), every connection, typed connectors
   with units, every parameter value as a parameter binding, the default experiment and
-  the step (``osp:FixedStepAlgorithm`` and an ``org.cable_cosim`` annotation), and the
-  FMUs under ``resources/``.
+  the step (``osp:FixedStepAlgorithm``, OMSimulator's ``oms:FixedStepMaster`` system
+  annotation and an ``org.cable_cosim`` annotation), and the FMUs under ``resources/``.
 - :func:`export_container` builds one FMI 2.0 co-simulation FMU of the loop with
   fmu-manipulation-toolbox; the signals of our CSV are its outputs, ``plant_q_1`` for
   ``plant.q[1]``.
@@ -31,6 +31,7 @@ import sysconfig
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
+from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ SSD_NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
     "cc": "urn:cable_cosim:ssp_annotations",
 }
 #: SSP component (instance) names, in the archive's order; they are also our master's CSV prefixes
@@ -136,13 +138,18 @@ def _fmt(value: float | int, fmi_type: str | None = None) -> str:
     return str(int(value)) if integer else repr(float(value))
 
 
+def _decimal(value: float) -> str:
+    """A float as xs:decimal text (no exponent), exact to repr: 1e-05 -> 0.00001."""
+    return format(Decimal(repr(float(value))), "f")
+
+
 # ---------------------------------------------------------------- SSP export
 def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
     """SystemStructure.ssd (SSP 1.0) of the loop."""
     for prefix, uri in SSD_NS.items():
         ET.register_namespace(prefix, uri)
     q = {p: (lambda tag, _u=u: f"{{{_u}}}{tag}") for p, u in SSD_NS.items()}
-    ssd, ssc, ssv, osp, cc = q["ssd"], q["ssc"], q["ssv"], q["osp"], q["cc"]
+    ssd, ssc, ssv, osp, oms, cc = q["ssd"], q["ssc"], q["ssv"], q["osp"], q["oms"], q["cc"]
     cfg = spec.config
     root = ET.Element(ssd("SystemStructureDescription"), {
         "version": "1.0", "name": f"cable_cosim_{spec.stem}",
@@ -183,6 +190,11 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
     for a, ac, b, bc in connections():
         ET.SubElement(conns, ssd("Connection"), {"startElement": a, "startConnector": ac, "endElement": b,
                                                  "endConnector": bc})
+    # OMSimulator's weakly coupled fixed-step master (schema/oms.xsd of its repository)
+    ann = ET.SubElement(ET.SubElement(system, ssd("Annotations")), ssc("Annotation"), {"type": "org.openmodelica"})
+    info = ET.SubElement(ET.SubElement(ann, oms("Annotations")), oms("SimulationInformation"))
+    ET.SubElement(info, oms("FixedStepMaster"), {"description": "oms-ma", "stepSize": _decimal(cfg.step),
+                                                 "relativeTolerance": "0.0001"})
     udefs = ET.SubElement(root, ssd("Units"))
     for name in sorted(units):
         u = units[name]

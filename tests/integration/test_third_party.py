@@ -159,6 +159,30 @@ def test_ssp_archive_is_portable_ssp_1_0(mixed_ssp, fmu_dir):
     assert float(step.get("baseStepSize")) == H
 
 
+@pytest.mark.parametrize("h", [H, 1e-5])
+def test_ssp_archive_carries_omsimulators_fixed_step_master(fmu_dir, tmp_path, h):
+    """OMSimulator's importer needs its system annotation: oms:SimulationInformation/oms:FixedStepMaster
+    (schema/oms.xsd of its repository: description, stepSize and relativeTolerance, the last two
+    xs:decimal, no other attribute)."""
+    import re
+
+    from fmpy.ssp.ssd import read_ssd
+
+    ssp = export_ssp(RunConfig(step=h, stop_time=10 * h, fmu_dir=str(fmu_dir)), tmp_path / "loop.ssp")
+    read_ssd(str(ssp))  # still valid SSP 1.0
+    with zipfile.ZipFile(ssp) as z:
+        root = ET.fromstring(z.read("SystemStructure.ssd"))
+    anns = root.findall("ssd:System/ssd:Annotations/ssc:Annotation", SSD_NS)
+    assert [a.get("type") for a in anns] == ["org.openmodelica"]
+    info = anns[0].findall("oms:Annotations/oms:SimulationInformation", SSD_NS)
+    assert len(info) == 1 and [c.tag for c in info[0]] == [f"{{{SSD_NS['oms']}}}FixedStepMaster"]
+    master = info[0][0]
+    assert set(master.attrib) == {"description", "stepSize", "relativeTolerance"}
+    decimal = r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)"
+    assert re.fullmatch(decimal, master.get("stepSize")) and re.fullmatch(decimal, master.get("relativeTolerance"))
+    assert float(master.get("stepSize")) == h
+
+
 # ----------------------------------------------------------------- libcosim
 def run_libcosim(ssp: Path, columns: list[str]) -> dict[str, np.ndarray]:
     """Load the SSP in libcosim, run N steps, return every recorded signal at t_0 ... t_N."""
