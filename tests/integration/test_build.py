@@ -124,3 +124,17 @@ def test_every_fmu_declares_fmu_state_and_the_default_experiment(fmu_dir, name):
     assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
     exp = root.find("DefaultExperiment")
     assert exp.attrib == {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001"}
+
+
+def test_run_rebuilds_a_corrupt_fmu_and_says_so_in_one_line(copy_dir, tmp_path, capsys):
+    from master.cli import main
+
+    path = copy_dir / "PidFontsm.fmu"
+    member = "modelDescription.xml"
+    corrupt_in_place(path, member)
+    problem = verify_fmu(path)
+    assert main(["run", "--stop-time", "0.01", "--fmu-dir", str(copy_dir), "--out", str(tmp_path / "out"),
+                 "--no-plot", "--progress", "off"]) == 0
+    err = capsys.readouterr().err
+    assert f"rebuilt {problem}\n" in err and member in problem
+    assert verify_fmu(path) is None
