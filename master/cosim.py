@@ -27,7 +27,7 @@ from .controllers import ControllerEntry, get_controller
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
-COUPLINGS = ("gauss-seidel", "jacobi")
+COUPLINGS = ("gauss-seidel", "jacobi", "dependency")
 COMPONENTS = ("plant", "controller", "reference")
 
 

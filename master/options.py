@@ -35,7 +35,9 @@ def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True) -> N
                             help="gauss-seidel: the sampled controller's torque acts over the same step (the paper); "
                                  "jacobi: every FMU steps on the previous exchange, as third-party engines run the "
                                  "FMU graph (one step of actuation delay, TDE signals one step late, initial exchange "
-                                 "at t = 0)")
+                                 "at t = 0); dependency: outputs read and inputs set in the order of the declared "
+                                 "dependencies after every step, as OMSimulator's WC master does (same result as "
+                                 "gauss-seidel)")
     parser.add_argument("--set", action="append", metavar="COMPONENT.NAME=VALUE",
                         help="override a parameter by its FMI name, e.g. --set controller.K_p[1]=50 --set plant.m2=1.5 "
                              "--set reference.period[1]=4 (repeatable; units as in 'cable-cosim info')")
