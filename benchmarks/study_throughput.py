@@ -6,7 +6,7 @@ single-threaded worker processes, after one warm-up task per worker (process sta
 first FMU load are not counted). Prints runs per minute, the per-run cost (wall time x
 workers / runs) against the runs' own loop-only time (``RunResult.timing["loop_s"]``, the
 coupling loop without FMU set-up), and what an FMU instance costs per run: a fresh instance
-(unzip, instantiate, initialize, free) against ``fmi2Reset`` + initialize of a kept one.
+(from the unpacked-FMU cache: instantiate, initialize, free) against ``fmi2Reset`` + initialize of a kept one.
 
     python -m benchmarks.study_throughput [--runs 20] [--stop-time 20] [--fmu-dir fmus]
 """
@@ -67,7 +67,7 @@ def _instance_costs(fmu_dir: str, n: int = 20) -> tuple[float, float]:
     t0 = time.perf_counter()
     for _ in range(n):
         for inst in insts:
-            inst.call("reset", inst.fmu.reset)
+            inst.reset()
             inst.initialize(0.0, 20.0, {})
     reset = (time.perf_counter() - t0) / n
     for inst in insts:

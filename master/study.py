@@ -15,7 +15,10 @@ Without a client, a ``LocalCluster`` (one single-threaded worker process per cor
 - **The FMUs travel with the tasks.** The client scatters the bytes of each FMU file once to
   every worker with its sha256; a worker checks the hash and keeps the file in a per-process
   folder (:data:`_WORKER_FMUS`), so a worker needs only the installed package, not the build
-  or the source tree.
+  or the source tree. It instantiates each FMU once and reuses the instance for every run
+  (``run(instances=...)``: fmi2Reset, then the run's start values), which costs far less than
+  a fresh instance (``python -m benchmarks.study_throughput`` prints both); after a run that
+  did not end ok the instances are freed and the next run gets fresh ones.
 - **Failures are rows.** A run that fails or diverges returns its status and message; an
   exception in the task becomes a ``failed`` row. A worker that dies mid-run is retried on
   another worker by the scheduler; after 2 deaths the scheduler gives the task up
@@ -66,6 +69,7 @@ METRIC_NAMES = tuple(f"{m}[{i}]" for m in METRIC_COLUMNS for i in (1, 2))
 # ------------------------------------------------------------------ worker side
 _WORKER_FMUS: dict[str, Path] = {}  # sha256 -> the FMU file in this worker process's folder
 _WORKER_DIR: list[Path] = []
+_WORKER_INSTANCES: dict[tuple[str, str], Any] = {}  # (sha256, instance name) -> FmuInstance kept across runs
 
 
 def _worker_fmu(sha: str, blob: bytes) -> Path:
@@ -82,6 +86,23 @@ def _worker_fmu(sha: str, blob: bytes) -> Path:
     path.write_bytes(blob)
     _WORKER_FMUS[sha] = path
     return path
+
+
+def _worker_instance(sha: str, blob: bytes, name: str):
+    """The FMU instance this worker keeps for (sha256, name); ``run`` resets and initializes it."""
+    from .fmi import FmuInstance
+
+    inst = _WORKER_INSTANCES.get((sha, name))
+    if inst is None:
+        inst = _WORKER_INSTANCES[(sha, name)] = FmuInstance(_worker_fmu(sha, blob), name)
+    return inst
+
+
+def _drop_instances(*keys: tuple[str, str]) -> None:
+    for key in keys:
+        inst = _WORKER_INSTANCES.pop(key, None)
+        if inst is not None:
+            inst.close()
 
 
 def run_config(spec: dict[str, Any], fmu_dir: str = "fmus") -> RunConfig:
@@ -109,14 +130,17 @@ def execute_run(spec: dict[str, Any], plant: tuple[str, bytes], controller: tupl
     t0 = time.perf_counter()
     base = {"run_id": spec["run_id"], "controller": spec["controller"], "scenario": spec["scenario"],
             **spec.get("varied", {})}
+    keys = ((plant[0], "plant"), (controller[0], "controller"))
     try:
-        entry = CONTROLLERS[spec["controller"]]
-        paths = {"CablePlant": _worker_fmu(*plant), entry.fmu: _worker_fmu(*controller)}
-        result = run(run_config(spec, fmu_dir), fmu_paths=paths)
+        instances = (_worker_instance(*plant, "plant"), _worker_instance(*controller, "controller"))
+        result = run(run_config(spec, fmu_dir), instances=instances)
+        if result.status != "ok":  # an FMU after an error, or a diverged plant: fresh instances next time
+            _drop_instances(*keys)
         row = {**base, "status": result.status, "message": result.message, "wall_s": result.wall_time,
                **metrics_row(result)}
         return {"row": row, "result": result if keep_series else None, "timing": result.timing}
     except Exception as exc:  # a failed run is a row, never a dead task
+        _drop_instances(*keys)
         row = {**base, "status": "failed", "message": f"{type(exc).__name__}: {exc}",
                "wall_s": time.perf_counter() - t0, **dict.fromkeys(METRIC_NAMES)}
         return {"row": row, "result": None, "timing": {}}
