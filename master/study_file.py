@@ -28,7 +28,8 @@ A study file names the runs of a parameter study::
 
 Names are the FMI names of ``--set`` (``plant.*``, ``controller.*``, ``reference.*``) and
 ``tde_delay_steps``. The runs are controllers x scenarios x grid points x samples; the same
-draws (common random numbers) serve every controller, scenario and grid point. Every run's
+draws (common random numbers) serve every controller, scenario and grid point, and raising
+``samples`` keeps the earlier draws (so ``--resume`` reuses their runs). Every run's
 configuration is validated (``RunConfig.validate``) before anything is submitted; an error is
 one line naming the file, the section and the key (:class:`StudyError`).
 """
@@ -312,7 +313,8 @@ def _distribution(key: str, spec: Any, where: str, fail: Fail, controllers: list
 
 
 def _draw(distributions: list[Distribution], samples: int, seed: int, sampling: str) -> np.ndarray:
-    """The sample matrix: random (one numpy Generator, parameters in file order) or SALib's Sobol design."""
+    """The sample matrix: random (a numpy Generator per parameter, seeded by (seed, its position in the file),
+    so that the first n of more samples are the draws of n samples) or SALib's Sobol design."""
     if not distributions:
         return np.zeros((1, 0))
     if sampling == "sobol":
@@ -321,9 +323,9 @@ def _draw(distributions: list[Distribution], samples: int, seed: int, sampling: 
         u = sobol.sample(problem, samples, calc_second_order=False, scramble=True, seed=seed)
         return np.column_stack([d.from_unit(np.clip(u[:, j], 1e-12, 1 - 1e-12))
                                 for j, d in enumerate(distributions)])
-    rng = np.random.default_rng(seed)
     cols = []
-    for d in distributions:
+    for j, d in enumerate(distributions):
+        rng = np.random.default_rng([seed, j])  # one stream per parameter: more samples extend the same draws
         if d.kind == "uniform":
             cols.append(rng.integers(int(d.a), int(d.b) + 1, size=samples).astype(float) if d.name == DELAY
                         else rng.uniform(d.a, d.b, size=samples))
