@@ -8,6 +8,7 @@ from pathlib import Path
 from .cosim import COUPLINGS, ConfigError
 from .options import DEFAULTS, add_run_options, config_from_args
 from .portable import register_commands
+from .study import add_study_command
 
 
 def cmd_build(args) -> int:
@@ -121,6 +122,7 @@ def make_parser() -> argparse.ArgumentParser:
     i.add_argument("fmu", help="path to an .fmu file")
     i.set_defaults(func=cmd_info)
     register_commands(sub)  # export-ssp, export-container, env
+    add_study_command(sub)  # study
     return p
 
 
