@@ -7,7 +7,8 @@
   indices from SALib when the study samples with ``sampling = "sobol"``).
 - ``steady_rms_box.png``: box plots of the steady RMS error per controller and scenario, one
   panel per joint, log axis.
-- ``steady_rms_vs_<name>.png``: the steady RMS error of joint 1 against each varied parameter.
+- ``steady_rms_vs_<name>.png``: the steady RMS error of joint 1 against each varied parameter
+  (colour: controller, marker: scenario).
 """
 from __future__ import annotations
 
@@ -170,9 +171,11 @@ def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
     if study.distributions:
         for name in study.varied:
             fig, ax = plt.subplots(figsize=(6.5, 4.2))
-            for c in study.controllers:
-                sub = ok[ok["controller"] == c]
-                ax.scatter(sub[name], sub[f"{METRIC}[1]"], s=8, label=c, alpha=0.7)
+            for k, c in enumerate(study.controllers):
+                for s, marker in zip(study.scenarios, "o^sv"):
+                    sub = ok[(ok["controller"] == c) & (ok["scenario"] == s)]
+                    ax.scatter(sub[name], sub[f"{METRIC}[1]"], s=9, marker=marker, color=f"C{k}", alpha=0.7,
+                               label=f"{c} {s}")
             ax.set_yscale("log")
             ax.set_xlabel(name)
             ax.set_ylabel("steady RMS e[1] [rad]")
