@@ -115,6 +115,8 @@ class Study:
     fixed: dict[str, float | int]
     draws: np.ndarray  # (n_samples, n_distributions) factors or values, before `relative` is applied
     specs: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    # (controller, scenario, grid point) -> the run_id of each sample, in design order (runs may repeat)
+    sample_ids: dict[tuple, list[str]] = dataclasses.field(default_factory=dict)
 
     @property
     def varied(self) -> list[str]:
@@ -390,6 +392,7 @@ def _expand(study: Study, fail: Fail) -> list[dict[str, Any]]:
                           "step": study.step, "coupling": study.coupling, "tde_delay_steps": delay,
                           "divergence_limit": study.divergence_limit, "overrides": overrides}
                 rid = run_id(config)
+                study.sample_ids.setdefault((controller, scenario, point), []).append(rid)
                 if rid in seen:
                     continue
                 seen.add(rid)

@@ -71,8 +71,8 @@ def influence(df, study: Study) -> list[dict[str, Any]]:
 def sobol_indices(df, study: Study) -> list[dict[str, Any]]:
     """First-order (S1) and total (ST) Sobol indices of log10 steady RMS (joint 1), per controller x scenario.
 
-    Needs every run of the design ok (SALib's estimator uses the design's order); a cell with a
-    failed run, and a study with a grid, are left out.
+    Needs every run of the design ok (SALib's estimator uses the design's order; design rows that
+    give the same run share its result); a cell with a failed run, and a study with a grid, are left out.
     """
     from SALib.analyze import sobol
 
@@ -80,14 +80,14 @@ def sobol_indices(df, study: Study) -> list[dict[str, Any]]:
     if study.grid:
         return out
     problem = sobol_problem(study.distributions)
-    sample = {spec["run_id"]: spec["sample"] for spec in study.runs()}
     for c in study.controllers:
         for s in study.scenarios:
             sel = df[(df["controller"] == c) & (df["scenario"] == s)]
-            if len(sel) != len(study.draws) or (sel["status"] != "ok").any():
+            value = dict(zip(sel["run_id"], sel[f"{METRIC}[1]"].where(sel["status"] == "ok")))
+            ids = study.sample_ids[(c, s, ())]
+            y = np.log10(np.array([value.get(r, np.nan) for r in ids], dtype=float))
+            if not np.isfinite(y).all():
                 continue
-            order = np.argsort([sample[r] for r in sel["run_id"]])
-            y = np.log10(sel[f"{METRIC}[1]"].to_numpy(dtype=float)[order])
             res = sobol.analyze(problem, y, calc_second_order=False)
             for k, name in enumerate(problem["names"]):
                 out.append({"controller": c, "scenario": s, "parameter": name, "S1": float(res["S1"][k]),

@@ -233,3 +233,20 @@ def test_a_diverging_run_is_a_row_and_the_study_goes_on(tmp_path, client, fmu_di
     ok = df[df["status"] == "ok"].iloc[0]
     series = pd.read_csv(tmp_path / "out" / "series" / ok.run_id / f"sine_{ok.controller}.csv")
     assert len(series) == 501
+
+
+def test_a_sobol_study_ranks_its_parameters_with_salib(tmp_path, client, fmu_dir):
+    path = tmp_path / "sobol.toml"
+    path.write_text(f'fmu_dir = "{fmu_dir}"\ncontrollers = ["pid1"]\nscenarios = ["sine"]\nstop_time = 2.1\n'
+                    '[monte_carlo]\nsamples = 2\nseed = 3\nsampling = "sobol"\n'
+                    'plant.m2 = { uniform = [0.8, 1.2], relative = true }\n'
+                    '"plant.F_v[1]" = { uniform = [2.5, 7.5] }\n')
+    study = load_study(path)
+    assert len(study.sample_ids[("pid1", "sine", ())]) == 2 * (2 + 2)  # Saltelli: N (D + 2) rows
+    df = run_study(study, client=client, out=tmp_path / "out")
+    assert (df["status"] == "ok").all()
+    assert df["plant.m2"].between(0.8, 1.2).all() and df["plant.F_v[1]"].between(2.5, 7.5).all()
+    summary = (tmp_path / "out" / "SUMMARY.md").read_text()
+    assert "Sobol indices" in summary
+    assert "| pid1 | sine | plant.m2 |" in summary.split("Sobol indices")[1]
+    assert "| pid1 | sine | plant.F_v[1] |" in summary.split("Sobol indices")[1]
