@@ -124,7 +124,7 @@ def metrics_row(result: RunResult) -> dict[str, Any]:
 
 def execute_run(spec: dict[str, Any], plant: tuple[str, bytes], controller: tuple[str, bytes], fmu_dir: str,
                 keep_series: bool) -> dict[str, Any]:
-    """One run in a worker: ``{"row": ..., "result": RunResult or None}``; never raises."""
+    """One run in a worker: ``{"row", "result" (the RunResult if keep_series), "timing"}``; never raises."""
     from .cosim import run
 
     t0 = time.perf_counter()
