@@ -2,12 +2,90 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
+import tempfile
+import zipfile
 from pathlib import Path
 
-from .cosim import COUPLINGS, ConfigError
+from .cosim import COUPLINGS, ConfigError, StopRequest
 from .options import DEFAULTS, add_run_options, config_from_args
 from .portable import register_commands
+
+
+class CliError(ConfigError):
+    """An expected failure of a command: one line on stderr and exit 2."""
+
+
+def check_folder(path: str, option: str) -> None:
+    """Make sure ``path`` is, or can be created as, a folder this process can write in; else raise CliError.
+
+    Nothing is created: the nearest existing folder on the path gets a
+    temporary file, which is removed at once.
+    """
+    p = Path(path)
+    what = f"{option} {path} is not allowed"
+    if p.exists() and not p.is_dir():
+        raise CliError(f"{what}: it is an existing file; give a folder")
+    existing = next(a for a in (p, *p.parents) if a.exists())
+    if not existing.is_dir():
+        raise CliError(f"{what}: it cannot be created ({existing} is a file, not a folder)")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as exc:
+        where = "nothing can be written in it" if existing == p else f"it cannot be created in {existing}"
+        raise CliError(f"{what}: {where} ({exc.strerror})") from None
+
+
+def check_file_target(path: str, option: str) -> None:
+    """Make sure the file ``path`` can be written (its folder made if missing), or raise CliError."""
+    p = Path(path)
+    if p.is_dir():
+        raise CliError(f"{option} {path} is not allowed: it is an existing folder; give a file name")
+    check_folder(str(p.parent), f"{option} {path}: its folder")
+
+
+def check_paths(args) -> None:
+    """Check every output path of the command (and the FMU of ``info``) before anything runs."""
+    command = args.command
+    if command in ("build", "run", "compare"):
+        check_folder(args.out, "--out")
+    if command in ("run", "compare", "export-ssp", "export-container"):
+        check_folder(args.fmu_dir, "--fmu-dir")
+    if command in ("export-ssp", "export-container"):
+        check_file_target(args.out, "--out")
+    if command == "info":
+        fmu = Path(args.fmu)
+        if not fmu.exists():
+            raise CliError(f"{args.fmu}: no such file")
+        if not fmu.is_file():
+            raise CliError(f"{args.fmu} is not allowed: it is a folder; give an .fmu file")
+        if not zipfile.is_zipfile(fmu):
+            raise CliError(f"{args.fmu} is not allowed: it is not an FMU (not a zip archive)")
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: StopRequest):
+    """SIGINT and SIGTERM set ``stop`` (the run ends at the next step boundary); yields the signals caught.
+
+    Further signals are only recorded, so the writing of the results is never
+    cut short; the previous handlers are restored at the end.
+    """
+    caught: list[int] = []
+
+    def handler(signum, frame):
+        caught.append(signum)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield caught
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def cmd_build(args) -> int:
@@ -19,19 +97,37 @@ def cmd_build(args) -> int:
 def cmd_run(args) -> int:
     from .build import build_all
     from .cosim import run
-    from .results import tracking_metrics, write_run
+    from .results import CsvSink, RunDir, run_stem, write_run
 
-    cfg = config_from_args(args, divergence_limit=args.divergence_limit,
-                           progress=None if args.progress == "auto" else args.progress == "on")
+    progress = {"auto": None, "on": True, "off": False}[args.progress]
+    cfg = config_from_args(args, divergence_limit=args.divergence_limit, progress=progress)
     resolved = cfg.validate()  # before any build: bad input fails fast
+    if args.name is not None and (not args.name or args.name.startswith(".") or "/" in args.name
+                                  or args.name != args.name.strip()):
+        raise CliError(f"--name {args.name!r} is not allowed: give a file stem without '/' or a leading '.'")
     entry = resolved.entry
     build_all(args.fmu_dir, names={"CablePlant", entry.fmu}, log=lambda m: print(m, file=sys.stderr))
-    result = run(resolved)
-    m = tracking_metrics(result)
-    paths = write_run(result, args.out, plot=not args.no_plot, metrics=m)
-    sim = result.data[-1, 0] if len(result.data) else 0.0
+    stop = StopRequest()
+    with RunDir(args.out) as work, stop_on_signals(stop) as caught:
+        sink = CsvSink(work.path / "rows.csv")
+        result = run(resolved, sink=sink, stop=stop)
+        during_run = list(caught)
+        paths = write_run(result, args.out, plot=not args.no_plot, metrics=sink.metrics(),
+                          stem=args.name or run_stem(cfg), csv=sink.path, work=work.path)
+    m = sink.metrics()
+    if result.status == "interrupted" and during_run:
+        print(f"interrupted by {signal.Signals(during_run[0]).name}: {result.message}; the {result.n_rows} "
+              f"completed rows are in {paths['csv']}", file=sys.stderr)
+    elif not result.ok:
+        print(f"error: run {result.status}: {result.message}\n  the {result.n_rows} rows completed before that "
+              f"are in {paths['csv']}", file=sys.stderr)
+    if caught and not during_run:
+        print(f"{signal.Signals(caught[0]).name} received while the results were written: they are complete",
+              file=sys.stderr)
+    sys.stderr.flush()
+    sim = result.sim_time
     print(f"{entry.label} on the {cfg.scenario} reference: {cfg.stop_time:g} s at h = {cfg.step:g} s, "
-          f"L = {cfg.tde_delay_steps} step(s), {cfg.coupling} coupling")
+          f"L = {cfg.tde_delay_steps} step(s), {cfg.coupling} coupling ({result.status})")
     for kind, p in paths.items():
         print(f"  {kind:5s} {p}")
     if m:
@@ -43,11 +139,9 @@ def cmd_run(args) -> int:
                   f"joint 2 {m['rms_e_steady[2]']:.4e} rad")
         print(f"  max |tau|: joint 1 {m['max_abs_tau[1]']:.4g} N.m, joint 2 {m['max_abs_tau[2]']:.4g} N.m")
     print(f"  wall time {result.wall_time:.2f} s, real-time factor {sim / result.wall_time:.1f}x")
-    if not result.ok:
-        print(f"error: run {result.status}: {result.message}\n  the CSV holds the {len(result.data)} rows "
-              f"completed before that", file=sys.stderr)
-        return 2
-    return 0
+    if caught:
+        return 128 + caught[0]
+    return 0 if result.ok else 2
 
 
 def cmd_compare(args) -> int:
@@ -69,7 +163,10 @@ def cmd_compare(args) -> int:
 def cmd_info(args) -> int:
     from fmpy import read_model_description
 
-    md = read_model_description(args.fmu, validate=False)
+    try:
+        md = read_model_description(args.fmu, validate=False)
+    except Exception as exc:  # fmpy raises what the zip or XML reader raised
+        raise CliError(f"{args.fmu} is not allowed: it is not a readable FMU ({exc})") from None
     print(f"{md.modelName}: {md.description or ''}")
     print(f"  FMI {md.fmiVersion} co-simulation, generated by {md.generationTool}")
     rows = []
@@ -83,8 +180,18 @@ def cmd_info(args) -> int:
     return 0
 
 
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a default unless the option's help states it or it is None."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default is None or "(default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
 def make_parser() -> argparse.ArgumentParser:
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = _Help
     p = argparse.ArgumentParser(prog="cable-cosim", formatter_class=fmt, description=(
         "Co-simulation of the adaptive PID-FONTSM control with time-delay estimation for a cable-driven "
         "2-DOF manipulator: plant and controllers as FMI 2.0 co-simulation FMUs, coupled by an fmpy master."))
@@ -97,11 +204,17 @@ def make_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", formatter_class=fmt, help="run one closed-loop co-simulation and write CSV/JSON/PNG")
     add_run_options(r)
-    r.add_argument("--out", default="results", help="folder for <scenario>_<controller>.csv/.json/.png")
+    r.add_argument("--out", default="results", help="folder for <stem>.csv, <stem>.json, <stem>_tracking_error.png "
+                   "(SIGINT/SIGTERM: the run stops at the next step, writes the completed rows and exits 130/143)")
     r.add_argument("--divergence-limit", type=float, default=DEFAULTS.divergence_limit,
                    help="stop the run when a link position exceeds this magnitude [rad]")
-    r.add_argument("--progress", choices=("auto", "on", "off"), default="auto",
-                   help="progress bar on stderr (auto: when stderr is a terminal and the run takes > 2 s)")
+    r.add_argument("--name", metavar="STEM", default=None,
+                   help="file stem of the results (default: <scenario>_<controller>, with _<8 hex digits> of the "
+                        "--set overrides if any); a run that does not end ok writes <stem>_interrupted, "
+                        "<stem>_failed or <stem>_diverged instead, never over a complete result")
+    r.add_argument("--progress", nargs="?", const="on", choices=("auto", "on", "off"), default="auto",
+                   help="progress bar on stderr: --progress or 'on' always, 'off' never, 'auto' when stderr is a "
+                        "terminal and the run takes > 2 s")
     r.add_argument("--no-plot", action="store_true", help="do not write the tracking-error PNG")
     r.set_defaults(func=cmd_run)
 
@@ -128,9 +241,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     try:
+        check_paths(args)
         return args.func(args)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 
@@ -138,6 +261,9 @@ def entry() -> None:
     """Console-script entry point: see :func:`master.fmi.hard_exit` for why it ends with os._exit."""
     try:
         code = main()
+    except BrokenPipeError:  # the reader of stdout went away (e.g. '| head'): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        code = 2
     except SystemExit as exc:  # argparse's --help and usage errors
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
         if not isinstance(exc.code, int) and exc.code is not None:

@@ -62,13 +62,14 @@ def unpacked(fmu: Path | str) -> str:
     """
     digest = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
     root = cache_dir()
+    root.mkdir(parents=True, exist_ok=True)
+    for stale in root.glob(".tmp-*-*"):
+        pid = stale.name.split("-")[1]
+        if pid.isdigit() and not pid_alive(int(pid)):
+            shutil.rmtree(stale, ignore_errors=True)
     target = root / digest
     if target.is_dir():
         return str(target)
-    root.mkdir(parents=True, exist_ok=True)
-    for stale in root.glob(".tmp-*"):
-        if not pid_alive(int(stale.name.split("-")[1])):
-            shutil.rmtree(stale, ignore_errors=True)
     tmp = tempfile.mkdtemp(prefix=f".tmp-{os.getpid()}-", dir=root)
     try:
         extract(str(fmu), unzipdir=tmp)

@@ -60,6 +60,8 @@ def parse_set(items: list[str] | None, controller: str) -> dict[str, float | int
         name, text = name.strip(), text.strip()
         if not sep or not name or not text:
             raise ConfigError(f"--set {item!r} is not allowed: write NAME=VALUE, e.g. --set controller.K_p[1]=50")
+        if name in out:
+            raise ConfigError(f"--set {name} is not allowed twice: give each parameter once")
         integer = _is_integer(name, controller)
         try:
             value: float | int = int(text) if integer else float(text)

@@ -2,16 +2,24 @@
 
 CSV: first column ``time``, then ``component.variable`` columns, one row per
 communication point including t = 0, floats written with 17 significant
-digits (``%.17g``) so that they read back bit for bit. Files are written to a
-temporary name in the same folder and renamed, so a reader never sees a half
-written file; a failed run still writes the rows it completed.
+digits (``%.17g``) so that they read back bit for bit.
+
+``cable-cosim run`` streams the rows into ``<out>/.cable-cosim-tmp/<pid>/``
+(:class:`RunDir`) as the run proceeds (:class:`CsvSink`) and renames the
+finished files into ``<out>``, so a reader never sees a half written file. A
+run that did not end "ok" writes its completed rows under
+``<stem>_<status>`` (``_interrupted``, ``_failed``, ``_diverged``) and never
+replaces a complete result; every run removes the stale files of its own name
+set. Files get the mode ``0o666 & ~umask``.
 """
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import platform
+import shutil
 import sys
 import tempfile
 from importlib import metadata
@@ -25,13 +33,22 @@ from fmu_support.paramspec import flat_dict
 from .metrics import STEADY_FROM, joint_metrics
 
 
+def file_mode() -> int:
+    """The mode of a new file under the process's umask: 0o666 & ~umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write(path: Path, write) -> None:
+    """Write ``path`` through ``write(f)`` into a temporary file beside it, then rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "w", newline="") as f:
             write(f)
+        os.chmod(tmp, file_mode())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -47,6 +64,112 @@ def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
         if len(data):
             np.savetxt(f, data, fmt="%.17g", delimiter=",")
     atomic_write(path, w)
+
+
+TMP_DIR = ".cable-cosim-tmp"
+
+
+class RunDir:
+    """The private folder ``<out>/.cable-cosim-tmp/<pid>`` of one run, locked while the run lives.
+
+    Entering it removes the folders of runs whose lock nobody holds (processes
+    that were killed); leaving it removes the folder.
+    """
+
+    def __init__(self, out_dir: Path | str) -> None:
+        self.root = Path(out_dir) / TMP_DIR
+        self.path = self.root / str(os.getpid())
+        self._lock: int | None = None
+
+    def __enter__(self) -> RunDir:
+        import fcntl
+        self.root.mkdir(parents=True, exist_ok=True)
+        for other in self.root.iterdir():
+            if other != self.path and not _locked(other / "lock"):
+                shutil.rmtree(other, ignore_errors=True)
+        shutil.rmtree(self.path, ignore_errors=True)
+        self.path.mkdir()
+        self._lock = os.open(self.path / "lock", os.O_CREAT | os.O_WRONLY, 0o600)
+        fcntl.flock(self._lock, fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+        if self._lock is not None:
+            os.close(self._lock)
+        try:
+            self.root.rmdir()
+        except OSError:
+            pass  # another run's folder is still there
+
+
+def _locked(lock: Path) -> bool:
+    """Whether a live process holds ``lock`` (a missing lock file counts as free)."""
+    import fcntl
+    try:
+        fd = os.open(lock, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+
+
+class CsvSink:
+    """A :class:`master.cosim.Sink` that writes the rows to a CSV as they come, with the run summary's sums.
+
+    ``metrics()`` gives :func:`tracking_metrics`'s values from running sums
+    over the blocks (equal to the whole-table values up to rounding in the
+    last bits of the RMS values).
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self._f: Any = None
+        self.rows = 0
+
+    def open(self, columns: list[str]) -> None:
+        col = columns.index
+        self._t = col("time")
+        self._j = [(col(f"reference.qd[{i}]"), col(f"plant.q[{i}]"), col(f"controller.tau[{i}]")) for i in (1, 2)]
+        self._sums = np.zeros((2, 2))  # per joint: sum e^2 over the run, over t > STEADY_FROM
+        self._n_steady = 0
+        self._max = np.full((2, 2), -np.inf)  # per joint: max |e| for t > STEADY_FROM, max |tau|
+        self._f = open(self.path, "w", newline="")
+        self._f.write(",".join(columns) + "\n")
+
+    def write(self, block: np.ndarray) -> None:
+        np.savetxt(self._f, block, fmt="%.17g", delimiter=",")
+        self.rows += len(block)
+        steady = block[:, self._t] > STEADY_FROM
+        self._n_steady += int(np.count_nonzero(steady))
+        for i, (jd, jq, jt) in enumerate(self._j):
+            e = block[:, jd] - block[:, jq]
+            es = e[steady]
+            self._sums[i, 0] += float(np.sum(e * e))
+            self._sums[i, 1] += float(np.sum(es * es))
+            if es.size:
+                self._max[i, 0] = max(self._max[i, 0], float(np.max(np.abs(es))))
+            self._max[i, 1] = max(self._max[i, 1], float(np.max(np.abs(block[:, jt]))))
+
+    def close(self, status: str) -> None:
+        self._f.close()
+
+    def metrics(self) -> dict[str, Any]:
+        if not self.rows:
+            return {}
+        out: dict[str, Any] = {}
+        for i in (1, 2):
+            steady = self._n_steady > 0
+            out[f"rms_e_steady[{i}]"] = float(np.sqrt(self._sums[i - 1, 1] / self._n_steady)) if steady else None
+            out[f"rms_e_all[{i}]"] = float(np.sqrt(self._sums[i - 1, 0] / self.rows))
+            out[f"max_abs_e_steady[{i}]"] = self._max[i - 1, 0] if steady else None
+            out[f"max_abs_tau[{i}]"] = self._max[i - 1, 1]
+        return out
 
 
 def read_csv(path: Path):
@@ -88,15 +211,19 @@ def tracking_metrics(result) -> dict[str, Any]:
 
 
 def sidecar(result, csv_name: str, metrics: dict[str, Any]) -> dict[str, Any]:
-    """The JSON sidecar of a run: status, configuration, parameter values, versions, timing and ``metrics``."""
+    """The JSON sidecar of a run: status, configuration, parameter values, versions, timing and ``metrics``.
+
+    ``time_reached_s`` is the time of the last row in the CSV; ``config.overrides`` holds the --set values.
+    """
     rc = result.resolved
     cfg = dataclasses.asdict(rc.config)
-    sim_time = float(result.data[-1, 0]) if len(result.data) else 0.0
+    sim_time = result.sim_time
     return {
         "status": result.status,
         "message": result.message,
         "csv": csv_name,
-        "rows": int(len(result.data)),
+        "rows": int(result.n_rows),
+        "time_reached_s": sim_time,
         "config": cfg,
         "controller_fmu": f"{rc.entry.fmu}.fmu",
         "parameters": {
@@ -122,24 +249,70 @@ def strict_json(obj: Any) -> Any:
     return obj
 
 
-def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None) -> dict[str, Path]:
+ENDINGS = ("interrupted", "failed", "diverged")  # a run that did not end "ok" writes <stem>_<status>.*
+
+
+def run_stem(config) -> str:
+    """``<scenario>_<controller>``, with ``_<8 hex digits>`` of the --set overrides if there are any."""
+    stem = f"{config.scenario}_{config.controller}"
+    if config.overrides:
+        text = json.dumps(sorted(config.overrides.items()))
+        stem += "_" + hashlib.sha256(text.encode()).hexdigest()[:8]
+    return stem
+
+
+def name_set(out_dir: Path, name: str) -> dict[str, Path]:
+    """The files of one result name: CSV, sidecar and figure."""
+    return {"csv": out_dir / f"{name}.csv", "json": out_dir / f"{name}.json",
+            "png": out_dir / f"{name}_tracking_error.png"}
+
+
+def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None, *,
+              stem: str | None = None, csv: Path | None = None, work: Path | None = None) -> dict[str, Path]:
     """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths.
 
-    ``metrics`` are the sidecar's summary metrics, :func:`tracking_metrics` of ``result`` if not given.
+    The files are ``<stem>.*`` for an "ok" run, else ``<stem>_<status>.*``
+    (``stem`` defaults to :func:`run_stem`). ``csv``: the run's CSV already
+    streamed into ``work`` (:class:`CsvSink`), then ``metrics`` must be given;
+    otherwise the CSV is written from ``result.data``. ``metrics`` default to
+    :func:`tracking_metrics`. Files are made in ``work`` (default: a
+    :class:`RunDir` of ``out_dir``) and renamed into ``out_dir``; the stale
+    files of the name set are removed, and an "ok" run also removes its
+    stem's partial results.
     """
     out_dir = Path(out_dir)
-    rc = result.resolved.config
-    stem = f"{rc.scenario}_{rc.controller}"
-    paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json"}
-    write_csv(paths["csv"], result.columns, result.data)
-    if metrics is None:
-        metrics = tracking_metrics(result)
-    meta = strict_json(sidecar(result, paths["csv"].name, metrics))
-    atomic_write(paths["json"], lambda f: json.dump(meta, f, indent=2, default=str, allow_nan=False))
-    if plot and len(result.data) > 1:
-        paths["png"] = out_dir / f"{stem}_tracking_error.png"
-        plot_tracking_error(result, paths["png"])
-    return paths
+    if work is None:
+        with RunDir(out_dir) as rd:
+            return write_run(result, out_dir, plot, metrics, stem=stem, csv=csv, work=rd.path)
+    stem = stem or run_stem(result.resolved.config)
+    name = stem if result.ok else f"{stem}_{result.status}"
+    made = name_set(Path(work), name)
+    if csv is None:
+        write_csv(made["csv"], result.columns, result.data)
+        if metrics is None:
+            metrics = tracking_metrics(result)
+    else:
+        os.replace(csv, made["csv"])
+    assert metrics is not None
+    meta = strict_json(sidecar(result, made["csv"].name, metrics))
+    with open(made["json"], "w") as f:
+        json.dump(meta, f, indent=2, default=str, allow_nan=False)
+    if plot and result.n_rows > 1:
+        table = result if csv is None else dataclasses.replace(result, data=read_csv(made["csv"]).to_numpy())
+        plot_tracking_error(table, made["png"])
+    else:
+        del made["png"]
+    mode = file_mode()
+    final = name_set(out_dir, name)
+    for kind, path in made.items():
+        os.chmod(path, mode)
+        os.replace(path, final[kind])
+    stale = [p for kind, p in final.items() if kind not in made]
+    if result.ok:
+        stale += [p for ending in ENDINGS for p in name_set(out_dir, f"{stem}_{ending}").values()]
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return {kind: final[kind] for kind in made}
 
 
 def plot_tracking_error(result, path: Path) -> None:

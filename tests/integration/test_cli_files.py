@@ -1,0 +1,87 @@
+"""The files of ``cable-cosim run`` and ``compare``: modes under the umask, stems, stale files."""
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from master.results import read_csv
+
+pytestmark = pytest.mark.fmu
+
+ROOT = Path(__file__).resolve().parents[2]
+STEM = "sine_pid_fontsm"
+
+
+def cli(*args: str, umask: int = 0o022) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-m", "master.cli", *args], env=env, capture_output=True, text=True,
+                          timeout=300, preexec_fn=lambda: os.umask(umask))
+    assert "Traceback" not in proc.stderr, proc.stderr
+    return proc
+
+
+def run(fmu_dir: Path, out: Path, *args: str, umask: int = 0o022) -> subprocess.CompletedProcess:
+    return cli("run", "--fmu-dir", str(fmu_dir), "--out", str(out), "--stop-time", "0.05", "--progress", "off",
+               *args, umask=umask)
+
+
+def mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+@pytest.mark.parametrize("umask, expected", [(0o022, 0o644), (0o077, 0o600)])
+def test_run_files_honour_the_umask(fmu_dir, tmp_path, umask, expected):
+    assert run(fmu_dir, tmp_path, umask=umask).returncode == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == [f"{STEM}.csv", f"{STEM}.json", f"{STEM}_tracking_error.png"]
+    assert {mode(tmp_path / n) for n in names} == {expected}
+
+
+def test_compare_files_honour_the_umask(fmu_dir, tmp_path):
+    proc = cli("compare", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path), "--stop-time", "0.05", "--no-plot",
+               "--jobs", "2")
+    assert proc.returncode == 0, proc.stderr
+    files = [p for p in tmp_path.iterdir()]
+    assert {p.suffix for p in files} == {".csv", ".json", ".md"}
+    assert {mode(p) for p in files} == {0o644}
+
+
+def test_overrides_get_their_own_stem_and_name_sets_it(fmu_dir, tmp_path):
+    assert run(fmu_dir, tmp_path, "--no-plot").returncode == 0
+    assert run(fmu_dir, tmp_path, "--no-plot", "--set", "plant.m2=1.5", "--set", "controller.K_p[1]=50").returncode == 0
+    assert run(fmu_dir, tmp_path, "--no-plot", "--set", "controller.K_p[1]=50", "--set", "plant.m2=1.5").returncode == 0
+    assert run(fmu_dir, tmp_path, "--no-plot", "--set", "plant.m2=1.25").returncode == 0
+    assert run(fmu_dir, tmp_path, "--no-plot", "--name", "mine").returncode == 0
+    stems = sorted(p.stem for p in tmp_path.glob("*.csv"))
+    assert len(stems) == 4 and "mine" in stems and STEM in stems
+    hashed = [s for s in stems if s.startswith(f"{STEM}_")]
+    assert len(hashed) == 2 and all(len(s) == len(STEM) + 9 and int(s[-8:], 16) >= 0 for s in hashed)
+    overrides = sorted(json.dumps(json.loads((tmp_path / f"{s}.json").read_text())["config"]["overrides"],
+                                  sort_keys=True) for s in hashed)
+    assert overrides == ['{"controller.K_p[1]": 50.0, "plant.m2": 1.5}', '{"plant.m2": 1.25}']
+    assert json.loads((tmp_path / "mine.json").read_text())["csv"] == "mine.csv"
+
+
+def test_every_run_removes_the_stale_files_of_its_name_set(fmu_dir, tmp_path):
+    for ending in ("interrupted", "failed", "diverged"):
+        for suffix in (".csv", ".json", "_tracking_error.png"):
+            (tmp_path / f"{STEM}_{ending}{suffix}").write_text("stale")
+    assert run(fmu_dir, tmp_path).returncode == 0
+    assert (tmp_path / f"{STEM}_tracking_error.png").exists()
+    assert run(fmu_dir, tmp_path, "--no-plot").returncode == 0  # the figure of the run before is stale
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{STEM}.csv", f"{STEM}.json"]
+    # a run that diverges writes its own set, beside the complete result, and replaces its stale figure
+    (tmp_path / "x_diverged_tracking_error.png").write_text("stale")
+    bad = run(fmu_dir, tmp_path, "--no-plot", "--name", "x", "--stop-time", "2", "--divergence-limit", "10",
+              "--set", "controller.M_bar[1]=50", "--set", "controller.M_bar[2]=50")
+    assert bad.returncode == 2 and bad.stderr.startswith("error: run diverged")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{STEM}.csv", f"{STEM}.json", "x_diverged.csv",
+                                                         "x_diverged.json"]
+    meta = json.loads((tmp_path / "x_diverged.json").read_text())
+    assert meta["status"] == "diverged" and meta["rows"] == len(read_csv(tmp_path / "x_diverged.csv"))

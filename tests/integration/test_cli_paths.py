@@ -1,0 +1,75 @@
+"""Every subcommand with bad paths: one line on stderr, exit 2, no traceback, nothing built or run.
+
+The tests run as root in CI containers, where permissions do not stop a
+write; an unwritable place is therefore a path below a regular file.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), XDG_CACHE_HOME=str(cwd / "cache"))
+    return subprocess.run([sys.executable, "-m", "master.cli", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=120)
+
+
+BAD = [
+    (["build", "--out", "afile"], "--out afile is not allowed: it is an existing file; give a folder"),
+    (["build", "--out", "afile/x"], "--out afile/x is not allowed: it cannot be created (afile is a file, not a "
+                                    "folder)"),
+    (["run", "--out", "afile"], "--out afile is not allowed: it is an existing file; give a folder"),
+    (["run", "--out", "afile/x"], "--out afile/x is not allowed: it cannot be created"),
+    (["run", "--fmu-dir", "afile"], "--fmu-dir afile is not allowed: it is an existing file; give a folder"),
+    (["run", "--fmu-dir", "afile/x/y"], "--fmu-dir afile/x/y is not allowed: it cannot be created"),
+    (["compare", "--out", "afile"], "--out afile is not allowed: it is an existing file; give a folder"),
+    (["compare", "--fmu-dir", "afile/x"], "--fmu-dir afile/x is not allowed: it cannot be created"),
+    (["export-ssp", "--out", "adir"], "--out adir is not allowed: it is an existing folder; give a file name"),
+    (["export-ssp", "--out", "afile/loop.ssp"], "--out afile/loop.ssp: its folder afile is not allowed"),
+    (["export-ssp", "--fmu-dir", "afile"], "--fmu-dir afile is not allowed: it is an existing file"),
+    (["export-container", "--out", "adir"], "--out adir is not allowed: it is an existing folder; give a file name"),
+    (["export-container", "--out", "afile/loop.fmu"], "its folder afile is not allowed"),
+    (["info", "nope.fmu"], "nope.fmu: no such file"),
+    (["info", "afile"], "afile is not allowed: it is not an FMU (not a zip archive)"),
+    (["info", "adir"], "adir is not allowed: it is a folder; give an .fmu file"),
+    (["info", "azip.fmu"], "azip.fmu is not allowed: it is not a readable FMU"),
+    (["run", "--set", "plant.m2=1.5", "--set", "plant.m2=2"], "--set plant.m2 is not allowed twice"),
+    (["run", "--name", "a/b"], "--name 'a/b' is not allowed"),
+]
+
+
+@pytest.mark.parametrize("args, message", BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_a_bad_path_is_one_line_and_exit_2(tmp_path, args, message):
+    import zipfile
+    (tmp_path / "afile").write_text("a regular file\n")
+    (tmp_path / "adir").mkdir()
+    with zipfile.ZipFile(tmp_path / "azip.fmu", "w") as z:
+        z.writestr("readme.txt", "no modelDescription.xml")
+    fmus = ["--fmu-dir", "fresh_fmus"] if args[0] in ("run", "compare", "export-ssp") and "--fmu-dir" not in args \
+        else []
+    proc = cli(*args, *fmus, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], proc.stderr
+    assert not (tmp_path / "fresh_fmus").exists()  # nothing was built
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "cache") == ["adir", "afile", "azip.fmu"]
+
+
+@pytest.mark.fmu
+def test_info_into_a_closed_pipe_ends_quietly(fmu_dir, tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "master.cli", "info", str(fmu_dir / "CablePlant.fmu")],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before the first line ('| head -0')
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 2
+    assert err == ""
