@@ -11,7 +11,7 @@ import zipfile
 from pathlib import Path
 
 from .cosim import COUPLINGS, ConfigError, StopRequest
-from .options import DEFAULTS, add_run_options, config_from_args
+from .options import DEFAULTS, HelpFormatter, add_run_options, config_from_args
 from .portable import register_commands
 
 
@@ -180,18 +180,8 @@ def cmd_info(args) -> int:
     return 0
 
 
-class _Help(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows a default unless the option's help states it or it is None."""
-
-    def _get_help_string(self, action):
-        text = action.help or ""
-        if action.default is None or "(default" in text:
-            return text
-        return super()._get_help_string(action)
-
-
 def make_parser() -> argparse.ArgumentParser:
-    fmt = _Help
+    fmt = HelpFormatter
     p = argparse.ArgumentParser(prog="cable-cosim", formatter_class=fmt, description=(
         "Co-simulation of the adaptive PID-FONTSM control with time-delay estimation for a cable-driven "
         "2-DOF manipulator: plant and controllers as FMI 2.0 co-simulation FMUs, coupled by an fmpy master."))

@@ -223,7 +223,7 @@ class _Table:
         rows[:, 1:7] = self.reference.evaluate(t)
 
     def release(self, k1: int) -> None:
-        """Give back the memory of the rows before k1 (already written to the sink)."""
+        """Give back the memory of the rows before k1 (already written to the sink, never read again)."""
         if self._map is None:
             return
         end = k1 * self.ncol * 8 // mmap.PAGESIZE * mmap.PAGESIZE
@@ -275,7 +275,7 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
 
     status, message = "ok", ""
     k = k_done = -1
-    written = 0  # rows given to the sink
+    written = last = 0  # rows given to the sink; the first row of the last block
     timing = {}
     plant = ctrl = None
     progress = _progress_bar(n, config.progress)
@@ -306,8 +306,8 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
                     raise _Stopped
             if sink is not None:
                 sink.write(data[k0:k1])
-                written = k1
-                table.release(k1)
+                table.release(k0)  # the rows before this block; this block is kept as the last one
+                last, written = k0, k1
             progress.set_postfix_str(f"t = {(k1 - 1) * h:.3f} s", refresh=False)
             progress.update(min(k1, n) - progress.n)
         timing["loop_s"] = time.perf_counter() - loop0
@@ -335,9 +335,10 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
         return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing)
     if k_done + 1 > written:
         sink.write(data[written: k_done + 1])
-    last = data[max(k_done + 1 - BLOCK_ROWS, 0): k_done + 1].copy()
+        last = written
+    block = data[last: k_done + 1].copy()
     sink.close(status)
-    return RunResult(resolved, columns, last, status, message, wall, timing, n_rows=k_done + 1)
+    return RunResult(resolved, columns, block, status, message, wall, timing, n_rows=k_done + 1)
 
 
 class _Stopped(Exception):

@@ -15,6 +15,16 @@ from .cosim import COUPLINGS, ConfigError, RunConfig
 DEFAULTS = RunConfig()
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Adds "(default: ...)" to an option's help unless the help states it or the default is None."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default is None or "(default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
 def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True) -> None:
     """Add --controller, --scenario, --stop-time, --step, --tde-delay-steps, --coupling, --set and --fmu-dir.
 

@@ -85,3 +85,13 @@ def test_every_run_removes_the_stale_files_of_its_name_set(fmu_dir, tmp_path):
                                                          "x_diverged.json"]
     meta = json.loads((tmp_path / "x_diverged.json").read_text())
     assert meta["status"] == "diverged" and meta["rows"] == len(read_csv(tmp_path / "x_diverged.csv"))
+
+
+@pytest.mark.parametrize("flag", [["--progress"], ["--progress", "on"]])
+def test_the_progress_bar_reaches_100_percent(fmu_dir, tmp_path, flag):
+    proc = cli("run", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path), "--stop-time", "2.5", "--no-plot", *flag)
+    assert proc.returncode == 0, proc.stderr
+    last = proc.stderr.replace("\r", "\n").strip().splitlines()[-1]
+    assert last.lstrip().startswith("100%") and "2.50k/2.50k" in last and "t = 2.500 s" in last, last
+    assert cli("run", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path), "--stop-time", "0.05",
+               "--progress", "off").stderr == ""

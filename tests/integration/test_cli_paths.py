@@ -73,3 +73,12 @@ def test_info_into_a_closed_pipe_ends_quietly(fmu_dir, tmp_path):
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 2
     assert err == ""
+
+
+@pytest.mark.parametrize("command", ["build", "run", "compare", "info"])
+def test_help_states_each_default_once(tmp_path, command):
+    proc = cli(command, "--help", cwd=tmp_path)
+    assert proc.returncode == 0
+    text = " ".join(proc.stdout.split())
+    assert "(default: None)" not in text
+    assert text.count("(default: one per core)") == (command == "compare")

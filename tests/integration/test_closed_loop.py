@@ -198,3 +198,58 @@ def test_an_fmu_error_mid_run_stops_cleanly_with_the_fmu_message(fmu_dir, tmp_pa
     assert np.isfinite(res.data[:, 1:]).all()
     paths = write_run(res, tmp_path, plot=False)
     assert len(read_csv(paths["csv"])) == len(res.data)
+
+
+class BlockSink:
+    """Keeps the blocks run() streams to it, and can ask the run to stop after the first one."""
+
+    def __init__(self, stop=None):
+        self.blocks, self.events, self.stop = [], [], stop
+
+    def open(self, columns):
+        self.events.append(("open", list(columns)))
+
+    def write(self, block):
+        assert block.dtype == np.float64
+        self.blocks.append(block.copy())
+        if self.stop is not None:
+            self.stop.set()
+
+    def close(self, status):
+        self.events.append(("close", status))
+
+
+def test_a_sink_gets_every_row_in_blocks_bit_for_bit(gs_run, fmu_dir):
+    sink = BlockSink()
+    res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False), sink=sink)
+    assert res.ok and res.n_rows == 2001 == gs_run.n_rows
+    assert [len(b) for b in sink.blocks] == [1000, 1000, 1]
+    np.testing.assert_array_equal(np.vstack(sink.blocks), gs_run.data)
+    np.testing.assert_array_equal(res.data, gs_run.data[-1:])  # the last block only
+    assert sink.events == [("open", gs_run.columns), ("close", "ok")]
+
+
+def test_a_stop_request_ends_the_run_at_the_next_step(fmu_dir):
+    import threading
+    stop = threading.Event()
+    sink = BlockSink(stop)
+    res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False), sink=sink, stop=stop)
+    assert res.status == "interrupted" and "t = 1 s (step 1000 of 2000)" in res.message
+    assert res.n_rows == 1001 and [len(b) for b in sink.blocks] == [1000, 1]
+    assert np.isfinite(np.vstack(sink.blocks)).all() and sink.events[-1] == ("close", "interrupted")
+
+
+def test_instances_given_to_run_are_reset_reused_and_left_alive(gs_run, fmu_dir):
+    from master.fmi import FmuInstance
+    plant = FmuInstance(fmu_dir / "CablePlant.fmu", "plant")
+    ctrl = FmuInstance(fmu_dir / f"{gs_run.resolved.entry.fmu}.fmu", "controller")
+    try:
+        cfg = RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False)
+        other = run(dataclasses.replace(cfg, overrides={"plant.q_0[1]": 0.1}), instances=(plant, ctrl))
+        again = run(cfg, instances=(plant, ctrl))
+        assert other.ok and again.ok and plant._alive and ctrl._alive
+        assert other.column("plant.q[1]")[0] == 0.1
+        np.testing.assert_array_equal(again.data, gs_run.data)  # nothing left over from the run before
+    finally:
+        plant.close()
+        ctrl.close()
