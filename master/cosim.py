@@ -187,7 +187,8 @@ class Sink(Protocol):
 
 
 BLOCK_ROWS = 1000  # rows per block streamed to a sink, and per progress update
-_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0)  # reserve no swap for the rows not yet reached
+# reserve no swap for the rows not yet reached (Linux MAP_NORESERVE, which older mmap modules do not name)
+_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0x4000 if sys.platform.startswith("linux") else 0)
 
 
 class _Table:

@@ -70,10 +70,11 @@ TMP_DIR = ".cable-cosim-tmp"
 
 
 class RunDir:
-    """The private folder ``<out>/.cable-cosim-tmp/<pid>`` of one run, locked while the run lives.
+    """The private folder ``<out>/.cable-cosim-tmp/<pid>`` of one run, locked (flock) while the run lives.
 
-    Entering it removes the folders of runs whose lock nobody holds (processes
-    that were killed); leaving it removes the folder.
+    Entering it removes the folders of other runs that are not locked and whose
+    process is gone (or, if its id was reused, that are older than a minute);
+    leaving it removes the folder.
     """
 
     def __init__(self, out_dir: Path | str) -> None:
@@ -83,14 +84,13 @@ class RunDir:
 
     def __enter__(self) -> RunDir:
         import fcntl
-        self.root.mkdir(parents=True, exist_ok=True)
-        for other in self.root.iterdir():
-            if other != self.path and not _locked(other / "lock"):
-                shutil.rmtree(other, ignore_errors=True)
         shutil.rmtree(self.path, ignore_errors=True)
-        self.path.mkdir()
+        self.path.mkdir(parents=True)
         self._lock = os.open(self.path / "lock", os.O_CREAT | os.O_WRONLY, 0o600)
         fcntl.flock(self._lock, fcntl.LOCK_EX)
+        for other in self.root.iterdir():
+            if other != self.path and _stale(other):
+                shutil.rmtree(other, ignore_errors=True)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -103,20 +103,29 @@ class RunDir:
             pass  # another run's folder is still there
 
 
-def _locked(lock: Path) -> bool:
-    """Whether a live process holds ``lock`` (a missing lock file counts as free)."""
+def _stale(folder: Path) -> bool:
+    """Whether the RunDir ``folder`` belongs to no live run: its lock is free and its process gone or it is old."""
     import fcntl
+    import time
+
+    from .fmi import pid_alive
     try:
-        fd = os.open(lock, os.O_RDONLY)
+        fd = os.open(folder / "lock", os.O_RDONLY)
     except OSError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        return False
-    except OSError:
+        fd = None
+    if fd is not None:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return False  # a live run holds it
+        finally:
+            os.close(fd)
+    if not folder.name.isdigit() or not pid_alive(int(folder.name)):
         return True
-    finally:
-        os.close(fd)
+    try:
+        return time.time() - folder.stat().st_mtime > 60.0
+    except OSError:
+        return False
 
 
 class CsvSink:
