@@ -252,7 +252,8 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     caller (not freed); by default the FMUs are instantiated and freed here.
     ``sink``: receives the completed rows in blocks of ``BLOCK_ROWS`` as the run
     proceeds, then ``close(status)``; ``RunResult.data`` then holds only the
-    last block. ``stop``: checked once per step (between FMU calls); when set,
+    last block, and ``timing`` gets ``sink_s``, the time spent in ``write``
+    (part of ``loop_s``). ``stop``: checked once per step (between FMU calls); when set,
     the run ends with status "interrupted" after the rows completed so far.
     """
     from .coupling import STEPS, ClosedLoop, Divergence
@@ -306,7 +307,9 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
                 if stopped():
                     raise _Stopped
             if sink is not None:
+                w0 = time.perf_counter()
                 sink.write(data[k0:k1])
+                timing["sink_s"] = timing.get("sink_s", 0.0) + time.perf_counter() - w0
                 table.release(k0)  # the rows before this block; this block is kept as the last one
                 last, written = k0, k1
             progress.set_postfix_str(f"t = {(k1 - 1) * h:.3f} s", refresh=False)
