@@ -15,6 +15,16 @@ from .cosim import COUPLINGS, ConfigError, RunConfig
 DEFAULTS = RunConfig()
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Adds "(default: ...)" to an option's help unless the help states it or the default is None."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default is None or "(default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
 def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True) -> None:
     """Add --controller, --scenario, --stop-time, --step, --tde-delay-steps, --coupling, --set and --fmu-dir.
 
@@ -62,6 +72,8 @@ def parse_set(items: list[str] | None, controller: str) -> dict[str, float | int
         name, text = name.strip(), text.strip()
         if not sep or not name or not text:
             raise ConfigError(f"--set {item!r} is not allowed: write NAME=VALUE, e.g. --set controller.K_p[1]=50")
+        if name in out:
+            raise ConfigError(f"--set {name} is not allowed twice: give each parameter once")
         integer = _is_integer(name, controller)
         try:
             value: float | int = int(text) if integer else float(text)
