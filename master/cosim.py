@@ -256,6 +256,7 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     (part of ``loop_s``). ``stop``: checked once per step (between FMU calls); when set,
     the run ends with status "interrupted" after the rows completed so far.
     """
+    from .build import verify_fmu
     from .coupling import STEPS, ClosedLoop, Divergence
     from .fmi import FmuError, FmuInstance
 
@@ -286,6 +287,9 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
         if sink is not None:
             sink.open(columns)
         if instances is None:
+            for path in (plant_path, ctrl_path):
+                if (problem := verify_fmu(path)) is not None:
+                    raise FmuError(problem)
             plant = FmuInstance(plant_path, "plant")
             ctrl = FmuInstance(ctrl_path, "controller")
         else:

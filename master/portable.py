@@ -40,7 +40,7 @@ from fmu_support.paramspec import flatten
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 
 from .cosim import PLANT_OUTPUTS, TDE_OUTPUTS, ConfigError, ResolvedConfig, RunConfig
-from .options import add_run_options, config_from_args
+from .options import HelpFormatter, add_run_options, config_from_args
 
 SSD_NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -413,7 +413,7 @@ def cmd_env(args) -> int:
 
 def register_commands(subparsers) -> None:
     """Add the export-ssp, export-container and env subcommands to cable-cosim's parser."""
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = HelpFormatter
     s = subparsers.add_parser("export-ssp", formatter_class=fmt,
                               help="write the closed loop as an SSP 1.0 archive for other FMI tools")
     add_run_options(s, coupling=False)

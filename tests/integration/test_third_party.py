@@ -70,7 +70,8 @@ def our_jacobi_run(fmu_dir, tmp, overrides, controller="pid_fontsm", scenario="s
     out = Path(tmp) / f"ours_{controller}_{scenario}_{tde_delay_steps}_{len(overrides)}"
     argv = ["run", "--controller", controller, "--scenario", scenario, "--stop-time", repr(T), "--step", repr(H),
             "--tde-delay-steps", str(tde_delay_steps), "--coupling", "jacobi", "--fmu-dir", str(fmu_dir),
-            "--out", str(out), "--no-plot", "--progress", "off"] + _set_args(overrides)
+            "--out", str(out), "--name", f"{scenario}_{controller}", "--no-plot", "--progress", "off"]
+    argv += _set_args(overrides)
     assert main(argv) == 0
     df = read_csv(out / f"{scenario}_{controller}.csv")
     return list(df.columns), df.to_numpy()
