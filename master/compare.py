@@ -22,16 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from . import figures
 from .controllers import CONTROLLERS
 from .cosim import RunConfig
-from .metrics import METRIC_COLUMNS, run_metrics
+from .metrics import METRIC_COLUMNS, STEADY_FROM, run_metrics
 from .results import atomic_write, read_csv
 
 SCENARIOS_ORDER = ("sine", "triangle")
 CONTROLLERS_ORDER = ("pid_fontsm", "pid_nftsm", "pid1", "pid2", "tde_smc")
-# the paper's line styles (Figure 3 caption)
-STYLE = {"pid_fontsm": ("k", "-"), "pid_nftsm": ("r", "-"), "pid1": ("b", "-."), "pid2": ("g", "--"),
-         "tde_smc": ("c", "-")}
 FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, van, van zoom)
     "sine": (3, 4, 5, 6, 7, 8, 9),
     "triangle": (10, 11, 12, 13, 14, 15, 16),
@@ -165,21 +163,9 @@ def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_r
 
 # -------------------------------------------------------------------- figures
 def make_figures(tables, out_dir: Path) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """The paper's Figures 3-16 from the runs ``tables`` {(scenario, controller): (df, meta)}, as PNGs."""
+    plt = figures.pyplot()
     paths = []
-
-    def save(fig, name):
-        p = out_dir / name
-        tmp = out_dir / f".{name}.tmp.png"
-        fig.tight_layout()
-        fig.savefig(tmp, dpi=100)
-        plt.close(fig)
-        os.replace(tmp, p)
-        paths.append(p)
-
     for s, nums in FIGURES.items():
         present = [c for c in CONTROLLERS_ORDER if (s, c) in tables]
         if not present:
@@ -187,57 +173,36 @@ def make_figures(tables, out_dir: Path) -> list[Path]:
         f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = nums
         runs = {c: tables[(s, c)] for c in present}
         label = "sinusoidal" if s == "sine" else "triangular wave"
-        save(_per_joint(plt, runs, f"Fig. {f_track}: trajectory tracking, {label} reference", "q [rad]",
-                        lambda df, meta, j: df[f"plant.q[{j}]"], ref=True), f"fig{f_track:02d}_{s}_tracking.png")
-        save(_per_joint(plt, runs, f"Fig. {f_err}: tracking error e = qd - q, {label} (y-range: steady phase t > 2 s)",
-                        "e [rad]", lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"],
-                        ylim_steady=True), f"fig{f_err:02d}_{s}_tracking_error.png")
-        save(_per_joint(plt, runs, f"Fig. {f_tau}: control effort, {label}", "tau [N.m]",
-                        lambda df, meta, j: df[f"controller.tau[{j}]"]), f"fig{f_tau:02d}_{s}_control.png")
-        adaptive = {c: r for c, r in runs.items() if c in ("pid_fontsm", "pid_nftsm")}
+
+        def out(name):
+            return out_dir / name
+        paths.append(figures.save(plt, _per_joint(
+            plt, runs, f"Fig. {f_track}: trajectory tracking, {label} reference", "q [rad]",
+            lambda df, meta, j: df[f"plant.q[{j}]"], ref=True, zoom=0.15), out(f"fig{f_track:02d}_{s}_tracking.png")))
+        paths.append(figures.save(plt, _per_joint(
+            plt, runs, f"Fig. {f_err}: tracking error, {label} reference", "e = qd - q [rad]",
+            lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"]),
+            out(f"fig{f_err:02d}_{s}_tracking_error.png")))
+        paths.append(figures.save(plt, _per_joint(
+            plt, runs, f"Fig. {f_tau}: control effort, {label} reference", "τ [N·m]",
+            lambda df, meta, j: df[f"controller.tau[{j}]"], zoom=0.25), out(f"fig{f_tau:02d}_{s}_control.png")))
+        adaptive = [c for c in ("pid_fontsm", "pid_nftsm") if c in runs]
         if adaptive:
-            save(_per_joint(plt, adaptive, f"Fig. {f_khat}: adaptive gain k_hat, {label}", "k_hat",
-                            lambda df, meta, j: df[f"controller.k_hat[{j}]"]), f"fig{f_khat:02d}_{s}_k_hat.png")
+            paths.append(figures.save(plt, _k_hat(plt, runs, adaptive, f"Fig. {f_khat}: adaptive gain k_hat, {label} "
+                                                  "reference"), out(f"fig{f_khat:02d}_{s}_k_hat.png")))
         tde = {c: r for c, r in runs.items() if c in ("pid_fontsm", "pid_nftsm", "tde_smc")}
         if tde:
-            save(_per_joint(plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {label} (y-range: steady phase)",
-                            "H - H_hat [N.m]", _tde_error, ylim_steady=True), f"fig{f_tde:02d}_{s}_tde_error.png")
-        if "pid_nftsm" in present:
+            paths.append(figures.save(plt, _per_joint(
+                plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {label} reference", "H - H_hat [N·m]", _tde_error),
+                out(f"fig{f_tde:02d}_{s}_tde_error.png")))
+        if "pid_nftsm" in runs:
             df = runs["pid_nftsm"][0]
-            for num, zoom in ((f_van, False), (f_zoom, True)):
-                # the zoom windows differ per joint: no shared time axis there
-                fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=not zoom)
-                t = df["time"].to_numpy()
-                for j, ax in zip((1, 2), axes):
-                    de = (df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy()
-                    ub = df[f"controller.u_bar[{j}]"].to_numpy()
-                    sg = df[f"controller.singular_term[{j}]"].to_numpy()
-                    if zoom:  # around the largest spike of the singular element in the steady phase
-                        idx = np.flatnonzero(t > 2.0)
-                        kmax = idx[np.argmax(sg[idx])] if idx.size else int(np.argmax(sg))
-                        sel = (t > t[kmax] - 0.05) & (t < t[kmax] + 0.05)
-                    else:
-                        sel = slice(None)
-                    ax.plot(t[sel], de[sel], "k-", lw=0.9, label="de = dqd - dq [rad/s]")
-                    ax.plot(t[sel], ub[sel], "r-.", lw=0.9, label="u_bar (eq. 34) [rad/s2]")
-                    ax2 = ax.twinx()
-                    ax2.plot(t[sel], sg[sel], "b-.", lw=0.8, label="|de|^(1 - c_bar_2)")
-                    ax2.set_ylabel("|de|^(1-c2)", color="b")
-                    if not zoom:
-                        lim = 1.5 * max(np.max(np.abs(de[t > 2.0])), np.max(np.abs(ub[t > 2.0])))
-                        ax.set_ylim(-lim, lim)
-                    ax.set_ylabel(f"joint {j}")
-                    ax.grid(True, alpha=0.3)
-                    if zoom:
-                        ax.set_xlabel("time [s]")
-                    if j == 1:
-                        ax.legend(fontsize=7, loc="upper left")
-                        ax2.legend(fontsize=7, loc="upper right")
-                axes[1].set_xlabel("time [s]")
-                what = "zoom on the largest steady-phase spike" if zoom else "whole run (left axis: steady-phase range)"
-                fig.suptitle(f"Fig. {num}: Van's control, {label}: de, u_bar and |de|^(1-c_bar_2); {what}",
-                             fontsize=9)
-                save(fig, f"fig{num:02d}_{s}_van_singular{'_zoom' if zoom else ''}.png")
+            paths.append(figures.save(plt, _van(plt, df, f"Fig. {f_van}: Van's control, {label} reference: "
+                                                "de, u_bar and the singular element"),
+                                      out(f"fig{f_van:02d}_{s}_van_singular.png")))
+            paths.append(figures.save(plt, _van_zoom(plt, df, f"Fig. {f_zoom}: Van's control, {label} reference, "
+                                                     "zoom: the singular element spikes where de crosses zero"),
+                                      out(f"fig{f_zoom:02d}_{s}_van_singular_zoom.png")))
     return paths
 
 
@@ -247,26 +212,110 @@ def _tde_error(df, meta, j):
     return df[f"controller.tau[{j}]"] - m_bar * df[f"plant.ddq[{j}]"] - df[f"controller.H_hat[{j}]"]
 
 
-def _per_joint(plt, runs, title, ylabel, series, ref=False, ylim_steady=False):
-    """A figure of ``series(df, meta, j)`` per run, one axis per joint; ``runs``: {controller: (df, meta)}."""
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
-    for j, ax in zip((1, 2), axes):
-        if ref:
-            df0 = next(iter(runs.values()))[0]
-            ax.plot(df0["time"], df0[f"reference.qd[{j}]"], "k-.", lw=1.2, label="reference")
-        for c, (df, meta) in runs.items():
-            col, ls = STYLE[c]
-            ax.plot(df["time"], series(df, meta, j), color=col, ls=ls, lw=0.9, label=CONTROLLERS[c].label)
-        if ylim_steady:
-            vals = [np.abs(series(df, meta, j))[df["time"] > 2.0] for df, meta in runs.values()]
-            vals = [v for v in vals if len(v)]
-            if vals:
-                lim = 1.3 * max(float(np.max(v)) for v in vals)
-                ax.set_ylim(-lim, lim)
-        ax.set_ylabel(f"{ylabel}, joint {j}")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=7, loc="upper right")
-    axes[1].set_xlabel("time [s]")
+def _per_joint(plt, runs, title, ylabel, series, ref=False, zoom=0.0):
+    """``series(df, meta, j)`` of every run, one row per joint, transient and steady phase side by side.
+
+    ``runs``: {controller: (df, meta)}. With ``ref`` the reference qd is drawn too. With ``zoom`` > 0
+    a third column shows the steady phase over +-``zoom`` s around the time where the lines part most
+    (largest spread between the runs, both joints weighed alike), shaded in the steady-phase panel.
+    """
+    df0 = next(iter(runs.values()))[0]
+    t = df0["time"].to_numpy()
+    ys = {j: {c: np.asarray(series(df, meta, j), dtype=float) for c, (df, meta) in runs.items()} for j in (1, 2)}
+    windows_zoom = []
+    if zoom and t[-1] > STEADY_FROM:
+        n = min(len(y) for y in ys[1].values())
+        steady = np.flatnonzero(t[:n] > STEADY_FROM)
+        spread = sum(sp / (sp.max() or 1.0) for sp in
+                     (np.ptp(np.array([y[:n] for y in ys[j].values()])[:, steady], axis=0) for j in (1, 2)))
+        tc = t[steady[np.argmax(spread)]]
+        windows_zoom = [(max(STEADY_FROM, tc - zoom), min(t[-1], tc + zoom), "")]
+    fig, axes, windows = figures.phase_grid(
+        plt, [f"joint {j}: {ylabel}" for j in (1, 2)], float(t[-1]), title,
+        extra=(f"zoom at t = {windows_zoom[0][0]:.2f}-{windows_zoom[0][1]:.2f} s",) if windows_zoom else (),
+        row_height=2.6)
+    for j, row in zip((1, 2), axes):
+        lines = [(t, df0[f"reference.qd[{j}]"].to_numpy(), {"label": "reference qd", **figures.REFERENCE})] \
+            if ref else []
+        lines += [(runs[c][0]["time"].to_numpy(), y, figures.line_kw(c)) for c, y in ys[j].items()]
+        for t_c, y, kw in lines:
+            figures.plot_windows(row, windows + windows_zoom, t_c, y, **kw)
+        if windows_zoom:
+            row[-1].set_xlim(windows_zoom[0][0], windows_zoom[0][1])
+            row[1].axvspan(windows_zoom[0][0], windows_zoom[0][1], color="0.85", zorder=0)
+    figures.legend_below(fig, axes)
+    return fig
+
+
+def _k_hat(plt, runs, adaptive, title):
+    """k_hat of the adaptive laws, one column per law (their gains have different units), one row per joint."""
+    fig = plt.figure(figsize=(10, 5.6), layout="constrained")
+    axes = fig.subplots(2, len(adaptive), sharex=True, squeeze=False)
+    for col, c in enumerate(adaptive):
+        df = runs[c][0]
+        u = figures.output_unit(c, "k_hat")
+        axes[0][col].set_title(CONTROLLERS[c].label, fontsize=9)
+        for j, ax in zip((1, 2), axes[:, col]):
+            ax.plot(df["time"], df[f"controller.k_hat[{j}]"], **figures.line_kw(c))
+            ax.set_ylabel(f"joint {j}: k_hat [{u}]")
+            ax.grid(True, alpha=0.3)
+        axes[-1][col].set_xlabel("time t [s]")
+    fig.suptitle(title, fontsize=10)
+    figures.legend_below(fig, axes)
+    return fig
+
+
+VAN_SIGNALS = (  # (label, colour) of de = dqd - dq, u_bar (eq. 34) and |de|^(1 - c_bar_2)
+    ("de [rad/s]", "#000000"),
+    ("u_bar [rad/s²]", "#D55E00"),
+    ("|de|^(1-c̄₂)\n[(rad/s)^(1-c̄₂)]", "#0072B2"),
+)
+
+
+def _van_signals(df, j):
+    return ((df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy(), df[f"controller.u_bar[{j}]"].to_numpy(),
+            df[f"controller.singular_term[{j}]"].to_numpy())
+
+
+def _van(plt, df, title):
+    """Van's de, u_bar and singular element over the whole run: a row per signal and joint."""
+    t = df["time"].to_numpy()
+    labels = [f"joint {j}: {name}" for j in (1, 2) for name, _ in VAN_SIGNALS]
+    fig, axes, windows = figures.phase_grid(plt, labels, float(t[-1]), title, row_height=1.45)
+    for j in (1, 2):
+        for k, (y, (_, colour)) in enumerate(zip(_van_signals(df, j), VAN_SIGNALS)):
+            figures.plot_windows(axes[3 * (j - 1) + k], windows, t, y, color=colour, lw=0.8)
+    return fig
+
+
+def _van_zoom(plt, df, title, half_width=0.04):
+    """De, u_bar and the singular element around the largest steady-phase spike, one column per joint.
+
+    Vertical lines mark the zero crossings of de (linear interpolation between samples).
+    """
+    t = df["time"].to_numpy()
+    fig = plt.figure(figsize=(10, 7.5), layout="constrained")
+    axes = fig.subplots(3, 2, sharex="col", squeeze=False)
+    for j in (1, 2):
+        de, ub, sg = signals = _van_signals(df, j)
+        idx = np.flatnonzero(t > STEADY_FROM)
+        if not idx.size:
+            idx = np.arange(len(t))
+        kmax = idx[np.argmax(sg[idx])]
+        sel = (t >= t[kmax] - half_width) & (t <= t[kmax] + half_width)
+        k = np.flatnonzero(sel[:-1] & sel[1:] & (np.sign(de[:-1]) != np.sign(de[1:])))
+        crossings = t[k] + (t[k + 1] - t[k]) * de[k] / (de[k] - de[k + 1])
+        for row, (y, (name, colour)) in enumerate(zip(signals, VAN_SIGNALS)):
+            ax = axes[row][j - 1]
+            ax.plot(t[sel], y[sel], color=colour, lw=1.0, marker=".", ms=3)
+            for tc in crossings:
+                ax.axvline(tc, color="0.6", lw=0.7, ls=":", zorder=0)
+            ax.set_ylabel(name)
+            ax.grid(True, axis="y", alpha=0.3)
+            ax.tick_params(labelsize=8)
+        axes[0][j - 1].axhline(0.0, color="0.3", lw=0.6)
+        axes[0][j - 1].set_title(f"joint {j}: {len(crossings)} zero crossings of de (dotted lines)", fontsize=9)
+        axes[-1][j - 1].set_xlabel("time t [s]")
     fig.suptitle(title, fontsize=10)
     return fig
 

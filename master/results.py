@@ -22,7 +22,8 @@ import numpy as np
 
 from fmu_support.paramspec import flat_dict
 
-from .metrics import STEADY_FROM, joint_metrics
+from .figures import plot_tracking_error
+from .metrics import joint_metrics
 
 
 def atomic_write(path: Path, write) -> None:
@@ -141,44 +142,3 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
         plot_tracking_error(result, paths["png"])
     return paths
 
-
-def plot_tracking_error(result, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rc = result.resolved
-    t = result.column("time")
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    for i, ls in ((1, "-"), (2, "--")):
-        axes[0].plot(t, result.column(f"reference.qd[{i}]"), "k-." if i == 1 else "k:", lw=1, label=f"qd[{i}]")
-        axes[0].plot(t, result.column(f"plant.q[{i}]"), ls, lw=1, label=f"q[{i}]")
-        axes[1].plot(t, result.column(f"reference.qd[{i}]") - result.column(f"plant.q[{i}]"), ls, lw=1,
-                     label=f"e[{i}]")
-        axes[2].plot(t, result.column(f"controller.tau[{i}]"), ls, lw=1, label=f"tau[{i}]")
-    axes[0].set_ylabel("position [rad]")
-    axes[1].set_ylabel("tracking error e = qd - q [rad]")
-    axes[2].set_ylabel("motor torque [N.m]")
-    axes[2].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-    steady = t > STEADY_FROM
-    if steady.any():
-        lim = max(np.max(np.abs(result.column(f"reference.qd[{i}]")[steady] - result.column(f"plant.q[{i}]")[steady]))
-                  for i in (1, 2))
-        axes[1].set_ylim(-3 * lim, 3 * lim)
-        axes[1].set_title(f"y-range: 3x the steady-phase (t > {STEADY_FROM:g} s) peak; initial transient clipped",
-                          fontsize=8)
-    fig.suptitle(f"{rc.entry.label}: {rc.config.scenario} reference, h = {rc.config.step * 1e3:g} ms, "
-                 f"L = {rc.config.tde_delay_steps} step(s), {rc.config.coupling}", fontsize=10)
-    fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=f".{Path(path).name}.", suffix=".png", dir=Path(path).parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
