@@ -25,7 +25,7 @@ import numpy as np
 from . import figures
 from .controllers import CONTROLLERS
 from .cosim import RunConfig
-from .metrics import METRIC_COLUMNS, STEADY_FROM, run_metrics
+from .metrics import METRIC_COLUMNS, REACH_TOL, STEADY_FROM, run_metrics
 from .results import atomic_write, read_csv
 
 SCENARIOS_ORDER = ("sine", "triangle")
@@ -150,10 +150,38 @@ def write_metrics(rows, out_dir: Path) -> None:
     atomic_write(out_dir / "metrics.md", lambda f: f.write(markdown_table(rows)))
 
 
+K_HAT_UNIT = (f"{figures.output_unit('pid_fontsm', 'k_hat')} (proposed), "
+              f"{figures.output_unit('pid_nftsm', 'k_hat')} (Van)")
+# metric -> (unit, definition); the definitions of master.metrics, per joint, over the rows t_k = k h
+METRIC_DEFINITIONS: dict[str, tuple[str, str]] = {
+    "rms_e": ("rad", "RMS of the tracking error e = qd - q over the whole run"),
+    "rms_e_steady": ("rad", f"RMS of e over the steady phase t_k > {STEADY_FROM:g} s"),
+    "max_abs_e_steady": ("rad", f"max |e| over the steady phase t_k > {STEADY_FROM:g} s"),
+    "t_reach": ("s", f"the first t_k with |e_k| < {REACH_TOL:g} rad (empty: never)"),
+    "rms_tau": ("N·m", "RMS of the motor torque tau over the whole run"),
+    "max_abs_tau": ("N·m", "max |tau| over the whole run, initial transient included"),
+    "chattering": ("N·m", "RMS of the change of torque per step, tau_k - tau_(k-1): how much tau chatters"),
+    "k_hat_final": (K_HAT_UNIT, "the adaptive gain at the last row: k_hat_1 of eq. (12) for the proposed law, "
+                                "k_hat_2 of eq. (21) for Van's (adaptive laws only)"),
+    "k_hat_max": (K_HAT_UNIT, "the largest value of the adaptive gain over the run (adaptive laws only)"),
+    "tde_err_max": ("N·m", "max |H - H_hat| over the whole run: the TDE error, with the true H_k = tau_k - M_bar "
+                           "ddq_k of eq. (4) (ddq_k the plant's exact acceleration) and H_hat the controller's "
+                           "estimate of eq. (15) (TDE laws only)"),
+    "tde_err_rms_steady": ("N·m", f"RMS of H - H_hat over the steady phase t_k > {STEADY_FROM:g} s "
+                                  "(TDE laws only)"),
+    "singular_max": ("(rad/s)^(1-c̄₂)", "max of Van's singular element |de|^(1 - c_bar_2), de = dqd - dq "
+                                        "(Van's law only)"),
+    "singular_gt_10": ("steps", "number of rows where |de|^(1 - c_bar_2) > 10 (Van's law only)"),
+    "singular_gt_100": ("steps", "number of rows where |de|^(1 - c_bar_2) > 100 (Van's law only)"),
+}
+
+
 def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_reach", "rms_tau", "max_abs_tau",
                                "chattering", "k_hat_final", "k_hat_max", "tde_err_max", "tde_err_rms_steady",
                                "singular_max", "singular_gt_10", "singular_gt_100")) -> str:
-    head = ["scenario", "controller", "joint", *cols]
+    """The metrics as a Markdown table, each metric's unit in its column header."""
+    units = {c: "rad/s² or rad/s" if c.startswith("k_hat") else METRIC_DEFINITIONS[c][0] for c in cols}
+    head = ["scenario", "controller", "joint", *(f"{c} [{units[c]}]" for c in cols)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         lines.append("| " + " | ".join([r["scenario"], r["controller"], str(r["joint"])]
@@ -161,49 +189,52 @@ def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_r
     return "\n".join(lines) + "\n"
 
 
+def metric_definitions() -> str:
+    """The definitions of the metrics table, as a Markdown list."""
+    lines = [f"- `{name}` [{u}]: {text}." for name, (u, text) in METRIC_DEFINITIONS.items()]
+    return ("Per joint, over the recorded rows t_k = k h (t_0 = 0 included); an empty cell: not defined for "
+            "that controller.\n\n" + "\n".join(lines) + "\n")
+
+
 # -------------------------------------------------------------------- figures
 def make_figures(tables, out_dir: Path) -> list[Path]:
     """The paper's Figures 3-16 from the runs ``tables`` {(scenario, controller): (df, meta)}, as PNGs."""
     plt = figures.pyplot()
-    paths = []
+    return [figures.save(plt, fig, Path(out_dir) / name) for name, fig in comparison_figures(plt, tables)]
+
+
+def comparison_figures(plt, tables):
+    """Yield ``(file name, figure)`` for the paper's Figures 3-16, one figure at a time."""
     for s, nums in FIGURES.items():
-        present = [c for c in CONTROLLERS_ORDER if (s, c) in tables]
-        if not present:
+        runs = {c: tables[(s, c)] for c in CONTROLLERS_ORDER if (s, c) in tables}
+        if not runs:
             continue
         f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = nums
-        runs = {c: tables[(s, c)] for c in present}
-        label = "sinusoidal" if s == "sine" else "triangular wave"
-
-        def out(name):
-            return out_dir / name
-        paths.append(figures.save(plt, _per_joint(
-            plt, runs, f"Fig. {f_track}: trajectory tracking, {label} reference", "q [rad]",
-            lambda df, meta, j: df[f"plant.q[{j}]"], ref=True, zoom=0.15), out(f"fig{f_track:02d}_{s}_tracking.png")))
-        paths.append(figures.save(plt, _per_joint(
-            plt, runs, f"Fig. {f_err}: tracking error, {label} reference", "e = qd - q [rad]",
-            lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"]),
-            out(f"fig{f_err:02d}_{s}_tracking_error.png")))
-        paths.append(figures.save(plt, _per_joint(
-            plt, runs, f"Fig. {f_tau}: control effort, {label} reference", "τ [N·m]",
-            lambda df, meta, j: df[f"controller.tau[{j}]"], zoom=0.25), out(f"fig{f_tau:02d}_{s}_control.png")))
+        ref = f"{'sinusoidal' if s == 'sine' else 'triangular wave'} reference"
+        yield f"fig{f_track:02d}_{s}_tracking.png", _per_joint(
+            plt, runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
+            lambda df, meta, j: df[f"plant.q[{j}]"], ref=True, zoom=0.15)
+        yield f"fig{f_err:02d}_{s}_tracking_error.png", _per_joint(
+            plt, runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
+            lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"])
+        yield f"fig{f_tau:02d}_{s}_control.png", _per_joint(
+            plt, runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
+            lambda df, meta, j: df[f"controller.tau[{j}]"], zoom=0.25)
         adaptive = [c for c in ("pid_fontsm", "pid_nftsm") if c in runs]
         if adaptive:
-            paths.append(figures.save(plt, _k_hat(plt, runs, adaptive, f"Fig. {f_khat}: adaptive gain k_hat, {label} "
-                                                  "reference"), out(f"fig{f_khat:02d}_{s}_k_hat.png")))
+            yield f"fig{f_khat:02d}_{s}_k_hat.png", _k_hat(plt, runs, adaptive,
+                                                           f"Fig. {f_khat}: adaptive gain k_hat, {ref}")
         tde = {c: r for c, r in runs.items() if c in ("pid_fontsm", "pid_nftsm", "tde_smc")}
         if tde:
-            paths.append(figures.save(plt, _per_joint(
-                plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {label} reference", "H - H_hat [N·m]", _tde_error),
-                out(f"fig{f_tde:02d}_{s}_tde_error.png")))
+            yield f"fig{f_tde:02d}_{s}_tde_error.png", _per_joint(
+                plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error)
         if "pid_nftsm" in runs:
             df = runs["pid_nftsm"][0]
-            paths.append(figures.save(plt, _van(plt, df, f"Fig. {f_van}: Van's control, {label} reference: "
-                                                "de, u_bar and the singular element"),
-                                      out(f"fig{f_van:02d}_{s}_van_singular.png")))
-            paths.append(figures.save(plt, _van_zoom(plt, df, f"Fig. {f_zoom}: Van's control, {label} reference, "
-                                                     "zoom: the singular element spikes where de crosses zero"),
-                                      out(f"fig{f_zoom:02d}_{s}_van_singular_zoom.png")))
-    return paths
+            yield f"fig{f_van:02d}_{s}_van_singular.png", _van(
+                plt, df, f"Fig. {f_van}: Van's control, {ref}: de, u_bar and the singular element")
+            yield f"fig{f_zoom:02d}_{s}_van_singular_zoom.png", _van_zoom(
+                plt, df, f"Fig. {f_zoom}: Van's control, {ref}, zoom: u_bar and the singular element spike "
+                         "where de crosses zero")
 
 
 def _tde_error(df, meta, j):
@@ -223,9 +254,9 @@ def _per_joint(plt, runs, title, ylabel, series, ref=False, zoom=0.0):
     t = df0["time"].to_numpy()
     ys = {j: {c: np.asarray(series(df, meta, j), dtype=float) for c, (df, meta) in runs.items()} for j in (1, 2)}
     windows_zoom = []
-    if zoom and t[-1] > STEADY_FROM:
-        n = min(len(y) for y in ys[1].values())
-        steady = np.flatnonzero(t[:n] > STEADY_FROM)
+    n = min(len(y) for y in ys[1].values())  # a diverged run is shorter
+    steady = np.flatnonzero(t[:n] > STEADY_FROM)
+    if zoom and steady.size:
         spread = sum(sp / (sp.max() or 1.0) for sp in
                      (np.ptp(np.array([y[:n] for y in ys[j].values()])[:, steady], axis=0) for j in (1, 2)))
         tc = t[steady[np.argmax(spread)]]
@@ -333,8 +364,8 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
     L.append("# The paper's comparison (section 4), reproduced through the FMUs\n")
     L.append(f"Generated by `cable-cosim compare`: {stop_time:g} s per run, h = 1 ms, L = 1 step, "
              f"Gauss-Seidel coupling, Table 1 parameters unchanged. Wall time of the whole comparison: "
-             f"{wall:.1f} s with {jobs} parallel process(es). Metrics: `metrics.csv` / `metrics.md`; their "
-             f"definitions: `master/metrics.py`. Verdicts below are computed from the metrics.\n")
+             f"{wall:.1f} s with {jobs} parallel process(es). The metrics (`metrics.csv`, `metrics.md`) are defined "
+             f"at the end of this report. Verdicts below are computed from the metrics.\n")
     names = {c: CONTROLLERS[c].label for c in CONTROLLERS_ORDER}
     present = sorted({c for (_, c) in tables})
     for s in SCENARIOS_ORDER:
@@ -396,7 +427,7 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
                 slope = (k[-1] - k[half][0]) / (t[-1] - t[half][0]) if half.sum() > 1 else float("nan")
                 L.append(f"- joint {j}: k_hat from {k[0]:.4g} to {k[-1]:.4g} (max {k.max():.4g}); non-decreasing: "
                          f"{'yes' if nondecr else 'NO'}; mean growth rate over the second half of the run "
-                         f"{slope:.3g} 1/s.\n")
+                         f"{slope:.3g} rad/s².\n")
             L.append("\n**Claim: Van's singular element |de|^(1-c_bar_2) spikes when de crosses zero.**\n")
             for j in (1, 2):
                 de = (df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy()
@@ -429,6 +460,7 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
                          f"final {k[-1]:.4g}.\n")
     L.append("\n## Metrics\n\n")
     L.append(markdown_table(rows))
+    L.append("\n" + metric_definitions())
     if present:
         L.append("\nControllers: " + "; ".join(f"`{c}` = {names[c]}" for c in CONTROLLERS_ORDER if c in present)
                  + ".\n")

@@ -142,8 +142,13 @@ def run_title(result) -> str:
 
 
 def plot_tracking_error(result, path: Path) -> None:
-    """The run figure: qd and q per joint, the tracking error e = qd - q, the motor torque tau."""
+    """Write the run figure (:func:`tracking_figure`) as PNG."""
     plt = pyplot()
+    save(plt, tracking_figure(plt, result), path)
+
+
+def tracking_figure(plt, result):
+    """The run figure: qd and q per joint, the tracking error e = qd - q, the motor torque tau."""
     t = result.column("time")
     fig, axes, windows = phase_grid(
         plt, ["joint 1: q [rad]", "joint 2: q [rad]", "e = qd - q [rad]", "motor torque τ [N·m]"],
@@ -157,4 +162,4 @@ def plot_tracking_error(result, path: Path) -> None:
         plot_windows(axes[3], windows, t, result.column(f"controller.tau[{i}]"), color=colour, ls=ls, lw=1.0,
                      label=f"joint {i}")
     legend_below(fig, axes)
-    save(plt, fig, path)
+    return fig

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -10,6 +11,7 @@ import pytest
 
 from master.cli import main
 from master.compare import CONTROLLERS_ORDER, FIGURES, SCENARIOS_ORDER
+from master.metrics import METRIC_COLUMNS
 
 pytestmark = pytest.mark.fmu
 STOP = 2.5  # s: long enough for a steady phase (t > 2 s)
@@ -36,6 +38,10 @@ def test_every_file_is_written(compare_dir):
         assert (compare_dir / name).stat().st_size > 100
     report = (compare_dir / "REPORT.md").read_text()
     assert "smallest steady-phase tracking error" in report and "singular element" in report
+    header = next(line for line in report.splitlines() if line.startswith("| scenario |"))
+    for name in METRIC_COLUMNS:  # every metric with its unit in the table header, and defined
+        assert re.search(rf"\| {name} \[[^\]]+\] \|", header), name
+        assert re.search(rf"^- `{name}` \[[^\]]+\]: \w", report, re.M), name
 
 
 def _independent_metrics(df: pd.DataFrame, joint: int, m_bar: float | None) -> dict:

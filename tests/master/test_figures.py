@@ -1,0 +1,131 @@
+"""The figures of a run and of the comparison, drawn from synthetic tables: files, units, legends, styles."""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from master import figures
+from master.compare import CONTROLLERS_ORDER, FIGURES, comparison_figures
+from master.cosim import RunConfig, RunResult
+
+H = 1e-3
+T_END = 3.0  # s: a transient and a steady phase
+UNIT = re.compile(r"\[[^\]]+\]")
+
+
+def _signals(t: np.ndarray, j: int, shift: float) -> dict[str, np.ndarray]:
+    qd = np.sin(np.pi * t / 6) + np.sin(np.pi * t / 8)
+    e = 0.08 * np.exp(-3 * t) + 1e-3 * (1 + shift) * np.sin(2 * np.pi * t)
+    de = 1e-3 * np.sin(2 * np.pi * 50 * t + shift)  # crosses zero every 10 ms
+    return {f"reference.qd[{j}]": qd, f"reference.dqd[{j}]": np.cos(t) + de, f"plant.q[{j}]": qd - e,
+            f"plant.dq[{j}]": np.cos(t), f"plant.ddq[{j}]": -np.sin(t),
+            f"controller.tau[{j}]": 250 * np.exp(-50 * t) + 20 * np.sin(t + shift),
+            f"controller.k_hat[{j}]": 1 + 9 * np.exp(-t), f"controller.H_hat[{j}]": np.sin(t + shift),
+            f"controller.u_bar[{j}]": 0.1 * np.maximum(np.abs(de), 2.0 ** -52) ** -0.25,
+            f"controller.singular_term[{j}]": np.maximum(np.abs(de), 2.0 ** -52) ** -0.25}
+
+
+def _table(shift: float) -> pd.DataFrame:
+    t = np.arange(int(round(T_END / H)) + 1) * H
+    return pd.DataFrame({"time": t, **_signals(t, 1, shift), **_signals(t, 2, 2 * shift)})
+
+
+@pytest.fixture(scope="module")
+def plt():
+    return figures.pyplot()
+
+
+@pytest.fixture(scope="module")
+def tables():
+    meta = {"parameters": {"controller": {"M_bar[1]": 0.5, "M_bar[2]": 0.2}}}
+    return {(s, c): (_table(0.1 * k), meta) for s in FIGURES for k, c in enumerate(CONTROLLERS_ORDER)}
+
+
+def _check_layout(fig) -> None:
+    """Units on every row's y label and on the time axes; the figure legend outside every axis."""
+    fig.draw_without_rendering()
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    rows: dict[tuple, bool] = {}
+    for ax in axes:
+        spec = ax.get_subplotspec()
+        key = (spec.get_gridspec(), spec.rowspan.start)
+        label = ax.get_ylabel()
+        assert not label or UNIT.search(label), label
+        rows[key] = rows.get(key, False) or bool(label)
+        if ax.get_xlabel():
+            assert ax.get_xlabel().endswith("[s]"), ax.get_xlabel()
+    assert all(rows.values()), "a row of axes without a y label"
+    renderer = fig.canvas.get_renderer()
+    for legend in fig.legends:
+        box = legend.get_window_extent(renderer)
+        for ax in axes:
+            assert not box.overlaps(ax.get_window_extent(renderer)), "legend over an axis"
+    for ax in axes:
+        assert ax.get_legend() is None  # no legend inside an axis
+
+
+def test_style_table_tells_every_controller_apart():
+    assert set(figures.STYLE) == set(CONTROLLERS_ORDER)
+    colours = [colour for colour, _, _ in figures.STYLE.values()]
+    styles = [repr(ls) for _, ls, _ in figures.STYLE.values()]
+    assert len(set(colours)) == len(colours) and len(set(styles)) == len(styles)
+    assert len({label for _, _, label in figures.STYLE.values()}) == len(CONTROLLERS_ORDER)
+
+
+def test_run_figure(plt, tmp_path):
+    resolved = RunConfig(controller="pid_nftsm", coupling="jacobi", tde_delay_steps=2,
+                         overrides={"plant.m2": 1.5, "controller.K_p[1]": 50.0}).validate()
+    df = _table(0.0)
+    result = RunResult(resolved, list(df.columns), df.to_numpy(), "ok", "", 1.0, {})
+    fig = figures.tracking_figure(plt, result)
+    title = fig.get_suptitle()
+    assert "plant.m2 = 1.5" in title and "controller.K_p[1] = 50" in title
+    assert "jacobi" in title and "L = 2 steps" in title
+    _check_layout(fig)
+    # the torque spike at t = 0 lies in the transient panel; the steady panel scales to the steady phase
+    tau_steady = fig.axes[7]
+    assert tau_steady.get_xlim()[0] == 2.0 and tau_steady.get_ylim()[1] < 50
+    plt.close(fig)
+    path = tmp_path / "run.png"
+    figures.plot_tracking_error(result, path)
+    assert path.stat().st_size > 10_000 and list(tmp_path.iterdir()) == [path]
+
+
+def test_comparison_figures(plt, tables):
+    names = []
+    for name, fig in comparison_figures(plt, tables):
+        names.append(name)
+        _check_layout(fig)
+        if "k_hat" in name:  # each law's gain with its own unit (rad/s2 proposed, rad/s Van)
+            labels = {ax.get_ylabel() for ax in fig.axes}
+            assert "joint 1: k_hat [rad/s²]" in labels and "joint 1: k_hat [rad/s]" in labels
+        if "tde_error" in name:  # the proposed law drawn on top
+            for ax in fig.axes:
+                lines = {line.get_label(): line.get_zorder() for line in ax.get_lines()}
+                top = figures.STYLE["pid_fontsm"][2]
+                assert lines[top] == max(lines.values())
+        if "tracking_error" in name or "control" in name:  # five controllers, each in its own style
+            styles = {(line.get_color(), repr(line.get_linestyle())) for line in fig.axes[0].get_lines()}
+            assert len(styles) == len(CONTROLLERS_ORDER)
+        if name.endswith("_zoom.png"):  # de, u_bar and the singular element each on its own axis
+            ylabels = [ax.get_ylabel() for ax in fig.axes[::2]]
+            assert [label.split(" [")[0] for label in ylabels][:2] == ["de", "u_bar"]
+            for ax in fig.axes:
+                t0, t1 = ax.get_xlim()
+                assert t1 - t0 < 0.1
+                guides = [line for line in ax.get_lines() if line.get_xdata()[0] == line.get_xdata()[-1]]
+                assert len(guides) >= 5  # the zero crossings of de, 10 ms apart
+        plt.close(fig)
+    assert len(names) == sum(len(nums) for nums in FIGURES.values())
+    for s, nums in FIGURES.items():
+        for num in nums:
+            assert sum(n.startswith(f"fig{num:02d}_{s}_") for n in names) == 1, num
+
+
+def test_output_units_come_from_the_law_specs():
+    assert figures.output_unit("pid_fontsm", "k_hat") == "rad/s²"
+    assert figures.output_unit("pid_nftsm", "k_hat") == "rad/s"
+    assert figures.output_unit("pid_fontsm", "tau") == "N·m"
