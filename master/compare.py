@@ -227,7 +227,7 @@ def comparison_figures(plt, tables):
         tde = {c: r for c, r in runs.items() if c in ("pid_fontsm", "pid_nftsm", "tde_smc")}
         if tde:
             yield f"fig{f_tde:02d}_{s}_tde_error.png", _per_joint(
-                plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error)
+                plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error, zoom=0.1)
         if "pid_nftsm" in runs:
             df = runs["pid_nftsm"][0]
             yield f"fig{f_van:02d}_{s}_van_singular.png", _van(
