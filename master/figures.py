@@ -158,7 +158,9 @@ def tracking_figure(plt, result):
         qd, q = result.column(f"reference.qd[{i}]"), result.column(f"plant.q[{i}]")
         plot_windows(axes[i - 1], windows, t, qd, label="reference qd", **REFERENCE)
         plot_windows(axes[i - 1], windows, t, q, color=colour, ls=ls, lw=1.0, zorder=3, label=f"joint {i}")
-        plot_windows(axes[2], windows, t, qd - q, color=colour, ls=ls, lw=1.0, label=f"joint {i}")
+        with np.errstate(invalid="ignore"):  # a diverged run's inf - inf
+            e = qd - q
+        plot_windows(axes[2], windows, t, e, color=colour, ls=ls, lw=1.0, label=f"joint {i}")
         plot_windows(axes[3], windows, t, result.column(f"controller.tau[{i}]"), color=colour, ls=ls, lw=1.0,
                      label=f"joint {i}")
     legend_below(fig, axes)
