@@ -187,7 +187,8 @@ class Sink(Protocol):
 
 
 BLOCK_ROWS = 1000  # rows per block streamed to a sink, and per progress update
-_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0)  # reserve no swap for the rows not yet reached
+# reserve no swap for the rows not yet reached (Linux MAP_NORESERVE, which older mmap modules do not name)
+_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0x4000 if sys.platform.startswith("linux") else 0)
 
 
 class _Table:
@@ -223,7 +224,7 @@ class _Table:
         rows[:, 1:7] = self.reference.evaluate(t)
 
     def release(self, k1: int) -> None:
-        """Give back the memory of the rows before k1 (already written to the sink)."""
+        """Give back the memory of the rows before k1 (already written to the sink, never read again)."""
         if self._map is None:
             return
         end = k1 * self.ncol * 8 // mmap.PAGESIZE * mmap.PAGESIZE
@@ -251,9 +252,11 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     caller (not freed); by default the FMUs are instantiated and freed here.
     ``sink``: receives the completed rows in blocks of ``BLOCK_ROWS`` as the run
     proceeds, then ``close(status)``; ``RunResult.data`` then holds only the
-    last block. ``stop``: checked once per step (between FMU calls); when set,
+    last block, and ``timing`` gets ``sink_s``, the time spent in ``write``
+    (part of ``loop_s``). ``stop``: checked once per step (between FMU calls); when set,
     the run ends with status "interrupted" after the rows completed so far.
     """
+    from .build import verify_fmu
     from .coupling import STEPS, ClosedLoop, Divergence
     from .fmi import FmuError, FmuInstance
 
@@ -275,7 +278,7 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
 
     status, message = "ok", ""
     k = k_done = -1
-    written = 0  # rows given to the sink
+    written = last = 0  # rows given to the sink; the first row of the last block
     timing = {}
     plant = ctrl = None
     progress = _progress_bar(n, config.progress)
@@ -284,6 +287,9 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
         if sink is not None:
             sink.open(columns)
         if instances is None:
+            for path in (plant_path, ctrl_path):
+                if (problem := verify_fmu(path)) is not None:
+                    raise FmuError(problem)
             plant = FmuInstance(plant_path, "plant")
             ctrl = FmuInstance(ctrl_path, "controller")
         else:
@@ -305,9 +311,11 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
                 if stopped():
                     raise _Stopped
             if sink is not None:
+                w0 = time.perf_counter()
                 sink.write(data[k0:k1])
-                written = k1
-                table.release(k1)
+                timing["sink_s"] = timing.get("sink_s", 0.0) + time.perf_counter() - w0
+                table.release(k0)  # the rows before this block; this block is kept as the last one
+                last, written = k0, k1
             progress.set_postfix_str(f"t = {(k1 - 1) * h:.3f} s", refresh=False)
             progress.update(min(k1, n) - progress.n)
         timing["loop_s"] = time.perf_counter() - loop0
@@ -335,9 +343,10 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
         return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing)
     if k_done + 1 > written:
         sink.write(data[written: k_done + 1])
-    last = data[max(k_done + 1 - BLOCK_ROWS, 0): k_done + 1].copy()
+        last = written
+    block = data[last: k_done + 1].copy()
     sink.close(status)
-    return RunResult(resolved, columns, last, status, message, wall, timing, n_rows=k_done + 1)
+    return RunResult(resolved, columns, block, status, message, wall, timing, n_rows=k_done + 1)
 
 
 class _Stopped(Exception):
