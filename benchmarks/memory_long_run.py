@@ -4,9 +4,9 @@ Run:  python benchmarks/memory_long_run.py [--short 2] [--long 200] [--plot]
 
 Each run is its own ``python -m master.cli run`` process; its peak RSS is the
 ``ru_maxrss`` that ``os.wait4`` reports for it. The rows are streamed to the
-CSV in blocks, so the peak should not grow with the run's length. Without
---plot the runs pass --no-plot: the figure reads the whole CSV back, so with
-it the peak grows with the run (about 0.3 kB per row).
+CSV in blocks, and the figure (--plot) reads back at most
+``master.results.FIGURE_ROWS`` rows of its columns, so the peak should not grow
+with the run's length either way.
 """
 from __future__ import annotations
 

@@ -31,7 +31,7 @@ import numpy as np
 from fmu_support.paramspec import flat_dict
 
 from .figures import plot_tracking_error
-from .metrics import joint_metrics
+from .metrics import STEADY_FROM, joint_metrics
 
 
 def file_mode() -> int:
@@ -182,6 +182,40 @@ class CsvSink:
         return out
 
 
+#: the columns the run figure draws, and how many rows of them it reads at most
+FIGURE_COLUMNS = ("time", "reference.qd[1]", "reference.qd[2]", "plant.q[1]", "plant.q[2]",
+                  "controller.tau[1]", "controller.tau[2]")
+FIGURE_ROWS = 40_000
+
+
+def figure_table(result, path: Path, max_rows: int = FIGURE_ROWS):
+    """``result`` with the run figure's columns read back from its CSV, in bounded memory.
+
+    A run of up to ``max_rows`` rows is read whole. A longer one is read in chunks and cut
+    into equal buckets of rows; each bucket keeps its first row and the rows where a drawn
+    series (qd, q, tau per joint) has its minimum or maximum, so every peak of the series
+    survives and the figure's memory does not grow with the run's length.
+    """
+    import pandas as pd
+
+    columns = list(FIGURE_COLUMNS)
+    if result.n_rows <= max_rows:
+        data = pd.read_csv(path, usecols=columns)[columns].to_numpy()
+        return dataclasses.replace(result, columns=columns, data=data)
+    per_bucket = 1 + 2 * (len(columns) - 1)
+    bucket = -(-result.n_rows * per_bucket // max_rows)  # rows per bucket, rounded up
+    kept = []
+    for chunk in pd.read_csv(path, usecols=columns, chunksize=bucket * 1000):
+        values = chunk[columns].to_numpy()
+        for start in range(0, len(values), bucket):
+            part = values[start:start + bucket]
+            series = part[:, 1:]
+            if np.isfinite(series).all():
+                part = part[sorted({0, *series.argmin(axis=0).tolist(), *series.argmax(axis=0).tolist()})]
+            kept.append(part)  # a bucket with a non-finite value (a diverged run's end) is kept whole
+    return dataclasses.replace(result, columns=columns, data=np.concatenate(kept))
+
+
 def read_csv(path: Path):
     """Read a results CSV into a DataFrame, every float exactly as written."""
     import pandas as pd
@@ -308,7 +342,7 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     with open(made["json"], "w") as f:
         json.dump(meta, f, indent=2, default=str, allow_nan=False)
     if plot and result.n_rows > 1:
-        table = result if csv is None else dataclasses.replace(result, data=read_csv(made["csv"]).to_numpy())
+        table = result if csv is None else figure_table(result, made["csv"])
         plot_tracking_error(table, made["png"])
     else:
         del made["png"]

@@ -129,3 +129,39 @@ def test_output_units_come_from_the_law_specs():
     assert figures.output_unit("pid_fontsm", "k_hat") == "rad/s²"
     assert figures.output_unit("pid_nftsm", "k_hat") == "rad/s"
     assert figures.output_unit("pid_fontsm", "tau") == "N·m"
+
+
+def test_figure_table_reads_a_long_run_in_bounded_memory_and_keeps_every_peak(tmp_path):
+    """A run longer than FIGURE_ROWS is reduced to at most FIGURE_ROWS rows of the figure's columns, and the
+    minimum and maximum of every drawn series over each bucket survive (a one-sample spike included)."""
+    import dataclasses
+
+    import numpy as np
+
+    from master.results import FIGURE_COLUMNS, figure_table, write_csv
+
+    @dataclasses.dataclass
+    class Table:
+        columns: list
+        data: np.ndarray
+        n_rows: int
+
+    n = 100_001
+    t = np.arange(n) * 1e-3
+    cols = ["time", "plant.dq[1]"] + list(FIGURE_COLUMNS[1:])
+    data = np.column_stack([t, np.cos(t)] + [np.sin(t * (j + 1)) for j in range(len(FIGURE_COLUMNS) - 1)])
+    data[54_321, cols.index("controller.tau[2]")] = 250.0  # a one-sample spike
+    path = tmp_path / "run.csv"
+    write_csv(path, cols, data)
+    small = figure_table(Table(cols, data, n), path, max_rows=n)
+    assert small.columns == list(FIGURE_COLUMNS) and np.array_equal(small.data, data[:, [cols.index(c) for c in
+                                                                                      FIGURE_COLUMNS]])
+    reduced = figure_table(Table(cols, data, n), path, max_rows=5_000)
+    assert reduced.columns == list(FIGURE_COLUMNS)
+    assert len(reduced.data) <= 5_000 + 13
+    assert np.all(np.diff(reduced.data[:, 0]) > 0)  # rows in time order, none twice
+    tau2 = reduced.data[:, FIGURE_COLUMNS.index("controller.tau[2]")]
+    assert tau2.max() == 250.0 and reduced.data[tau2.argmax(), 0] == t[54_321]
+    for j, c in enumerate(FIGURE_COLUMNS[1:], start=1):
+        full = data[:, cols.index(c)]
+        assert reduced.data[:, j].max() == full.max() and reduced.data[:, j].min() == full.min()
