@@ -201,9 +201,9 @@ def test_a_rows_metrics_are_bit_identical_to_cable_cosim_run(local_run, fmu_dir,
                "--set", f"plant.m2={row['plant.m2']!r}", "--set", f"plant.F_c[1]={row['plant.F_c[1]']!r}",
                "--fmu-dir", str(fmu_dir), "--out", str(out), "--no-plot", "--progress", "off"]
         subprocess.run(cmd, env=_env(), check=True, capture_output=True)
-        stem = f"{row.scenario}_{row.controller}"
-        series = read_csv(out / f"{stem}.csv")
-        meta = json.loads((out / f"{stem}.json").read_text())
+        (csv_path,) = out.glob("*.csv")
+        series = read_csv(csv_path)
+        meta = json.loads(csv_path.with_suffix(".json").read_text())
         assert meta["parameters"]["plant"]["m2"] == row["plant.m2"]
         expected = run_metrics(series, meta["parameters"]["controller"])
         for j, m in expected.items():
@@ -226,13 +226,14 @@ def test_a_diverging_run_is_a_row_and_the_study_goes_on(tmp_path, client, fmu_di
     assert status == {("pid1", -0.0873): "ok", ("tde_smc", -0.0873): "ok",
                       ("pid1", 2.0): "diverged", ("tde_smc", 2.0): "diverged"}
     assert df[df["status"] == "diverged"]["message"].str.contains("1").all()
-    # save_series: the files of `cable-cosim run`, one folder per run
-    for rid in df["run_id"]:
+    # save_series: the files of `cable-cosim run` (run_stem names them), one folder per run
+    for rid, status in zip(df["run_id"], df["status"]):
         files = sorted(p.name for p in (tmp_path / "out" / "series" / rid).iterdir())
-        assert len(files) == 2 and files[0].endswith(".csv") and files[1].endswith(".json")
+        assert len(files) == 2 and files[0].endswith(".csv") and files[1].endswith(".json"), files
+        assert files[0].endswith("_diverged.csv") == (status == "diverged")
     ok = df[df["status"] == "ok"].iloc[0]
-    series = pd.read_csv(tmp_path / "out" / "series" / ok.run_id / f"sine_{ok.controller}.csv")
-    assert len(series) == 501
+    (csv_path,) = (tmp_path / "out" / "series" / ok.run_id).glob("*.csv")
+    assert len(pd.read_csv(csv_path)) == 501
 
 
 def test_a_sobol_study_ranks_its_parameters_with_salib(tmp_path, client, fmu_dir):
