@@ -3,7 +3,9 @@
 Parameters: every field of the law's ``Params`` (flat names, ``K_p[1]`` ...) and
 ``sample_period``; inputs: :data:`controller_fmu.base.INPUTS`; outputs: the law's
 ``OUTPUTS``, each depending directly on the inputs of its own joint that
-``feedthrough()`` names. The exchange rule is :class:`fmu_support.slave.SampledBlock`'s.
+``feedthrough()`` names; an output that is pure state (``k_hat``) declares every input of
+its joint, because setting one moves it to the next sample. The exchange rule is
+:class:`fmu_support.slave.SampledBlock`'s; the FMU state is the law's attributes.
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ from collections.abc import Sequence
 from pythonfmu import Fmi2Slave
 
 from fmu_support.paramspec import replace_flat
-from fmu_support.slave import SampledBlock
+from fmu_support.slave import SampledBlock, capture, restore
 
 from .base import INPUTS, ControlLaw
 
@@ -21,7 +23,6 @@ class LawBlock(SampledBlock):
     """The helper object of a controller FMU: ``self.block = LawBlock(self, PidLaw)``."""
 
     OWNER = "controller"
-    EVALUATING = "evaluating the control law"
 
     def __init__(self, slave: Fmi2Slave, law_cls: type[ControlLaw]) -> None:
         title = law_cls.__doc__.strip().splitlines()[0] if law_cls.__doc__ else law_cls.name
@@ -33,7 +34,8 @@ class LawBlock(SampledBlock):
             "sample period h of the discrete control law; the communication step must equal it; allowed: > 0")
         self.add_inputs(INPUTS)
         feed = law_cls.feedthrough()
-        self.add_outputs(law_cls.OUTPUTS, lambda base, i: [f"{b}[{i}]" for b in feed[base]])
+        every = tuple(b for b, _, _ in INPUTS)
+        self.add_outputs(law_cls.OUTPUTS, lambda base, i: [f"{b}[{i}]" for b in feed[base] or every])
         self.reset()
 
     def build(self) -> None:
@@ -45,3 +47,10 @@ class LawBlock(SampledBlock):
 
     def commit(self) -> None:
         self.law.commit()
+
+    def model_state(self) -> dict:
+        return capture(self.law, skip=("params",))
+
+    def set_model_state(self, state: dict) -> None:
+        self.build()
+        restore(self.law, state)

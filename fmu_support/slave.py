@@ -1,9 +1,10 @@
-"""The helper object every FMU class owns: variable mapping and exchange rule.
+"""The helper object every FMU class owns: variable mapping, exchange rule, FMU state.
 
 :class:`Block` maps FMI variables onto plain Python values:
 
 - parameters from a frozen parameter dataclass (:mod:`fmu_support.paramspec`), one
-  FMI scalar per flat name (``K_p[1]``), or one by one;
+  FMI scalar per flat name (``K_p[1]``), or one by one; all have variability fixed, so
+  a set after ``exitInitializationMode`` raises;
 - vector inputs and outputs from (base, description, unit) specs: ``base[1]``, ``base[2]``,
   stored in the lists ``x`` and ``y``;
 - the unit of every variable (``units``) and the inputs each output depends on directly
@@ -12,8 +13,15 @@
 - ``get_real``/``set_real`` with one precomputed plan per block of value references: a block
   of outputs is one refresh and a list comprehension, a block of inputs a loop of stores and
   one notification; any other block uses the variables' own getters and setters;
-- errors logged with the error category and turned into an error status (PythonFMU's own
-  exception path logs with a NULL category, which crashes some hosts).
+- the FMU state (:meth:`Block.get_state`, :meth:`Block.set_state`, :func:`state_to_bytes`,
+  :func:`state_from_bytes`): everything that determines the future, as plain data.
+
+Errors are exceptions with a message that says what was expected: the FMI library turns
+every exception of an entry point into ``fmi2Error`` logged under ``logStatusError``
+(fmu_support/native/README.md). After an error the instance is in the FMI error state;
+it recovers by ``fmi2SetFMUstate`` with a state saved earlier (stepping continues from that
+state's time) or by ``fmi2Reset`` (setup and initialization again). A refused ``doStep`` is
+not retried on the same instance: every later ``doStep`` raises until one of the two.
 
 Two subclasses implement the exchange rule, each once: :class:`SampledBlock` (the control
 laws and the TDE buffer) and :class:`ContinuousBlock` (the plant and the reference).
@@ -21,21 +29,25 @@ laws and the TDE buffer) and :class:`ContinuousBlock` (the plant and the referen
 from __future__ import annotations
 
 import contextlib
+import copy
+import json
 import math
-import traceback
+import pickle
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
 
 from fmu_support.paramspec import flatten
 
 PROJECT = "cable-cosim"
 LICENSE = "MIT"
+STATE_FORMAT = "cable-cosim FMU state 1"
 
 #: (base, description, unit) of a per-joint vector: FMI variables base[1] and base[2]
 Specs = Sequence[tuple[str, str, str]]
+_isfinite = math.isfinite
 
 
 def _vector(specs: Specs) -> Iterator[tuple[str, str, str, str, int]]:
@@ -46,20 +58,24 @@ def _vector(specs: Specs) -> Iterator[tuple[str, str, str, str, int]]:
 
 def require_finite(names: Sequence[str], values: Sequence[float]) -> None:
     """Raise ValueError naming every input of ``values`` that is not finite."""
-    if not all(map(math.isfinite, values)):
-        bad = [f"{n} = {v!r}" for n, v in zip(names, values) if not math.isfinite(v)]
+    if not all(map(_isfinite, values)):
+        bad = [f"{n} = {v!r}" for n, v in zip(names, values) if not _isfinite(v)]
         raise ValueError(f"input {', '.join(bad)} is not allowed: inputs must be finite")
 
 
 class Block:
     """The FMI variables of one slave and their fast access; see the module docstring.
 
-    The slave creates its block in its constructor and delegates ``get_real`` and
-    ``set_real`` to it. Subclasses define the exchange rule through :meth:`refresh` (called
-    before outputs are read) and :meth:`inputs_set` (called after inputs were set).
+    The slave creates its block in its constructor and delegates ``get_real``,
+    ``set_real``, the FMI calls and the FMU state functions to it. Subclasses define
+    the exchange rule through :meth:`refresh` (called before outputs are read) and
+    :meth:`inputs_set` (called after inputs were set, with the indices of the outputs
+    that declare one of them).
     """
 
     MAX_PLANS = 256  # importers exchange a handful of blocks; the plan caches never grow beyond this
+    #: attributes (plain values) that :meth:`get_state` saves besides x, y and the parameters
+    STATE = ("error", "initialized", "t", "stop")
 
     def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
         slave.author = PROJECT
@@ -71,9 +87,15 @@ class Block:
         self.dependencies: dict[str, list[str]] = {}
         self.parameters: dict[str, Any] = {}  # values of the parameters added one by one
         self.input_names: list[str] = []
+        self.output_names: list[str] = []
         self.x: list[float] = []  # inputs, in registration order
         self.y: list[float] = []  # outputs, in registration order
-        self.error: str | None = None  # the first error reported; every later doStep fails
+        self.feeds: list[frozenset[int]] = []  # per output: the indices in x it depends on
+        self.error: str | None = None  # the error that refused a call; every later doStep fails
+        self.initialized = False  # after exitInitializationMode: parameters are fixed
+        self.t = 0.0  # the FMU's time: the start time, then the end of the last step
+        self.stop: float | None = None  # the stop time of setupExperiment
+        self._values: list[dict[str, Any]] = [self.parameters]  # every dict of parameter values
         self._inputs: dict[int, int] = {}  # value reference -> index in x
         self._outputs: dict[int, int] = {}  # value reference -> index in y
         self._get_plans: dict[tuple[int, ...], Callable[[], list[float]]] = {}
@@ -83,6 +105,7 @@ class Block:
     def add_parameters(self, defaults: Any) -> dict[str, Any]:
         """One parameter per flat name of the frozen dataclass ``defaults``; returns the live values."""
         values: dict[str, Any] = {}
+        self._values.append(values)
         for p in flatten(defaults):
             values[p.name] = p.value
             self._add_parameter(values, p.name, p.is_integer, f"{p.description}; allowed: {p.allowed}", p.unit)
@@ -95,10 +118,16 @@ class Block:
 
     def _add_parameter(self, values: dict[str, Any], name: str, integer: bool, description: str,
                        unit: str) -> None:
+        def setter(v: Any) -> None:
+            if self.initialized:
+                raise ValueError(f"parameter {name} has variability fixed: it can be set only before "
+                                 "fmi2ExitInitializationMode (call fmi2Reset to change it)")
+            values[name] = v
+
         cls = Integer if integer else Real
         self.slave.register_variable(cls(
             name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed, description=description,
-            getter=lambda: values[name], setter=lambda v: values.__setitem__(name, v)), nested=False)
+            getter=lambda: values[name], setter=setter), nested=False)
         self.units[name] = unit
 
     def add_inputs(self, specs: Specs) -> None:
@@ -109,7 +138,7 @@ class Block:
             self.input_names.append(name)
             var = Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                        description=description, getter=lambda k=k: self.x[k],
-                       setter=lambda v, k=k: self._set_input(k, v))
+                       setter=lambda v, k=k: self._set_inputs((k,), (v,)))
             self.slave.register_variable(var, nested=False)
             self.units[name] = unit
             self._inputs[var.value_reference] = k
@@ -124,26 +153,67 @@ class Block:
             k = len(self.y)
             self.y.append(0.0)
             var = Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                       description=description, getter=lambda k=k: self._get_output(k))
+                       description=description, getter=lambda k=k: self._read((k,))[0])
             self.slave.register_variable(var, nested=False)
             self.units[name] = unit
             self.dependencies[name] = depends(base, i)
+            self.feeds.append(frozenset(self.input_names.index(d) for d in self.dependencies[name]))
+            self.output_names.append(name)
             self._outputs[var.value_reference] = k
 
-    def _set_input(self, k: int, value: float) -> None:
-        self.x[k] = value
-        self.inputs_set()
+    def _affected(self, idx: Sequence[int]) -> frozenset[int]:
+        """The outputs that depend on one of the inputs ``idx``."""
+        s = set(idx)
+        return frozenset(j for j, f in enumerate(self.feeds) if f & s)
 
-    def _get_output(self, k: int) -> float:
-        self.refresh()
-        return self.y[k]
+    def _set_inputs(self, idx: Sequence[int], values: Sequence[float]) -> None:
+        for i, v in zip(idx, values):
+            self.x[i] = v
+        self.inputs_set(self._affected(idx))
+
+    def _read(self, idx: Sequence[int]) -> list[float]:
+        self.refresh(idx)
+        return [self.y[i] for i in idx]
 
     # -------------------------------------------------------- exchange rule
-    def refresh(self) -> None:
-        """Make ``y`` current before outputs are read."""
+    def refresh(self, idx: Sequence[int]) -> None:
+        """Make the outputs ``y[idx]`` current before they are read."""
 
-    def inputs_set(self) -> None:
-        """React to inputs having been set."""
+    def inputs_set(self, affected: frozenset[int]) -> None:
+        """React to inputs having been set; ``affected``: the outputs that depend on them."""
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None) -> None:
+        self.t = float(start_time)
+        self.stop = None if stop_time is None else float(stop_time)
+
+    def tolerance(self, step_size: float) -> float:
+        """How far a communication point may be from the FMU's time (rounding of the importer's clock), s."""
+        return CommunicationGrid.TOLERANCE * step_size
+
+    def check_step(self, current_time: float, step_size: float) -> None:
+        """Raise unless the FMU may step: no earlier error, a finite step > 0 from its own time."""
+        if self.error is not None:
+            raise RuntimeError(f"doStep is refused after the error {self.error!r}; "
+                               "recover with fmi2SetFMUstate (a state saved earlier) or fmi2Reset")
+        if not (_isfinite(current_time) and _isfinite(step_size) and step_size > 0.0):
+            raise ValueError(f"expected a finite currentCommunicationPoint and a finite communicationStepSize > 0, "
+                             f"got {current_time!r} s and {step_size!r} s")
+        if abs(current_time - self.t) > self.tolerance(step_size):
+            raise ValueError(f"currentCommunicationPoint {current_time!r} s is not the FMU's current time "
+                             f"{self.t!r} s: a step starts where the previous one ended (or at the time of the "
+                             "FMU state set last)")
+
+    def refuse(self, exc: Exception) -> Exception:
+        """Remember ``exc`` as the error that refused a call (the first one) and return it, to be raised."""
+        if self.error is None:
+            self.error = f"{type(exc).__name__}: {exc}"
+        return exc
+
+    def check_outputs(self, idx: Sequence[int], values: Sequence[float]) -> None:
+        """Raise ArithmeticError naming the outputs ``idx`` whose ``values`` are not finite."""
+        bad = [f"{self.output_names[j]} = {v!r}" for j, v in zip(idx, values) if not _isfinite(v)]
+        raise ArithmeticError(f"output {', '.join(bad)} is not finite (inputs: "
+                              + ", ".join(f"{n} = {v!r}" for n, v in zip(self.input_names, self.x)) + ")")
 
     # ---------------------------------------------------------- fast access
     def get_real(self, vrs: Sequence[int]) -> list[float]:
@@ -166,34 +236,38 @@ class Block:
 
     def _plan_get(self, key: tuple[int, ...]) -> Callable[[], list[float]]:
         if key and all(vr in self._outputs for vr in key):
-            y, refresh, idx = self.y, self.refresh, [self._outputs[vr] for vr in key]
+            y, refresh, idx = self.y, self.refresh, tuple(self._outputs[vr] for vr in key)
 
             def read() -> list[float]:
-                refresh()
+                refresh(idx)
                 return [y[i] for i in idx]
             return read
         getters = []
         for vr in key:
             var = self.slave.vars.get(vr)
             if not isinstance(var, Real):
-                raise TypeError(f"variable with valueReference={vr} is not a Real")
+                raise TypeError(f"no Real variable has valueReference {vr}")
             getters.append(var.getter)
         return lambda: [g() for g in getters]
 
     def _plan_set(self, key: tuple[int, ...]) -> Callable[[Sequence[float]], None]:
         if key and all(vr in self._inputs for vr in key):
             x, notify, idx = self.x, self.inputs_set, [self._inputs[vr] for vr in key]
+            affected = self._affected(idx)
 
             def write(values: Sequence[float]) -> None:
                 for i, v in zip(idx, values):
                     x[i] = v
-                notify()
+                notify(affected)
             return write
         setters = []
         for vr in key:
             var = self.slave.vars.get(vr)
-            if not isinstance(var, Real) or var.setter is None:
-                raise TypeError(f"variable with valueReference={vr} is not a settable Real")
+            if not isinstance(var, Real):
+                raise TypeError(f"no Real variable has valueReference {vr}")
+            if var.setter is None or var.causality not in (Fmi2Causality.input, Fmi2Causality.parameter):
+                raise TypeError(f"{var.name} (valueReference {vr}) is an {var.causality.name}: "
+                                "only inputs and parameters can be set")
             setters.append(var.setter)
 
         def write_each(values: Sequence[float]) -> None:
@@ -201,33 +275,112 @@ class Block:
                 f(v)
         return write_each
 
-    # --------------------------------------------------------------- errors
-    def fail(self, where: str, exc: BaseException) -> bool:
-        """Log ``exc`` with the error category, remember it, and return False (the error status)."""
-        slave = self.slave
-        msg = f"{slave.instance_name}: {where}: {type(exc).__name__}: {exc}"
-        self.error = msg
-        slave.log(msg, Fmi2Status.error, "logStatusError")
-        detail = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=4))
-        slave.log(detail, Fmi2Status.error, "logStatusError")
-        return False
+    # ------------------------------------------------------------ FMU state
+    def model_state(self) -> Any:
+        """The model's own state as plain data (subclasses)."""
+        return None
+
+    def set_model_state(self, state: Any) -> None:
+        """Restore :meth:`model_state` (subclasses); the parameters are already restored."""
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything that determines the future of this block, as plain data (a copy)."""
+        return {"x": list(self.x), "y": list(self.y), "parameters": [dict(d) for d in self._values],
+                "attributes": {a: copy.deepcopy(getattr(self, a)) for a in self.STATE},
+                "model": self.model_state()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state of :meth:`get_state` (which stays valid: it can be set again)."""
+        self.x[:] = state["x"]
+        self.y[:] = state["y"]
+        for values, saved in zip(self._values, state["parameters"], strict=True):
+            values.clear()
+            values.update(saved)
+        for a, v in state["attributes"].items():
+            setattr(self, a, copy.deepcopy(v))
+        self.set_model_state(state["model"])
+
+    def state_identity(self) -> tuple[str, str]:
+        """(model identifier, source hash of the build) that a serialized state must carry."""
+        source = ""
+        if self.slave.resources:
+            with contextlib.suppress(OSError, ValueError, KeyError):
+                stamp = json.loads((Path(self.slave.resources) / "cable_cosim_build.json").read_text())
+                source = str(stamp["source_hash"])
+        return type(self.slave).__name__, source
+
+    def state_to_bytes(self, state: dict[str, Any]) -> bytes:
+        model, source = self.state_identity()
+        return pickle.dumps({"format": STATE_FORMAT, "model": model, "source": source, "state": state})
+
+    def state_from_bytes(self, data: bytes) -> dict[str, Any]:
+        model, source = self.state_identity()
+        try:
+            saved = pickle.loads(data)
+            header = (saved["format"], saved["model"], saved["source"])
+        except Exception as exc:
+            raise ValueError(f"not a serialized FMU state of cable-cosim ({type(exc).__name__}: {exc})") from None
+        if header != (STATE_FORMAT, model, source):
+            raise ValueError(f"the serialized state is of {header[1]} (format {header[0]!r}, source {header[2]!r}): "
+                             f"expected a state of {model} (format {STATE_FORMAT!r}, source {source!r})")
+        return saved["state"]
+
+
+def capture(obj: Any, skip: Sequence[str] = ()) -> dict[str, Any]:
+    """The attributes of ``obj`` (instance dict or slots) as plain data, nested objects of the project included."""
+    names = list(vars(obj)) if hasattr(obj, "__dict__") else list(type(obj).__slots__)
+    out: dict[str, Any] = {}
+    for n in names:
+        if n in skip:
+            continue
+        v = getattr(obj, n)
+        out[n] = ("object", capture(v)) if _is_project_object(v) else copy.deepcopy(v)
+    return out
+
+
+def restore(obj: Any, state: dict[str, Any]) -> None:
+    """Set the attributes that :func:`capture` saved back onto ``obj`` (of the same structure)."""
+    for n, v in state.items():
+        if isinstance(v, tuple) and len(v) == 2 and v[0] == "object":
+            restore(getattr(obj, n), v[1])
+        else:
+            setattr(obj, n, copy.deepcopy(v))
+
+
+def _is_project_object(v: Any) -> bool:
+    module = type(v).__module__.split(".")[0]
+    return module not in ("builtins", "numpy") and (hasattr(v, "__dict__") or hasattr(type(v), "__slots__"))
 
 
 class SampledBlock(Block):
     """Exchange rule of a sampled-data block with sample period h (parameter ``sample_period``).
 
-    - The outputs are a function of the committed state and the current inputs. Reading an
-      output after inputs were set evaluates the current sample (direct feedthrough, as
-      ModelStructure declares); reading again changes nothing and commits nothing.
-    - ``doStep(t_k, h)`` evaluates the sample if it was not evaluated since the inputs were
-      set, then commits the state to t_{k+1}. The outputs keep the values of t_k (held over
-      the step) until new inputs are set: a Gauss-Seidel master that sets the inputs at t_k
+    Sample k is taken at t_k = t0 + k h (t0: the start time of setupExperiment).
+
+    - Outputs and their dependencies: each output declares the inputs it depends on
+      (ModelStructure). After ``doStep(t_k, h)`` every output holds its value of sample k.
+      An output moves to the next sample when one of its declared inputs is set (to any
+      value, the same included); from then on it is a function of the committed state and
+      those inputs. Setting an input that an output does not declare never changes it.
+      Reading changes nothing and commits nothing. Before the first doStep every output
+      follows the inputs it declares. So a Gauss-Seidel master that sets the inputs at t_k
       and reads gets the outputs of t_k at once, a Jacobi master that reads after the step
-      gets them one step later.
-    - The communication step must equal ``sample_period``.
-    - Inputs must be finite. With ``CHECK_ON_READ`` (the control laws) the evaluation rejects
-      a non-finite input; otherwise (the TDE buffer) doStep rejects it before the sample is
-      taken, and reads pass it through.
+      gets them one step later, and a master that reads in the order of the declared
+      dependencies gets the Gauss-Seidel values.
+    - ``doStep(t, dt)`` must start at the FMU's time (within ``1e-7 h``; after
+      ``fmi2SetFMUstate``, the restored state's time). It is one of:
+
+      * a sample step, ``|dt - h| <= 1e-7 h`` from t_k (within ``1e-7 h``): evaluates sample
+        k with the inputs present, commits the state; the FMU's time becomes t_{k+1};
+      * a final short step, ``dt < h - 1e-7 h`` with ``t + dt <= T + 1e-7 h``, T the stop
+        time of setupExperiment (an engine's last step clamped at T, down to any size):
+        no sample is taken, the outputs keep their values; the FMU's time becomes t + dt.
+        A sample step is then allowed only from within ``1e-7 h`` of the next t_k.
+
+      Any other step raises.
+    - Inputs must be finite: reading an output that depends on a non-finite input raises,
+      and so does a sample step with any non-finite input. An output that would be
+      non-finite raises.
 
     Subclasses add the variables, call :meth:`reset` at the end of their constructor and
     implement :meth:`build`, :meth:`outputs` and :meth:`commit`.
@@ -235,15 +388,17 @@ class SampledBlock(Block):
 
     #: the block in messages: "differs from the controller's sample_period"
     OWNER = "block"
-    #: what an evaluation error names: "evaluating the control law"
-    EVALUATING = "evaluating the block"
-    CHECK_ON_READ = True
+    STATE = (*Block.STATE, "h", "t0", "samples", "live", "dirty", "pending", "last")
 
     def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
         super().__init__(slave, description)
         self.h = 1e-3
-        self.dirty = True  # the inputs changed since the outputs were last evaluated
-        self.pending = True  # the current sample has not been evaluated yet
+        self.samples = 0  # committed samples: the next is sample k = samples, at t0 + k h
+        self.t0 = 0.0
+        self.live: frozenset[int] = frozenset()  # outputs that moved to the next sample
+        self.dirty = True  # inputs of live outputs were set since the last evaluation
+        self.pending = True  # the law has not been evaluated with the inputs present
+        self.last: list[float] = []  # the outputs of the last evaluation
 
     def add_sample_period(self, description: str) -> None:
         self.add_parameter("sample_period", 1e-3, description, "s")
@@ -264,48 +419,92 @@ class SampledBlock(Block):
         """Build the state from the parameters as set; the next sample is the first."""
         self.build()
         self.h = float(self.parameters["sample_period"])
+        self.samples = 0
+        self.live = frozenset(range(len(self.y)))
         self.dirty = self.pending = True
 
-    def refresh(self) -> None:
-        if self.dirty:
-            self.evaluate()
+    def setup_experiment(self, start_time: float, stop_time: float | None = None) -> None:
+        super().setup_experiment(start_time, stop_time)
+        self.t0 = self.t
 
-    def inputs_set(self) -> None:
-        self.dirty = self.pending = True
+    def tolerance(self, step_size: float) -> float:
+        return CommunicationGrid.TOLERANCE * self.h
 
-    def evaluate(self) -> None:
-        if self.error is not None:
+    def inputs_set(self, affected: frozenset[int]) -> None:
+        self.pending = True
+        if affected:
+            if not affected <= self.live:
+                self.live = self.live | affected
+            self.dirty = True
+
+    def refresh(self, idx: Sequence[int]) -> None:
+        if not self.dirty:
             return
-        try:
-            if self.CHECK_ON_READ:
-                require_finite(self.input_names, self.x)
-            self.y[:] = self.outputs()
-        except Exception as exc:
-            self.fail(self.EVALUATING, exc)
-        self.dirty = self.pending = False
+        x, live = self.x, self.live
+        if not all(map(_isfinite, x)):
+            bad = {i for i, v in enumerate(x) if not _isfinite(v)}
+            for j in idx:
+                if j in live and self.feeds[j] & bad:
+                    names = ", ".join(f"{self.input_names[i]} = {x[i]!r}" for i in sorted(self.feeds[j] & bad))
+                    raise ValueError(f"input {names} is not allowed: inputs must be finite "
+                                     f"(output {self.output_names[j]} depends on it)")
+            live = frozenset(j for j in live if not self.feeds[j] & bad)  # the others stay dirty
+        else:
+            self.dirty = False
+        new = list(self.outputs())
+        self.pending = not self.dirty
+        self.last = new
+        y = self.y
+        if len(live) == len(y):
+            if not all(map(_isfinite, new)):
+                self.check_outputs(range(len(y)), new)
+            y[:] = new
+        else:
+            for j in live:
+                if not _isfinite(new[j]):
+                    self.check_outputs((j,), (new[j],))
+                y[j] = new[j]
 
     def exit_initialization_mode(self) -> None:
+        self.initialized = True
         try:
             self.reset()
-        except Exception as exc:  # reported through the FMI logger; doStep then fails
-            self.fail("exitInitializationMode", exc)
+        except Exception as exc:
+            raise self.refuse(exc) from None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.error is not None:
-            return False
-        if not math.isclose(step_size, self.h, rel_tol=1e-9, abs_tol=0.0):
-            return self.fail("doStep", ValueError(
-                f"communication step {step_size!r} s differs from the {self.OWNER}'s sample_period {self.h!r} s"))
         try:
-            if not self.CHECK_ON_READ:
-                require_finite(self.input_names, self.x)
+            self.check_step(current_time, step_size)
+        except Exception as exc:
+            raise self.refuse(exc) from None
+        h = self.h
+        tol = self.tolerance(h)
+        if abs(step_size - h) > tol:
+            if step_size < h and self.stop is not None and current_time + step_size <= self.stop + tol:
+                self.t = current_time + step_size  # a final short step: no sample, outputs held
+                return True
+            raise self.refuse(ValueError(
+                f"communication step {step_size!r} s differs from the {self.OWNER}'s sample_period {h!r} s "
+                f"(expected sample_period within {CommunicationGrid.TOLERANCE:g} relative, or a final step shorter "
+                f"than it that ends at or before the stop time {self.stop!r} s)"))
+        t_k = self.t0 + self.samples * h
+        if abs(current_time - t_k) > tol:
+            raise self.refuse(ValueError(
+                f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
+                "after a final short step only further short steps up to the stop time are allowed"))
+        try:
+            require_finite(self.input_names, self.x)
             if self.pending:
-                self.evaluate()
-                if self.error is not None:
-                    return False
+                self.last = list(self.outputs())
+            if not all(map(_isfinite, self.last)):
+                self.check_outputs(range(len(self.y)), self.last)
             self.commit()
         except Exception as exc:
-            return self.fail(f"doStep at t = {current_time!r} s", exc)
+            raise self.refuse(exc) from None
+        self.y[:] = self.last
+        self.samples += 1
+        self.t = self.t0 + self.samples * h
+        self.live = frozenset()
         self.dirty = False
         self.pending = True
         return True
@@ -318,17 +517,31 @@ class ContinuousBlock(Block):
     initialization mode they follow the parameters as they are set (as InitialUnknowns
     declares; while a value is not allowed, those of the last allowed ones); after
     ``setupExperiment(t0)`` they are the values at t0, after ``doStep(t, h)`` those at t + h.
-    Inputs are held constant over each communication step (zero-order hold).
+    Inputs are held constant over each communication step (zero-order hold). A step must
+    start at the FMU's time (within 1e-7 of the grid's step, see :class:`CommunicationGrid`;
+    after ``fmi2SetFMUstate``, the restored state's time); any finite step > 0 is
+    integrated, a final short step up to the stop time included. An output that would be
+    non-finite raises.
 
     Subclasses add the variables, call :meth:`build` and :meth:`evaluate` at the end of their
     constructor and implement :meth:`build`, :meth:`evaluate` and :meth:`advance`.
     """
 
+    STATE = (*Block.STATE, "grid_state")
+
     def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
         super().__init__(slave, description)
-        self.t = 0.0
         self.grid = CommunicationGrid(0.0)
-        self.initializing = True  # until exitInitializationMode
+
+    @property
+    def grid_state(self) -> tuple[float, float | None]:
+        """(t0, h0) of the communication grid."""
+        return self.grid.t0, self.grid.h0
+
+    @grid_state.setter
+    def grid_state(self, value: tuple[float, float | None]) -> None:
+        self.grid = CommunicationGrid(value[0])
+        self.grid.h0 = value[1]
 
     def build(self) -> None:
         """(Re)create the model from the parameters as set; raise if one is not allowed."""
@@ -342,33 +555,37 @@ class ContinuousBlock(Block):
         """Advance the model over the communication step and set ``t`` to its end."""
         raise NotImplementedError
 
-    def refresh(self) -> None:
-        if self.initializing:
+    def refresh(self, idx: Sequence[int]) -> None:
+        if not self.initialized:
             with contextlib.suppress(Exception):  # a value not allowed is reported by exitInitializationMode
                 self.build()
             self.evaluate()
 
-    def setup_experiment(self, start_time: float) -> None:
-        self.t = float(start_time)
+    def tolerance(self, step_size: float) -> float:
+        return CommunicationGrid.TOLERANCE * max(step_size, self.grid.h0 or 0.0)
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None) -> None:
+        super().setup_experiment(start_time, stop_time)
         self.grid = CommunicationGrid(self.t)
         self.evaluate()
 
     def exit_initialization_mode(self) -> None:
-        self.initializing = False
+        self.initialized = True
         try:
             self.build()
             self.evaluate()
-        except Exception as exc:  # reported through the FMI logger; doStep then fails
-            self.fail("exitInitializationMode", exc)
+        except Exception as exc:
+            raise self.refuse(exc) from None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.error is not None:
-            return False
         try:
+            self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
             self.evaluate()
+            if not all(map(_isfinite, self.y)):
+                self.check_outputs(range(len(self.y)), self.y)
         except Exception as exc:
-            return self.fail(f"doStep at t = {current_time!r} s", exc)
+            raise self.refuse(exc) from None
         return True
 
 

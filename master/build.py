@@ -205,6 +205,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
             project_files=[spec.script.parent, SUPPORT_DIR],
             needsExecutionTool=False,
             canHandleVariableCommunicationStepSize=spec.variable_step,
+            canGetAndSetFMUstate=True, canSerializeFMUstate=True,
         )
         sys.modules.pop(spec.script.stem, None)
         final_tmp = Path(tmp) / "final.fmu"

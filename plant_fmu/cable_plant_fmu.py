@@ -6,8 +6,9 @@ model code here. The exchange rule is :class:`fmu_support.slave.ContinuousBlock`
 are functions of the state and time only (no direct feedthrough from ``tau``): after
 ``doStep(t, h)`` they are the values at t + h. Steps on the run's grid are integrated from
 the grid's own points (:class:`fmu_support.slave.CommunicationGrid`), whatever the
-importer's clock.
+importer's clock. The FMU state is the model's state and counters.
 """
+import contextlib
 import math
 
 from pythonfmu import Fmi2Slave
@@ -46,6 +47,14 @@ class PlantBlock(ContinuousBlock):
     def evaluate(self):
         self.y[:] = self.model.outputs(self.t)
 
+    def model_state(self):
+        return self.model.get_state()
+
+    def set_model_state(self, state):
+        with contextlib.suppress(Exception):  # in initialization mode a value may not be allowed yet
+            self.build()
+        self.model.set_state(state)
+
     def advance(self, current_time, step_size):
         tau1, tau2 = self.x
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
@@ -58,7 +67,7 @@ class PlantBlock(ContinuousBlock):
 
 class CablePlant(Fmi2Slave):
 
-    description = ("Cable-driven 2-DOF flexible-joint manipulator of Wang et al. (eqs. 1-3, 29-32): "
+    description = ("Cable-driven 2-DOF flexible-joint manipulator (eqs. 1-3, 29-32): "
                    "RK4 with sub-steps inside each communication step, torque held over the step")
 
     def __init__(self, **kwargs):
@@ -66,7 +75,7 @@ class CablePlant(Fmi2Slave):
         self.block = PlantBlock(self)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.block.setup_experiment(start_time)
+        self.block.setup_experiment(start_time, stop_time)
 
     def exit_initialization_mode(self):
         self.block.exit_initialization_mode()
@@ -79,3 +88,15 @@ class CablePlant(Fmi2Slave):
 
     def set_real(self, vrs, values):
         self.block.set_real(vrs, values)
+
+    def _get_fmu_state(self):
+        return self.block.get_state()
+
+    def _set_fmu_state(self, state):
+        self.block.set_state(state)
+
+    def _fmu_state_to_bytes(self, state):
+        return self.block.state_to_bytes(state)
+
+    def _fmu_state_from_bytes(self, data):
+        return self.block.state_from_bytes(data)

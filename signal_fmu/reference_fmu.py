@@ -23,6 +23,8 @@ feed the controller FMUs (the project's own master evaluates the same classes di
   the communication points stay within 1e-7 h0 of the grid t0 + k h0, evaluates at
   exactly t0 + k h0: bit for bit the values our master computes, whatever the importer.
 """
+import contextlib
+
 import numpy as np
 from pythonfmu import Fmi2Slave
 
@@ -67,6 +69,10 @@ class ReferenceBlock(ContinuousBlock):
     def evaluate(self):
         self.y[:] = self.reference.evaluate(np.array([self.t]))[0].tolist()
 
+    def set_model_state(self, state):
+        with contextlib.suppress(Exception):  # in initialization mode a value may not be allowed yet
+            self.build()
+
     def advance(self, current_time, step_size):
         self.t = self.grid.end_of_step(current_time, step_size)
 
@@ -81,7 +87,7 @@ class Reference(Fmi2Slave):
         self.block = ReferenceBlock(self)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.block.setup_experiment(start_time)
+        self.block.setup_experiment(start_time, stop_time)
 
     def exit_initialization_mode(self):
         self.block.exit_initialization_mode()
@@ -94,3 +100,15 @@ class Reference(Fmi2Slave):
 
     def set_real(self, vrs, values):
         self.block.set_real(vrs, values)
+
+    def _get_fmu_state(self):
+        return self.block.get_state()
+
+    def _set_fmu_state(self, state):
+        self.block.set_state(state)
+
+    def _fmu_state_to_bytes(self, state):
+        return self.block.state_to_bytes(state)
+
+    def _fmu_state_from_bytes(self, data):
+        return self.block.state_from_bytes(data)

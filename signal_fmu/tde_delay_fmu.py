@@ -22,18 +22,20 @@ Exchange semantics (:class:`fmu_support.slave.SampledBlock`, like the controller
   master that sets dq(t_k) and reads gets exactly the master's TDE signals at t_k, and a
   Jacobi master, which reads after the step and sets afterwards, delivers delayed(k - 1)
   at t_k: one step later, like every signal in a Jacobi exchange.
-- Direct feedthrough (ModelStructure): ``ddq_delayed[i]`` depends on ``dq[i]`` (it does
-  when n_L = 1, the default; the static ModelStructure declares it for every n_L);
-  ``tau_delayed[i]`` depends on no input (the torque is delayed by n_L >= 1 samples).
-  No algebraic loop arises: the plant's outputs do not depend on its inputs.
+- Direct feedthrough (ModelStructure): ``tau_delayed[i]`` and ``ddq_delayed[i]`` depend on
+  ``dq[i]``: setting it moves both to the next sample (``ddq_delayed[i]`` also uses its value
+  when n_L = 1, the default). Setting ``tau[i]`` changes no output: the torque is only
+  committed by the step (it is delayed by n_L >= 1 samples). No algebraic loop arises: the
+  plant's outputs do not depend on its inputs.
 - Before any sample exists the outputs are 0 (the buffer's rest history).
-- doStep rejects a non-finite input; the outputs pass it through until then.
+- Inputs must be finite (:class:`fmu_support.slave.SampledBlock`). The FMU state is the
+  buffer and the sample counter.
 """
 import math
 
 from pythonfmu import Fmi2Slave
 
-from fmu_support.slave import SampledBlock
+from fmu_support.slave import SampledBlock, capture, restore
 from signal_fmu.tde_buffer import TdeBuffer
 
 INPUT_SPECS = (
@@ -50,8 +52,6 @@ class TdeBlock(SampledBlock):
     """The helper object of ``TdeDelay``: inputs (tau[1], tau[2], dq[1], dq[2]), sample k = ``self.k``."""
 
     OWNER = "TDE buffer"
-    EVALUATING = "evaluating the TDE buffer"
-    CHECK_ON_READ = False
 
     def __init__(self, slave):
         super().__init__(slave)
@@ -59,7 +59,7 @@ class TdeBlock(SampledBlock):
                                      "allowed: an integer >= 1", "1")
         self.add_sample_period("sample period h of the buffer; the communication step must equal it; allowed: > 0")
         self.add_inputs(INPUT_SPECS)
-        self.add_outputs(OUTPUT_SPECS, lambda base, i: [f"dq[{i}]"] if base == "ddq_delayed" else [])
+        self.add_outputs(OUTPUT_SPECS, lambda base, i: [f"dq[{i}]"])
         self.reset()
 
     def build(self):
@@ -73,6 +73,14 @@ class TdeBlock(SampledBlock):
 
     def outputs(self):
         return self.buffer.delayed_with(self.k, self.x[2], self.x[3])
+
+    def model_state(self):
+        return self.k, capture(self.buffer)
+
+    def set_model_state(self, state):
+        self.build()
+        self.k, buffer = state
+        restore(self.buffer, buffer)
 
     def commit(self):
         tau1, tau2, dq1, dq2 = self.x
@@ -90,6 +98,9 @@ class TdeDelay(Fmi2Slave):
         super().__init__(**kwargs)
         self.block = TdeBlock(self)
 
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.block.setup_experiment(start_time, stop_time)
+
     def exit_initialization_mode(self):
         self.block.exit_initialization_mode()
 
@@ -101,3 +112,15 @@ class TdeDelay(Fmi2Slave):
 
     def set_real(self, vrs, values):
         self.block.set_real(vrs, values)
+
+    def _get_fmu_state(self):
+        return self.block.get_state()
+
+    def _set_fmu_state(self, state):
+        self.block.set_state(state)
+
+    def _fmu_state_to_bytes(self, state):
+        return self.block.state_to_bytes(state)
+
+    def _fmu_state_from_bytes(self, data):
+        return self.block.state_from_bytes(data)

@@ -151,6 +151,16 @@ def test_mixed_and_partial_blocks_read_and_write_like_single_variables(fmu_dir):
         assert block[1] == 55.0 and block[2] == 0.25
         mixed_set = inst.real_port(["q[2]", "K_p[1]"])  # an input and a parameter in one block
         mixed_set.values[:] = [0.125, 61.0]
+        with pytest.raises(FmuError, match=r"parameter K_p\[1\] has variability fixed"):
+            mixed_set.write()  # fixed parameters only before exitInitializationMode
+    finally:
+        inst.close()
+    inst = FmuInstance(fmu_dir / "PidFontsm.fmu", "controller")
+    try:
+        inst.call("setupExperiment", inst.fmu.setupExperiment, None, 0.0, 1.0)
+        inst.call("enterInitializationMode", inst.fmu.enterInitializationMode)
+        mixed_set = inst.real_port(["q[2]", "K_p[1]"])
+        mixed_set.values[:] = [0.125, 61.0]
         mixed_set.write()
         assert list(inst.real_port(["q[2]", "K_p[1]"]).read()) == [0.125, 61.0]
     finally:
