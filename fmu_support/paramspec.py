@@ -18,6 +18,9 @@ import numbers
 from collections.abc import Iterator, Mapping
 from typing import Any
 
+#: bounds of the physical constants and initial values ("phys", "phys0", "bounded"): they keep
+#: every product and quotient of the models' arithmetic finite and away from 0
+PHYS_MIN, PHYS_MAX = 1e-6, 1e6
 # Allowed ranges, by the short code used in field metadata.
 _CHECKS = {
     "finite": (lambda v: True, "any finite value"),
@@ -26,6 +29,9 @@ _CHECKS = {
     "open01": (lambda v: 0.0 < v < 1.0, "in the open interval (0, 1)"),
     "open12": (lambda v: 1.0 < v < 2.0, "in the open interval (1, 2)"),
     "gt1": (lambda v: v > 1.0, "> 1"),
+    "phys": (lambda v: PHYS_MIN <= v <= PHYS_MAX, f"in [{PHYS_MIN:g}, {PHYS_MAX:g}]"),
+    "phys0": (lambda v: 0.0 <= v <= PHYS_MAX, f"in [0, {PHYS_MAX:g}]"),
+    "bounded": (lambda v: abs(v) <= PHYS_MAX, f"in [{-PHYS_MAX:g}, {PHYS_MAX:g}]"),
     "int_pos": (lambda v: v >= 1, "an integer >= 1"),
     "int01": (lambda v: v in (0, 1), "the integer 0 or 1"),
 }

@@ -30,12 +30,14 @@ from .params import PlantParams
 MAX_EVENTS = 12
 #: a stuck joint within this fraction of F_c (or above) at a release candidate is released
 RELEASE_RTOL = 1e-9
+#: the largest |q|, |dq|, |theta|, |dtheta| (rad, rad/s) a step may reach: beyond it the plant has diverged
+MAX_STATE = 1e9
 
 Accelerations = tuple[float, float, float, float, float, float]
 
 
 class PlantDiverged(ArithmeticError):
-    """The plant state is no longer finite."""
+    """The plant state left the bound MAX_STATE (or a step's arithmetic failed): the model diverged."""
 
 
 class CablePlantModel:
@@ -62,6 +64,15 @@ class CablePlantModel:
         self.state = [p.q_0[0], p.q_0[1], p.dq_0[0], p.dq_0[1],
                       p.theta_0[0], p.theta_0[1], p.dtheta_0[0], p.dtheta_0[1]]
         self._stats[:] = [0] * len(self._stats)
+
+    def get_state(self) -> tuple[list[float], list[int]]:
+        """(state, friction counters): a copy of everything :meth:`step` changes."""
+        return list(self.state), list(self._stats)
+
+    def set_state(self, saved: tuple[list[float], list[int]]) -> None:
+        """Restore a copy of :meth:`get_state`."""
+        self.state = list(saved[0])
+        self._stats[:] = saved[1]
 
     # ------------------------------------------------------------------ model
     def disturbance(self, t: float) -> float:
@@ -153,10 +164,15 @@ class CablePlantModel:
 
     def step(self, t: float, h: float, tau1: float, tau2: float) -> None:
         """Advance the state from t to t + h with tau held (RK4, n_substeps, stick-slip)."""
-        x = self._rk4(t, h, tau1, tau2, self.state, self.params.n_substeps)
-        if not math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + x[6] + x[7]):  # inf - inf is nan too
+        try:
+            x = self._rk4(t, h, tau1, tau2, self.state, self.params.n_substeps)
+        except (ArithmeticError, ValueError) as exc:  # an overflow or a math domain error inside the step
+            raise PlantDiverged(f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): "
+                                f"{type(exc).__name__}: {exc}") from None
+        if not (max(map(abs, x)) <= MAX_STATE and math.isfinite(sum(x))):
             raise PlantDiverged(
-                f"plant state is not finite after the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r})")
+                f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): the state "
+                f"{x!r} leaves |q|, |dq|, |theta|, |dtheta| <= {MAX_STATE:g} rad, rad/s")
         self.state = x
 
     def outputs(self, t: float) -> list[float]:
