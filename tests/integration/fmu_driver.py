@@ -77,3 +77,50 @@ class Fmu:
         self.slave.freeInstance()
         if self._own_unzip:
             shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+class ClosedLoop:
+    """CablePlant, a controller, Reference and TdeDelay wired as a stranger's engine would, Gauss-Seidel order.
+
+    :meth:`exchange` does the exchanges at a communication point and returns the row
+    (t, reference, plant, tde, controller), :meth:`step` steps every FMU.
+    """
+
+    def __init__(self, fmu_dir: Path, stop: float, controller: str = "PidFontsm") -> None:
+        from controller_fmu.base import INPUT_NAMES
+        from master.cosim import PLANT_OUTPUTS, TDE_OUTPUTS
+        from signal_fmu.reference import REFERENCE_OUTPUTS
+
+        self.plant, self.ctrl = Fmu(fmu_dir / "CablePlant.fmu", "plant"), Fmu(fmu_dir / f"{controller}.fmu", "controller")
+        self.ref, self.tde = Fmu(fmu_dir / "Reference.fmu", "reference"), Fmu(fmu_dir / "TdeDelay.fmu", "tde")
+        self.fmus = (self.ctrl, self.tde, self.plant, self.ref)
+        for f in self.fmus:
+            f.start(stop_time=stop)
+        self.get_y, _ = self.plant.port(PLANT_OUTPUTS)
+        _, self.set_tau = self.plant.port(["tau[1]", "tau[2]"])
+        self.get_r, _ = self.ref.port(REFERENCE_OUTPUTS)
+        _, self.set_dq = self.tde.port(["dq[1]", "dq[2]"])
+        _, self.set_tde_tau = self.tde.port(["tau[1]", "tau[2]"])
+        self.get_d, _ = self.tde.port(TDE_OUTPUTS)
+        _, self.set_u = self.ctrl.port(INPUT_NAMES)
+        self.get_out, _ = self.ctrl.port(self.ctrl.outputs)
+        self.do_steps = [f.stepper() for f in self.fmus]
+
+    def exchange(self, t: float) -> list[float]:
+        y = self.get_y()
+        r = self.get_r()
+        self.set_dq(y[2:4])
+        d = self.get_d()
+        self.set_u([*r, *y[:4], *d])
+        out = self.get_out()
+        self.set_tau(out[:2])
+        self.set_tde_tau(out[:2])
+        return [t, *r, *y, *d, *out]
+
+    def step(self, t: float, dt: float) -> None:
+        for do_step in self.do_steps:
+            do_step(t, dt)
+
+    def free(self) -> None:
+        for f in self.fmus:
+            f.free()

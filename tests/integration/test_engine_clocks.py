@@ -11,10 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller_fmu.base import INPUT_NAMES
-from master.cosim import PLANT_OUTPUTS, TDE_OUTPUTS, RunConfig, run
-from signal_fmu.reference import REFERENCE_OUTPUTS
-from tests.integration.fmu_driver import Fmu
+from master.cosim import RunConfig, run
+from tests.integration.fmu_driver import ClosedLoop
 
 pytestmark = pytest.mark.fmu
 H = 1e-3
@@ -22,44 +20,20 @@ H = 1e-3
 
 def engine_run(fmu_dir, stop: float):
     """Rows (t, reference, plant, tde, controller) at every communication point, and the step sizes."""
-    plant, ctrl = Fmu(fmu_dir / "CablePlant.fmu", "plant"), Fmu(fmu_dir / "PidFontsm.fmu", "controller")
-    ref, tde = Fmu(fmu_dir / "Reference.fmu", "reference"), Fmu(fmu_dir / "TdeDelay.fmu", "tde")
-    fmus = (ctrl, tde, plant, ref)
+    loop = ClosedLoop(fmu_dir, stop)
     rows, steps = [], []
     try:
-        for f in fmus:
-            f.start(stop_time=stop)
-        get_y, _ = plant.port(PLANT_OUTPUTS)
-        _, set_tau = plant.port(["tau[1]", "tau[2]"])
-        get_r, _ = ref.port(REFERENCE_OUTPUTS)
-        _, set_dq = tde.port(["dq[1]", "dq[2]"])
-        _, set_tde_tau = tde.port(["tau[1]", "tau[2]"])
-        get_d, _ = tde.port(TDE_OUTPUTS)
-        _, set_u = ctrl.port(INPUT_NAMES)
-        get_out, _ = ctrl.port(ctrl.outputs)
-        do_steps = [f.stepper() for f in fmus]
         t = 0.0
         while True:
-            y = get_y()
-            r = get_r()
-            set_dq(y[2:4])
-            d = get_d()
-            set_u([*r, *y[:4], *d])
-            out = get_out()
-            rows.append([t, *r, *y, *d, *out])
+            rows.append(loop.exchange(t))
             if t >= stop:
                 return np.array(rows), steps
-            set_tau(out[:2])
-            set_tde_tau(out[:2])
             t_next = min(t + H, stop)
-            dt = t_next - t
-            for do_step in do_steps:
-                do_step(t, dt)
-            steps.append(dt)
+            loop.step(t, t_next - t)
+            steps.append(t_next - t)
             t = t_next
     finally:
-        for f in fmus:
-            f.free()
+        loop.free()
 
 
 @pytest.mark.parametrize("stop", [2.0, 20.0])
