@@ -75,7 +75,7 @@ class Block:
 
     MAX_PLANS = 256  # importers exchange a handful of blocks; the plan caches never grow beyond this
     #: attributes (plain values) that :meth:`get_state` saves besides x, y and the parameters
-    STATE = ("error", "initialized", "t", "stop")
+    STATE: tuple[str, ...] = ("error", "initialized", "t", "stop")
 
     def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
         slave.author = PROJECT
@@ -379,7 +379,7 @@ class SampledBlock(Block):
 
       Any other step raises.
     - Inputs must be finite: reading an output that depends on a non-finite input raises,
-      and so does a sample step with any non-finite input. An output that would be
+      and so does a step with any non-finite input. An output that would be
       non-finite raises.
 
     Subclasses add the variables, call :meth:`reset` at the end of their constructor and
@@ -475,6 +475,7 @@ class SampledBlock(Block):
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
             self.check_step(current_time, step_size)
+            require_finite(self.input_names, self.x)
         except Exception as exc:
             raise self.refuse(exc) from None
         h = self.h
@@ -493,7 +494,6 @@ class SampledBlock(Block):
                 f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
                 "after a final short step only further short steps up to the stop time are allowed"))
         try:
-            require_finite(self.input_names, self.x)
             if self.pending:
                 self.last = list(self.outputs())
             if not all(map(_isfinite, self.last)):

@@ -91,7 +91,8 @@ class ClosedLoop:
         from master.cosim import PLANT_OUTPUTS, TDE_OUTPUTS
         from signal_fmu.reference import REFERENCE_OUTPUTS
 
-        self.plant, self.ctrl = Fmu(fmu_dir / "CablePlant.fmu", "plant"), Fmu(fmu_dir / f"{controller}.fmu", "controller")
+        self.plant = Fmu(fmu_dir / "CablePlant.fmu", "plant")
+        self.ctrl = Fmu(fmu_dir / f"{controller}.fmu", "controller")
         self.ref, self.tde = Fmu(fmu_dir / "Reference.fmu", "reference"), Fmu(fmu_dir / "TdeDelay.fmu", "tde")
         self.fmus = (self.ctrl, self.tde, self.plant, self.ref)
         for f in self.fmus:
