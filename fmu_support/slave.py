@@ -454,15 +454,17 @@ class SampledBlock(Block):
         new = list(self.outputs())
         self.pending = not self.dirty
         self.last = new
+        if not all(map(_isfinite, new)):
+            for j in idx:
+                if j in live and not _isfinite(new[j]):
+                    self.check_outputs((j,), (new[j],))
+            live = frozenset(j for j in live if _isfinite(new[j]))
+            self.dirty = True  # the non-finite ones raise when they are read
         y = self.y
         if len(live) == len(y):
-            if not all(map(_isfinite, new)):
-                self.check_outputs(range(len(y)), new)
             y[:] = new
         else:
             for j in live:
-                if not _isfinite(new[j]):
-                    self.check_outputs((j,), (new[j],))
                 y[j] = new[j]
 
     def exit_initialization_mode(self) -> None:

@@ -171,8 +171,8 @@ class CablePlantModel:
                                 f"{type(exc).__name__}: {exc}") from None
         if not (max(map(abs, x)) <= MAX_STATE and math.isfinite(sum(x))):
             raise PlantDiverged(
-                f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): the state "
-                f"{x!r} leaves |q|, |dq|, |theta|, |dtheta| <= {MAX_STATE:g} rad, rad/s")
+                f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): plant state is "
+                f"not finite or beyond |q|, |dq|, |theta|, |dtheta| <= {MAX_STATE:g} rad, rad/s: {x!r}")
         self.state = x
 
     def outputs(self, t: float) -> list[float]:

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pytest
 
+from master.fmi import FmuError, FmuInstance
+
 ROOT = Path(__file__).resolve().parents[2]
 NAMES = ("CablePlant", "PidFontsm", "PidNftsm", "Pid", "TdeSmc", "Reference", "TdeDelay")
 SEQUENCES = 2000
@@ -388,6 +390,63 @@ def test_instantiate_and_free_2000_times_grows_rss_by_less_than_2_mib(fmu_dir):
         report.append(f"{name}: RSS growth {growth:.2f} MiB after 2000 instantiate/free cycles")
         assert growth < 2.0, report[-1]
     print("\n".join(report))
+
+
+def test_the_plant_reports_divergence_before_any_inf(fmu_dir):
+    inst = FmuInstance(fmu_dir / "CablePlant.fmu", "plant")
+    try:
+        inst.initialize(0.0, 1.0, {})
+        inst.real_port(["tau[1]", "tau[2]"]).values[:] = 1e6
+        inst.real_port(["tau[1]", "tau[2]"]).write_from(ctypes.addressof((ctypes.c_double * 2)(1e6, -1e6)))
+        outputs = inst.real_port([v.name for v in inst.md.modelVariables if v.causality == "output"])
+        with pytest.raises(FmuError, match=r"the plant diverged in the step from t = "):
+            for k in range(1000):
+                inst.do_step(k * 1e-3, 1e-3)
+                assert all(math.isfinite(v) and abs(v) < 1e300 for v in outputs.read())
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("t", [0.002, 0.0, -0.001])  # skips, repeats, goes backwards
+@pytest.mark.parametrize("name", ["CablePlant", "PidFontsm", "Reference", "TdeDelay"])
+def test_a_communication_point_that_is_not_the_fmu_s_time_is_an_error(fmu_dir, name, t):
+    inst = FmuInstance(fmu_dir / f"{name}.fmu", name)
+    try:
+        inst.initialize(0.0, 1.0, {})
+        inst.do_step(0.0, 1e-3)
+        with pytest.raises(FmuError, match=r"is not the FMU's current time 0.001 s"):
+            inst.do_step(t, 1e-3)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize(("name", "value", "match"), [
+    ("q[2]", math.nan, r"input q\[2\] = nan is not allowed: inputs must be finite \(output tau\[2\] depends on it\)"),
+    ("dq[2]", 1e308, r"output tau\[2\] = -?inf is not finite")])
+def test_a_controller_output_from_a_bad_input_is_an_error_not_a_stale_value(fmu_dir, name, value, match):
+    inst = FmuInstance(fmu_dir / "PidFontsm.fmu", "controller")
+    try:
+        inst.initialize(0.0, 1.0, {})
+        inst.do_step(0.0, 1e-3)
+        joint1 = inst.real_port(["tau[1]"]).read()[0]
+        port = inst.real_port([name])
+        port.values[0] = value
+        port.write()
+        assert inst.real_port(["tau[1]"]).read()[0] == joint1  # joint 1 does not depend on joint 2's inputs
+        with pytest.raises(FmuError, match=match):
+            inst.real_port(["tau[2]"]).read()
+    finally:
+        inst.close()
+
+
+def test_a_fixed_parameter_set_after_initialization_is_an_error(fmu_dir):
+    inst = FmuInstance(fmu_dir / "TdeDelay.fmu", "tde")
+    try:
+        inst.initialize(0.0, 1.0, {"n_L": 2})
+        with pytest.raises(FmuError, match=r"parameter n_L has variability fixed"):
+            inst.set_start_values({"n_L": 3})
+    finally:
+        inst.close()
 
 
 if __name__ == "__main__":

@@ -476,6 +476,9 @@ def test_friction_free_joint_never_sticks():
         (dict(n_substeps=2.5), "n_substeps", "2.5"),
         (dict(n_substeps=True), "n_substeps", "True"),
         (dict(n_substeps=10001), "n_substeps", "10001"),
+        (dict(l2=1e-300), "l2", "1e-300"),  # the model's arithmetic would fail (division by zero)
+        (dict(m2=1e-300), "m2", "1e-300"),
+        (dict(dq_0=(1e300, 0.0)), "dq_0[1]", "1e+300"),
     ],
 )
 def test_invalid_parameters_are_rejected_by_name(kwargs, name, shown):
@@ -483,6 +486,21 @@ def test_invalid_parameters_are_rejected_by_name(kwargs, name, shown):
         PlantParams(**kwargs)
     msg = str(info.value)
     assert name in msg and shown in msg, msg
+
+
+@pytest.mark.parametrize("kwargs", [dict(m1=1e-6, m2=1e-6, l1=1e-6, l2=1e-6, J=(1e-6, 1e-6)),
+                                    dict(m1=1e6, m2=1e-6, l1=1e6, l2=1e-6), dict(dq_0=(1e6, -1e6)),
+                                    dict(k_p=(1e-6, 1e-6), k_d=(0.0, 0.0), F_v=(0.0, 0.0), F_c=(0.0, 0.0))])
+def test_parameters_at_their_bounds_give_finite_steps_or_report_divergence(kwargs):
+    """At the edges of the allowed ranges a step is finite, or it raises PlantDiverged naming the step."""
+    model = CablePlantModel(PlantParams(**kwargs))
+    for k in range(5):
+        try:
+            model.step(k * H, H, 1.0, -1.0)
+        except ArithmeticError as exc:
+            assert "the plant diverged in the step from t = " in str(exc), exc
+            return
+        assert all(math.isfinite(v) for v in model.outputs((k + 1) * H))
 
 
 def test_flat_names_and_replace_flat():
