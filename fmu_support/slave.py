@@ -48,6 +48,7 @@ STATE_FORMAT = "cable-cosim FMU state 1"
 #: (base, description, unit) of a per-joint vector: FMI variables base[1] and base[2]
 Specs = Sequence[tuple[str, str, str]]
 _isfinite = math.isfinite
+_NONE: frozenset[int] = frozenset()
 
 
 def _vector(specs: Specs) -> Iterator[tuple[str, str, str, str, int]]:
@@ -56,9 +57,14 @@ def _vector(specs: Specs) -> Iterator[tuple[str, str, str, str, int]]:
             yield f"{base}[{i}]", f"{description} (joint {i})", unit, base, i
 
 
+def _all_finite(values: Sequence[float]) -> bool:
+    """Every value finite (a finite sum proves it; an overflowing one is checked value by value)."""
+    return _isfinite(sum(values)) or all(map(_isfinite, values))
+
+
 def require_finite(names: Sequence[str], values: Sequence[float]) -> None:
     """Raise ValueError naming every input of ``values`` that is not finite."""
-    if not all(map(_isfinite, values)):
+    if not _all_finite(values):
         bad = [f"{n} = {v!r}" for n, v in zip(names, values) if not _isfinite(v)]
         raise ValueError(f"input {', '.join(bad)} is not allowed: inputs must be finite")
 
@@ -398,7 +404,7 @@ class SampledBlock(Block):
         self.live: frozenset[int] = frozenset()  # outputs that moved to the next sample
         self.dirty = True  # inputs of live outputs were set since the last evaluation
         self.pending = True  # the law has not been evaluated with the inputs present
-        self.last: list[float] = []  # the outputs of the last evaluation
+        self.last: Sequence[float] = []  # the outputs of the last evaluation
 
     def add_sample_period(self, description: str) -> None:
         self.add_parameter("sample_period", 1e-3, description, "s")
@@ -433,15 +439,18 @@ class SampledBlock(Block):
     def inputs_set(self, affected: frozenset[int]) -> None:
         self.pending = True
         if affected:
-            if not affected <= self.live:
-                self.live = self.live | affected
+            live = self.live
+            if not live:
+                self.live = affected
+            elif live is not affected and not affected <= live:
+                self.live = live | affected
             self.dirty = True
 
     def refresh(self, idx: Sequence[int]) -> None:
         if not self.dirty:
             return
         x, live = self.x, self.live
-        if not all(map(_isfinite, x)):
+        if not _all_finite(x):
             bad = {i for i, v in enumerate(x) if not _isfinite(v)}
             for j in idx:
                 if j in live and self.feeds[j] & bad:
@@ -451,10 +460,10 @@ class SampledBlock(Block):
             live = frozenset(j for j in live if not self.feeds[j] & bad)  # the others stay dirty
         else:
             self.dirty = False
-        new = list(self.outputs())
-        self.pending = not self.dirty
+        new = self.outputs()
+        self.pending = False
         self.last = new
-        if not all(map(_isfinite, new)):
+        if not _all_finite(new):
             for j in idx:
                 if j in live and not _isfinite(new[j]):
                     self.check_outputs((j,), (new[j],))
@@ -475,13 +484,15 @@ class SampledBlock(Block):
             raise self.refuse(exc) from None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        evaluated = not (self.pending or self.dirty)  # then the inputs and outputs were found finite
         try:
             self.check_step(current_time, step_size)
-            require_finite(self.input_names, self.x)
+            if not evaluated:
+                require_finite(self.input_names, self.x)
         except Exception as exc:
             raise self.refuse(exc) from None
         h = self.h
-        tol = self.tolerance(h)
+        tol = CommunicationGrid.TOLERANCE * h
         if abs(step_size - h) > tol:
             if step_size < h and self.stop is not None and current_time + step_size <= self.stop + tol:
                 self.t = current_time + step_size  # a final short step: no sample, outputs held
@@ -496,17 +507,18 @@ class SampledBlock(Block):
                 f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
                 "after a final short step only further short steps up to the stop time are allowed"))
         try:
-            if self.pending:
-                self.last = list(self.outputs())
-            if not all(map(_isfinite, self.last)):
-                self.check_outputs(range(len(self.y)), self.last)
+            if not evaluated:
+                if self.pending:
+                    self.last = self.outputs()
+                if not _all_finite(self.last):
+                    self.check_outputs(range(len(self.y)), self.last)
             self.commit()
         except Exception as exc:
             raise self.refuse(exc) from None
         self.y[:] = self.last
         self.samples += 1
         self.t = self.t0 + self.samples * h
-        self.live = frozenset()
+        self.live = _NONE
         self.dirty = False
         self.pending = True
         return True
@@ -584,7 +596,7 @@ class ContinuousBlock(Block):
             self.check_step(current_time, step_size)
             self.advance(current_time, step_size)
             self.evaluate()
-            if not all(map(_isfinite, self.y)):
+            if not _all_finite(self.y):
                 self.check_outputs(range(len(self.y)), self.y)
         except Exception as exc:
             raise self.refuse(exc) from None
