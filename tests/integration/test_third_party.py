@@ -514,7 +514,8 @@ def test_tde_delay_fmu_declares_its_true_feedthrough(fmu_dir):
     names = {str(i + 1): sv.get("name") for i, sv in enumerate(root.find("ModelVariables"))}
     deps = {names[u.get("index")]: sorted(names[d] for d in u.get("dependencies").split())
             for u in root.find("ModelStructure/Outputs")}
-    assert deps == {"tau_delayed[1]": [], "tau_delayed[2]": [], "ddq_delayed[1]": ["dq[1]"],
+    # setting dq[i] starts the next sample of joint i: both of its delayed signals move on
+    assert deps == {"tau_delayed[1]": ["dq[1]"], "tau_delayed[2]": ["dq[2]"], "ddq_delayed[1]": ["dq[1]"],
                     "ddq_delayed[2]": ["dq[2]"]}
 
 
