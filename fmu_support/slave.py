@@ -378,6 +378,9 @@ class SampledBlock(Block):
 
       * a sample step, ``|dt - h| <= 1e-7 h`` from t_k (within ``1e-7 h``): evaluates sample
         k with the inputs present, commits the state; the FMU's time becomes t_{k+1};
+      * a step of n sample periods, ``|dt - n h| <= n 1e-7 h`` (n >= 2, e.g. the output
+        interval of ``fmpy.simulate_fmu``): samples k to k + n - 1 with the inputs held
+        (zero-order hold); the outputs are those of sample k + n - 1;
       * a final short step, ``dt < h - 1e-7 h`` with ``t + dt <= T + 1e-7 h``, T the stop
         time of setupExperiment (an engine's last step clamped at T, down to any size):
         no sample is taken, the outputs keep their values; the FMU's time becomes t + dt.
@@ -493,30 +496,32 @@ class SampledBlock(Block):
             raise self.refuse(exc) from None
         h = self.h
         tol = CommunicationGrid.TOLERANCE * h
-        if abs(step_size - h) > tol:
+        n = max(1, round(step_size / h))
+        if abs(step_size - n * h) > tol * n:
             if step_size < h and self.stop is not None and current_time + step_size <= self.stop + tol:
                 self.t = current_time + step_size  # a final short step: no sample, outputs held
                 return True
             raise self.refuse(ValueError(
                 f"communication step {step_size!r} s differs from the {self.OWNER}'s sample_period {h!r} s "
-                f"(expected sample_period within {CommunicationGrid.TOLERANCE:g} relative, or a final step shorter "
-                f"than it that ends at or before the stop time {self.stop!r} s)"))
+                f"(expected a whole number of sample periods within {CommunicationGrid.TOLERANCE:g} relative, or a "
+                f"final step shorter than it that ends at or before the stop time {self.stop!r} s)"))
         t_k = self.t0 + self.samples * h
         if abs(current_time - t_k) > tol:
             raise self.refuse(ValueError(
                 f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
                 "after a final short step only further short steps up to the stop time are allowed"))
         try:
-            if not evaluated:
-                if self.pending:
-                    self.last = self.outputs()
-                if not _all_finite(self.last):
-                    self.check_outputs(range(len(self.y)), self.last)
-            self.commit()
+            for j in range(n):  # n > 1: samples k .. k + n - 1 with the inputs held
+                if j or not evaluated:
+                    if j or self.pending:
+                        self.last = self.outputs()
+                    if not _all_finite(self.last):
+                        self.check_outputs(range(len(self.y)), self.last)
+                self.commit()
+                self.samples += 1
         except Exception as exc:
             raise self.refuse(exc) from None
         self.y[:] = self.last
-        self.samples += 1
         self.t = self.t0 + self.samples * h
         self.live = _NONE
         self.dirty = False

@@ -57,3 +57,31 @@ def test_a_clamped_t_plus_h_clock_reproduces_the_master(fmu_dir, stop):
         last, prev = rows[-1], rows[-2]
         np.testing.assert_allclose(last[1:19], prev[1:19], rtol=0, atol=1e-12)
         np.testing.assert_allclose(last[19:], prev[19:], rtol=0, atol=1e-6)
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("name", ["PidFontsm", "TdeDelay"])
+def test_a_step_of_n_sample_periods_is_n_samples_with_the_inputs_held(fmu_dir, name):
+    """doStep(t, 5 h) gives the outputs of five doStep(., h) with the same inputs (zero-order hold), bit for bit."""
+    from master.fmi import FmuInstance
+
+    h = 1e-3
+    results = []
+    for steps in ([5 * h], [h] * 5):
+        inst = FmuInstance(fmu_dir / f"{name}.fmu", "sampled")
+        try:
+            inst.initialize(0.0, 1.0, {})
+            ins = [v.name for v in inst.md.modelVariables if v.causality == "input"]
+            outs = [v.name for v in inst.md.modelVariables if v.causality == "output"]
+            port_in, port_out = inst.real_port(ins), inst.real_port(outs)
+            port_in.values[:] = np.linspace(0.1, 0.9, len(ins))
+            port_in.write()
+            t = 0.0
+            for dt in steps:
+                inst.do_step(t, dt)
+                t += dt
+            port_in.write()  # the next sample starts from the same inputs in both runs
+            results.append(port_out.read().copy())
+        finally:
+            inst.close()
+    assert np.array_equal(results[0], results[1])

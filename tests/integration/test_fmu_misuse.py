@@ -176,7 +176,8 @@ def fuzz(path: str, seed: int, sequences: int) -> dict[str, int]:
                         illegal = "non-finite input"
                     elif model.sampled:
                         t_k = model.t0 + model.samples * h
-                        if abs(dt - h) <= TOL * h:
+                        n = max(1, round(dt / h))  # a whole number of sample periods: n samples
+                        if abs(dt - n * h) <= TOL * h * n:
                             illegal = "" if abs(t - t_k) <= TOL * h else "not a sample instant"
                         elif not (dt < h and model.stop is not None and t + dt <= model.stop + TOL * h):
                             illegal = "step differs from sample_period"
@@ -184,8 +185,8 @@ def fuzz(path: str, seed: int, sequences: int) -> dict[str, int]:
                 if st == OK:
                     if not model.sampled and model.h0 is None:
                         model.h0 = dt
-                    if model.sampled and abs(dt - h) <= TOL * h:
-                        model.samples += 1
+                    if model.sampled and abs(dt - max(1, round(dt / h)) * h) <= TOL * h * max(1, round(dt / h)):
+                        model.samples += max(1, round(dt / h))
                         model.time = model.t0 + model.samples * h
                     else:
                         model.time = t + dt
