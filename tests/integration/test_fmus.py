@@ -97,8 +97,8 @@ def test_controller_fmu_rejects_a_step_that_is_not_its_sample_period(fmu_dir):
     inst = FmuInstance(fmu_dir / "PidFontsm.fmu", "controller")
     try:
         inst.initialize(0.0, 1.0, {})
-        with pytest.raises(FmuError, match=r"communication step 0.002 s differs from the controller's sample_period"):
-            inst.do_step(0.0, 0.002)
+        with pytest.raises(FmuError, match=r"communication step 0.0015 s differs from the controller's sample_period"):
+            inst.do_step(0.0, 0.0015)
     finally:
         inst.close()
 

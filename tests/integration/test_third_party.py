@@ -537,8 +537,8 @@ def test_tde_delay_fmu_rejects_a_bad_delay_a_foreign_step_and_non_finite_inputs(
     inst = _instance(fmu_dir, "TdeDelay")
     try:
         inst.initialize(0.0, 1.0, {})
-        with pytest.raises(FmuError, match=r"communication step 0.002 s differs from the TDE buffer's sample_period"):
-            inst.do_step(0.0, 0.002)
+        with pytest.raises(FmuError, match=r"communication step 0.0015 s differs from the TDE buffer's sample_period"):
+            inst.do_step(0.0, 0.0015)
     finally:
         inst.close()
     inst = _instance(fmu_dir, "TdeDelay")
