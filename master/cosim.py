@@ -137,6 +137,7 @@ class RunResult:
     wall_time: float
     timing: dict[str, float]
     n_rows: int = -1  # -1: len(data)
+    fmu_log: str = ""  # the failing FMU's last log messages, tracebacks included
 
     def __post_init__(self) -> None:
         if self.n_rows < 0:
@@ -276,7 +277,7 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     step = STEPS[config.coupling]
     stopped = (stop if stop is not None else StopRequest()).is_set
 
-    status, message = "ok", ""
+    status, message, fmu_log = "ok", "", ""
     k = k_done = -1
     written = last = 0  # rows given to the sink; the first row of the last block
     timing = {}
@@ -325,7 +326,10 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     except Divergence as exc:
         status, message, k_done = "diverged", str(exc), k
     except FmuError as exc:
-        status, message = "failed", f"at t = {k * h:.6g} s (step {k}): {exc}" if k >= 0 else str(exc)
+        # the plant FMU refuses a step whose state runs away (PlantDiverged): the run diverged
+        status = "diverged" if "PlantDiverged" in exc.reason else "failed"
+        message = f"at t = {k * h:.6g} s (step {k}): {exc}" if k >= 0 else str(exc)
+        fmu_log = exc.log
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user" + (f" at t = {k * h:.6g} s" if k >= 0 else "")
     finally:
@@ -334,19 +338,20 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
             for inst in (ctrl, plant):
                 if inst is not None:
                     inst.close()
-    if status in ("failed", "interrupted") and k_done < 0:
+    if k_done < 0:
         # a failure can strike between writing a row and stepping: keep complete rows only
         k_done = max(_last_complete_row(data[written: k + 1]) + written, written - 1)
     wall = time.perf_counter() - wall0
     timing["wall_s"] = wall
     if sink is None:
-        return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing)
+        return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing,
+                         fmu_log=fmu_log)
     if k_done + 1 > written:
         sink.write(data[written: k_done + 1])
         last = written
     block = data[last: k_done + 1].copy()
     sink.close(status)
-    return RunResult(resolved, columns, block, status, message, wall, timing, n_rows=k_done + 1)
+    return RunResult(resolved, columns, block, status, message, wall, timing, n_rows=k_done + 1, fmu_log=fmu_log)
 
 
 class _Stopped(Exception):

@@ -94,7 +94,16 @@ def pid_alive(pid: int) -> bool:
 
 
 class FmuError(RuntimeError):
-    """An FMI call returned Error/Fatal/Discard; the message carries the FMU's log."""
+    """An FMI call returned Error/Fatal/Discard.
+
+    The message is one line: the call, its status and the first line of the FMU's last error
+    message (``reason``); ``log`` holds the FMU's last messages in full (tracebacks included).
+    """
+
+    def __init__(self, message: str, reason: str = "", log: str = "") -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.log = log
 
 
 class FmuInstance:
@@ -128,8 +137,11 @@ class FmuInstance:
 
     # ---------------------------------------------------------------- errors
     def _fail(self, what: str, status: int) -> None:
-        log = "\n  ".join(self.messages[-6:]) or "(the FMU logged nothing)"
-        raise FmuError(f"{self.name}: {what} returned {STATUS.get(status, status)}; FMU log:\n  {log}")
+        errors = [m for m in self.messages if m.startswith(("[Error]", "[Fatal]"))]
+        # "[Error] logStatusError: plant: do_step raised ...": the text after the category, first line only
+        reason = errors[-1].split(": ", 1)[-1].splitlines()[0] if errors else "the FMU logged no error"
+        raise FmuError(f"{self.name}: {what} returned {STATUS.get(status, status)}: {reason}", reason,
+                       "\n".join(self.messages[-6:]))
 
     def call(self, what: str, fn, *args) -> None:
         """Call an fmpy method, turning its exception into FmuError with the log."""

@@ -265,6 +265,7 @@ def sidecar(result, csv_name: str, metrics: dict[str, Any]) -> dict[str, Any]:
     return {
         "status": result.status,
         "message": result.message,
+        "fmu_log": result.fmu_log,
         "csv": csv_name,
         "rows": int(result.n_rows),
         "time_reached_s": sim_time,

@@ -188,10 +188,11 @@ def test_divergence_stops_cleanly_and_keeps_the_rows(fmu_dir, tmp_path):
 
 
 def test_an_fmu_error_mid_run_stops_cleanly_with_the_fmu_message(fmu_dir, tmp_path):
-    # no master-side limit: the plant FMU itself fails when its state overflows
+    # no master-side limit: the plant FMU itself refuses the step where its state runs away (fmi2Error),
+    # and the run ends as diverged with the FMU's one-line reason; the full log goes to the sidecar
     res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False, divergence_limit=1e308,
                         overrides={"controller.M_bar[1]": 50.0, "controller.M_bar[2]": 50.0}))
-    assert res.status == "failed"
+    assert res.status == "diverged" and "\n" not in res.message and "PlantDiverged" in res.fmu_log
     assert "plant state is not finite" in res.message and "doStep(t = " in res.message
     k_fail = int(round(float(res.message.split("at t = ")[1].split(" s")[0]) / H))
     assert len(res.data) == k_fail + 1  # every row up to the failing step, none after

@@ -143,7 +143,7 @@ try:
     inst.do_step(0.0, 1e-3)
 except FmuError as exc:
     print(Path(inst.fmu.unzipDirectory) / "resources")
-    print(exc)
+    print(exc.log)
 os._exit(0)
 """
 
