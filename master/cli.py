@@ -52,9 +52,9 @@ def check_file_target(path: str, option: str) -> None:
 def check_paths(args) -> None:
     """Check every output path of the command (and the FMU of ``info``) before anything runs."""
     command = args.command
-    if command in ("build", "run", "compare"):
+    if command in ("build", "run", "compare", "study"):
         check_folder(args.out, "--out")
-    if command in ("run", "compare", "export-ssp", "export-container"):
+    if command in ("run", "compare", "export-ssp", "export-container") or (command == "study" and args.fmu_dir):
         check_folder(args.fmu_dir, "--fmu-dir")
     if command in ("export-ssp", "export-container"):
         check_file_target(args.out, "--out")

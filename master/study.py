@@ -38,7 +38,6 @@ Without a client, a ``LocalCluster`` (one single-threaded worker process per cor
 """
 from __future__ import annotations
 
-import argparse
 import atexit
 import contextlib
 import csv
@@ -60,6 +59,7 @@ from fmu_support.paramspec import flat_dict
 from .controllers import CONTROLLERS
 from .cosim import RunConfig, RunResult
 from .metrics import METRIC_COLUMNS, run_metrics
+from .options import HelpFormatter
 from .results import atomic_write, strict_json, tracking_metrics, versions, write_run
 from .study_file import Study, StudyError, load_study
 
@@ -429,7 +429,7 @@ def cmd_study(args) -> int:
 
 def add_study_command(subparsers) -> None:
     """Register ``cable-cosim study STUDY.toml --out DIR [--scheduler ADDR] [--workers N] [--resume]``."""
-    s = subparsers.add_parser("study", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    s = subparsers.add_parser("study", formatter_class=HelpFormatter,
                               help="run a parameter sweep or Monte Carlo study (TOML) on Dask")
     s.add_argument("study", help="study file (TOML; see studies/ and master.study_file)")
     s.add_argument("--out", default="results/study", help="results folder (runs.csv, study.json, SUMMARY.md)")

@@ -42,6 +42,11 @@ BAD = [
     (["info", "azip.fmu"], "azip.fmu is not allowed: it is not a readable FMU"),
     (["run", "--set", "plant.m2=1.5", "--set", "plant.m2=2"], "--set plant.m2 is not allowed twice"),
     (["run", "--name", "a/b"], "--name 'a/b' is not allowed"),
+    (["study", "nope.toml", "--out", "afile"], "--out afile is not allowed: it is an existing file; give a folder"),
+    (["study", "nope.toml", "--out", "afile/x"], "--out afile/x is not allowed: it cannot be created"),
+    (["study", "nope.toml", "--out", "results", "--fmu-dir", "afile"], "--fmu-dir afile is not allowed"),
+    (["study", "nope.toml", "--out", "adir"], "study file nope.toml: cannot be read"),
+    (["study", "afile", "--out", "adir"], "study file afile: not valid TOML"),
 ]
 
 
