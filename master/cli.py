@@ -120,7 +120,7 @@ def cmd_run(args) -> int:
         print(f"interrupted by {signal.Signals(during_run[0]).name}: {result.message}; the {result.n_rows} "
               f"completed rows are in {paths['csv']}", file=sys.stderr)
     elif not result.ok:
-        print(f"error: run {result.status}: {result.message}\n  the {result.n_rows} rows completed before that "
+        print(f"error: run {result.status}: {result.message}; the {result.n_rows} rows completed before that "
               f"are in {paths['csv']}", file=sys.stderr)
     if caught and not during_run:
         print(f"{signal.Signals(caught[0]).name} received while the results were written: they are complete",
