@@ -358,6 +358,43 @@ def _is_project_object(v: Any) -> bool:
     return module not in ("builtins", "numpy") and (hasattr(v, "__dict__") or hasattr(type(v), "__slots__"))
 
 
+class BlockMethods:
+    """The FMI methods of an FMU class, each handed to the class's ``self.block``.
+
+    An FMU class lists it before ``Fmi2Slave`` and defines only ``__init__`` (which creates
+    the block) in its own script: ``class Pid(BlockMethods, Fmi2Slave)``.
+    """
+
+    block: Block
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.block.setup_experiment(start_time, stop_time)
+
+    def exit_initialization_mode(self):
+        self.block.exit_initialization_mode()
+
+    def do_step(self, current_time, step_size):
+        return self.block.do_step(current_time, step_size)
+
+    def get_real(self, vrs):
+        return self.block.get_real(vrs)
+
+    def set_real(self, vrs, values):
+        self.block.set_real(vrs, values)
+
+    def _get_fmu_state(self):
+        return self.block.get_state()
+
+    def _set_fmu_state(self, state):
+        self.block.set_state(state)
+
+    def _fmu_state_to_bytes(self, state):
+        return self.block.state_to_bytes(state)
+
+    def _fmu_state_from_bytes(self, data):
+        return self.block.state_from_bytes(data)
+
+
 class SampledBlock(Block):
     """Exchange rule of a sampled-data block with sample period h (parameter ``sample_period``).
 

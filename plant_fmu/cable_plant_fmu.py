@@ -14,7 +14,7 @@ import math
 from pythonfmu import Fmi2Slave
 
 from fmu_support.paramspec import replace_flat
-from fmu_support.slave import ContinuousBlock
+from fmu_support.slave import BlockMethods, ContinuousBlock
 from plant_fmu.dynamics import CablePlantModel
 from plant_fmu.params import PlantParams
 
@@ -65,7 +65,7 @@ class PlantBlock(ContinuousBlock):
         self.t = t + h
 
 
-class CablePlant(Fmi2Slave):
+class CablePlant(BlockMethods, Fmi2Slave):
 
     description = ("Cable-driven 2-DOF flexible-joint manipulator (eqs. 1-3, 29-32): "
                    "RK4 with sub-steps inside each communication step, torque held over the step")
@@ -73,30 +73,3 @@ class CablePlant(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.block = PlantBlock(self)
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.block.setup_experiment(start_time, stop_time)
-
-    def exit_initialization_mode(self):
-        self.block.exit_initialization_mode()
-
-    def do_step(self, current_time, step_size):
-        return self.block.do_step(current_time, step_size)
-
-    def get_real(self, vrs):
-        return self.block.get_real(vrs)
-
-    def set_real(self, vrs, values):
-        self.block.set_real(vrs, values)
-
-    def _get_fmu_state(self):
-        return self.block.get_state()
-
-    def _set_fmu_state(self, state):
-        self.block.set_state(state)
-
-    def _fmu_state_to_bytes(self, state):
-        return self.block.state_to_bytes(state)
-
-    def _fmu_state_from_bytes(self, data):
-        return self.block.state_from_bytes(data)

@@ -29,7 +29,7 @@ import numpy as np
 from pythonfmu import Fmi2Slave
 
 from fmu_support.paramspec import replace_flat
-from fmu_support.slave import ContinuousBlock
+from fmu_support.slave import BlockMethods, ContinuousBlock
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS, SineReference, TriangleReference
 
 #: FMI value of the ``scenario`` parameter per scenario name (1-based, in SCENARIOS order)
@@ -77,7 +77,7 @@ class ReferenceBlock(ContinuousBlock):
         self.t = self.grid.end_of_step(current_time, step_size)
 
 
-class Reference(Fmi2Slave):
+class Reference(BlockMethods, Fmi2Slave):
 
     description = ("Reference trajectories qd, dqd, ddqd of the paper's simulations "
                    "(scenario 1: sum of two sines, scenario 2: triangle wave); outputs are functions of time")
@@ -85,30 +85,3 @@ class Reference(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.block = ReferenceBlock(self)
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.block.setup_experiment(start_time, stop_time)
-
-    def exit_initialization_mode(self):
-        self.block.exit_initialization_mode()
-
-    def do_step(self, current_time, step_size):
-        return self.block.do_step(current_time, step_size)
-
-    def get_real(self, vrs):
-        return self.block.get_real(vrs)
-
-    def set_real(self, vrs, values):
-        self.block.set_real(vrs, values)
-
-    def _get_fmu_state(self):
-        return self.block.get_state()
-
-    def _set_fmu_state(self, state):
-        self.block.set_state(state)
-
-    def _fmu_state_to_bytes(self, state):
-        return self.block.state_to_bytes(state)
-
-    def _fmu_state_from_bytes(self, data):
-        return self.block.state_from_bytes(data)

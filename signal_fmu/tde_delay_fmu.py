@@ -35,7 +35,7 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from fmu_support.slave import SampledBlock, capture, restore
+from fmu_support.slave import BlockMethods, SampledBlock, capture, restore
 from signal_fmu.tde_buffer import TdeBuffer
 
 INPUT_SPECS = (
@@ -89,7 +89,7 @@ class TdeBlock(SampledBlock):
         self.k += 1
 
 
-class TdeDelay(Fmi2Slave):
+class TdeDelay(BlockMethods, Fmi2Slave):
 
     description = ("Time-delay estimation buffer: tau(t-L) and the backward-difference link acceleration at "
                    "t-L, L = n_L h, from the applied torque and the measured link velocity")
@@ -97,30 +97,3 @@ class TdeDelay(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.block = TdeBlock(self)
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.block.setup_experiment(start_time, stop_time)
-
-    def exit_initialization_mode(self):
-        self.block.exit_initialization_mode()
-
-    def do_step(self, current_time, step_size):
-        return self.block.do_step(current_time, step_size)
-
-    def get_real(self, vrs):
-        return self.block.get_real(vrs)
-
-    def set_real(self, vrs, values):
-        self.block.set_real(vrs, values)
-
-    def _get_fmu_state(self):
-        return self.block.get_state()
-
-    def _set_fmu_state(self, state):
-        self.block.set_state(state)
-
-    def _fmu_state_to_bytes(self, state):
-        return self.block.state_to_bytes(state)
-
-    def _fmu_state_from_bytes(self, data):
-        return self.block.state_from_bytes(data)
