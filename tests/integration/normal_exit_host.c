@@ -11,7 +11,7 @@
  * and returns 0. Status 2: usage, 3: loading, 4: an FMI call failed. The FMU's log messages
  * go to stderr with their status and category ("(NULL)" for a NULL category).
  *
- * The FMI 2.0 types are declared here from the standard's C API (no header needed).
+ * The FMI 2.0 types are declared in fmi2_host.h from the standard's C API.
  */
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -19,33 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-typedef void *fmi2Component;
-typedef void *fmi2ComponentEnvironment;
-typedef unsigned int fmi2ValueReference;
-typedef double fmi2Real;
-typedef int fmi2Boolean;
-typedef const char *fmi2String;
-typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
-typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
-
-typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String, ...);
-typedef struct {
-    fmi2CallbackLogger logger;
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
-    fmi2ComponentEnvironment componentEnvironment;
-} fmi2CallbackFunctions;
-
-typedef fmi2Component (*Instantiate)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
-                                     fmi2Boolean, fmi2Boolean);
-typedef fmi2Status (*SetupExperiment)(fmi2Component, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean, fmi2Real);
-typedef fmi2Status (*ComponentOnly)(fmi2Component);
-typedef fmi2Status (*GetReal)(fmi2Component, const fmi2ValueReference[], size_t, fmi2Real[]);
-typedef fmi2Status (*DoStep)(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
-typedef void (*FreeInstance)(fmi2Component);
-
-static const char *STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
+#include "fmi2_host.h"
 
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
@@ -89,7 +63,7 @@ int main(int argc, char **argv) {
     ComponentOnly enter_init = (ComponentOnly)resolve(lib, "fmi2EnterInitializationMode");
     ComponentOnly exit_init = (ComponentOnly)resolve(lib, "fmi2ExitInitializationMode");
     ComponentOnly terminate = (ComponentOnly)resolve(lib, "fmi2Terminate");
-    GetReal get_real = (GetReal)resolve(lib, "fmi2GetReal");
+    SetGetReal get_real = (SetGetReal)resolve(lib, "fmi2GetReal");
     DoStep do_step = (DoStep)resolve(lib, "fmi2DoStep");
     FreeInstance free_instance = (FreeInstance)resolve(lib, "fmi2FreeInstance");
     if (!instantiate || !setup || !enter_init || !exit_init || !terminate || !get_real || !do_step || !free_instance)
