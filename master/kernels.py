@@ -1,0 +1,127 @@
+"""Compile a package's ``kernels.py`` ahead of time with numba.pycc, for the FMUs (build side).
+
+:mod:`fmu_support.compiled` describes the scheme. :func:`extension` returns the file name
+and bytes of the extension module ``_compiled`` built from one package's ``kernels.py``
+(every function its ``EXPORTS`` names, with that signature, and ``source_hash()``), or
+None when numba is not installed (then one line says the FMUs run the Python form; the
+``fast`` extra installs it). The compilation runs in a child process (``python -m
+master.kernels KERNELS OUT``), for the generic CPU of the platform, so an FMU runs on
+any machine of that platform; the result is cached per (source, Python, numba, this
+file) in ``$CABLE_COSIM_NATIVE_CACHE`` or ``~/.cache/cable-cosim/native``, next to the
+FMI library (:mod:`master.native`).
+
+``CABLE_COSIM_KERNELS=python`` at build time builds FMUs without the extension.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.metadata
+import importlib.util
+import inspect
+import os
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+from fmu_support.compiled import ENV, EXTENSION, source_hash
+from master import native
+
+NO_NUMBA = ("cable-cosim: numba is not installed; the FMUs run their kernels in Python "
+            "(pip install 'cable-cosim[fast]' for the compiled kernels)")
+
+
+def numba_version() -> str | None:
+    try:
+        return importlib.metadata.version("numba")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def file_name() -> str:
+    """The extension's file name for this interpreter: ``_compiled.cpython-311-x86_64-linux-gnu.so``."""
+    return EXTENSION + str(sysconfig.get_config_var("EXT_SUFFIX"))
+
+
+def _key(source: bytes, numba: str) -> str:
+    h = hashlib.sha256(source)
+    for part in (sys.version, numba, Path(__file__).read_bytes().decode()):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:20]
+
+
+def extension(kernels: Path | str) -> tuple[str, bytes] | None:
+    """(file name, bytes) of the compiled extension of the module file ``kernels``, or None."""
+    if os.environ.get(ENV) == "python":
+        return None
+    path = _compiled(Path(kernels).resolve(), native.cache_dir())
+    return None if path is None else (file_name(), path.read_bytes())
+
+
+def digest(kernels: Path | str) -> str:
+    """What an FMU's build stamp records of its kernels: the cache key, or "python"."""
+    numba = numba_version()
+    if os.environ.get(ENV) == "python" or numba is None:
+        return "python"
+    return _key(Path(kernels).read_bytes(), numba)
+
+
+@functools.cache
+def _compiled(kernels: Path, cache: Path) -> Path | None:
+    numba = numba_version()
+    if numba is None:
+        native._warn(NO_NUMBA)
+        return None
+    source = kernels.read_bytes()
+    target = cache / f"kernels-{kernels.parent.name}-{_key(source, numba)}" / file_name()
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".kernels-", dir=target.parent) as tmp:
+        proc = subprocess.run([sys.executable, "-m", "master.kernels", str(kernels), tmp],
+                              capture_output=True, text=True, timeout=900,
+                              cwd=Path(__file__).resolve().parent.parent)
+        built = Path(tmp) / file_name()
+        if proc.returncode != 0 or not built.is_file():
+            lines = (proc.stderr or proc.stdout).strip().splitlines()
+            native._warn(f"cable-cosim: compiling {kernels} with numba failed ({lines[-1] if lines else 'no output'});"
+                         " the FMUs run their kernels in Python")
+            return None
+        os.replace(built, target)
+    return target
+
+
+def compile_kernels(kernels: Path, out_dir: Path) -> Path:
+    """Compile ``kernels`` (a module file) into ``out_dir``/:func:`file_name`; runs in the child process."""
+    import warnings
+
+    import numba
+    from numba.pycc import CC
+
+    spec = importlib.util.spec_from_file_location("cable_cosim_kernels", kernels)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    functions = {n: f for n, f in vars(module).items()
+                 if inspect.isfunction(f) and f.__module__ == module.__name__}
+    for name, f in functions.items():  # the exported functions call the others compiled
+        setattr(module, name, numba.njit(f))
+    cc = CC(EXTENSION)
+    cc.output_dir = str(out_dir)
+    cc.verbose = False
+    for name, signature in module.EXPORTS.items():
+        cc.export(name, signature)(functions[name])
+    namespace: dict = {}
+    exec(f"def source_hash():\n    return {source_hash(kernels.read_bytes())}\n", namespace)
+    cc.export("source_hash", "i8()")(namespace["source_hash"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cc.compile()
+    return out_dir / file_name()
+
+
+if __name__ == "__main__":
+    compile_kernels(Path(sys.argv[1]), Path(sys.argv[2]))
