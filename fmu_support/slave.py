@@ -635,7 +635,8 @@ class ContinuousBlock(Block):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
-            self.check_step(current_time, step_size)
+            if not (current_time == self.grid.next and step_size == self.grid.h0 and self.error is None):
+                self.check_step(current_time, step_size)  # the grid's next step passes it by construction
             self.advance(current_time, step_size)
             self.evaluate()
             if not _all_finite(self.y):
@@ -659,18 +660,28 @@ class CommunicationGrid:
     def __init__(self, start_time: float = 0.0) -> None:
         self.t0 = float(start_time)
         self.h0: float | None = None
+        self.next: float | None = None  # t0 + (k + 1) h0 after the grid's step k, else None
+        self._k_next = 0
 
     def index(self, t: float, h: float) -> int | None:
         """k when the step (t, h) is the grid's step from t0 + k h0 (within the tolerance), else None."""
-        if self.h0 is None:
-            self.h0 = float(h)
-        h0 = self.h0
-        tol = self.TOLERANCE * h0
-        if h0 > 0.0 and abs(h - h0) <= tol:
+        if t == self.next and h == self.h0:  # the step after the grid's last one, exactly
+            k = self._k_next
+        else:
+            if self.h0 is None:
+                self.h0 = float(h)
+            h0 = self.h0
+            tol = self.TOLERANCE * h0
+            if not (h0 > 0.0 and abs(h - h0) <= tol):
+                self.next = None
+                return None
             k = round((t - self.t0) / h0)
-            if abs(t - (self.t0 + k * h0)) <= tol:
-                return k
-        return None
+            if abs(t - (self.t0 + k * h0)) > tol:
+                self.next = None
+                return None
+        self._k_next = k + 1
+        self.next = self.t0 + (k + 1) * self.h0
+        return k
 
     def snap(self, t: float, h: float) -> tuple[float, float]:
         k = self.index(t, h)

@@ -52,7 +52,7 @@ import controller_fmu
 import fmu_support
 import plant_fmu
 import signal_fmu
-from master import native
+from master import kernels, native
 
 if TYPE_CHECKING:
     from pythonfmu import Fmi2Slave
@@ -65,6 +65,8 @@ PACKAGES = {"plant_fmu": PLANT_DIR, "controller_fmu": CONTROLLER_DIR, "signal_fm
             "fmu_support": SUPPORT_DIR}
 PACKAGE_DIRS = tuple(PACKAGES.values())
 BUILD_STAMP = "resources/cable_cosim_build.json"
+#: a package's fast form; the FMU also carries its compiled extension when numba can build it (master.kernels)
+KERNELS = "kernels.py"
 BUILD_FORMAT = 2
 #: every modelDescription's DefaultExperiment: cable-cosim run's defaults
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001"}
@@ -132,6 +134,8 @@ def source_hash() -> str:
         for f in sorted(d.glob("*.py")):
             h.update(f.name.encode())
             h.update(f.read_bytes())
+        if (d / KERNELS).is_file():
+            h.update(kernels.digest(d / KERNELS).encode())
     h.update(Path(__file__).read_bytes())
     return h.hexdigest()
 
@@ -227,7 +231,13 @@ def _bundle(spec: FmuSpec, digest: str, folder: Path) -> tuple[Path, list[Path]]
         dest = folder / "packages" / private_name(name, digest, spec.model_identifier)
         dest.mkdir(parents=True)
         for f in sorted(PACKAGES[name].glob("*.py")):
-            (dest / f.name).write_text(rewrite_imports(f.read_text(), digest, spec.model_identifier))
+            text = rewrite_imports(f.read_text(), digest, spec.model_identifier)
+            if f.name == KERNELS and text != f.read_text():
+                raise ValueError(f"{f}: a kernels module imports nothing from the project (its source is hashed)")
+            (dest / f.name).write_text(text)
+        compiled = kernels.extension(PACKAGES[name] / KERNELS) if (PACKAGES[name] / KERNELS).is_file() else None
+        if compiled is not None:
+            (dest / compiled[0]).write_bytes(compiled[1])
         packages.append(dest)
     script = folder / "script" / f"{private_name(spec.script.stem, digest, spec.model_identifier)}.py"
     script.parent.mkdir()
