@@ -89,6 +89,8 @@ class Block:
         if description is not None:
             slave.description = description
         self.slave = slave
+        # the FMI library looks the entry points up on the instance: the hot ones go straight to the block
+        slave.get_real, slave.set_real, slave.do_step = self.get_real, self.set_real, self.do_step  # type: ignore
         self.units: dict[str, str] = {}
         self.dependencies: dict[str, list[str]] = {}
         self.parameters: dict[str, Any] = {}  # values of the parameters added one by one
@@ -243,6 +245,12 @@ class Block:
     def _plan_get(self, key: tuple[int, ...]) -> Callable[[], list[float]]:
         if key and all(vr in self._outputs for vr in key):
             y, refresh, idx = self.y, self.refresh, tuple(self._outputs[vr] for vr in key)
+            a, b = idx[0], idx[0] + len(idx)
+            if idx == tuple(range(a, b)):  # adjacent outputs, in order: one slice
+                def read_slice() -> list[float]:
+                    refresh(idx)
+                    return y[a:b]
+                return read_slice
 
             def read() -> list[float]:
                 refresh(idx)
@@ -260,6 +268,14 @@ class Block:
         if key and all(vr in self._inputs for vr in key):
             x, notify, idx = self.x, self.inputs_set, [self._inputs[vr] for vr in key]
             affected = self._affected(idx)
+            a, b = idx[0], idx[0] + len(idx)
+            if idx == list(range(a, b)):  # adjacent inputs, in order: one slice
+                def write_slice(values: Sequence[float]) -> None:
+                    if len(values) != b - a:
+                        raise ValueError(f"{len(values)} values for {b - a} value references")
+                    x[a:b] = values
+                    notify(affected)
+                return write_slice
 
             def write(values: Sequence[float]) -> None:
                 for i, v in zip(idx, values):
@@ -525,6 +541,14 @@ class SampledBlock(Block):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         evaluated = not (self.pending or self.dirty)  # then the inputs and outputs were found finite
+        if (evaluated and current_time == self.t and step_size == self.h and self.error is None
+                and current_time == self.t0 + self.samples * self.h):
+            try:  # the step from the sample instant t_k, its sample evaluated (the common case): commit it
+                self.commit()
+            except Exception as exc:
+                raise self.refuse(exc) from None
+            self.samples += 1
+            return self._sampled()
         try:
             self.check_step(current_time, step_size)
             if not evaluated:
@@ -558,8 +582,12 @@ class SampledBlock(Block):
                 self.samples += 1
         except Exception as exc:
             raise self.refuse(exc) from None
+        return self._sampled()
+
+    def _sampled(self) -> bool:
+        """After the samples of a step: the outputs hold the last one, the FMU's time is the next t_k."""
         self.y[:] = self.last
-        self.t = self.t0 + self.samples * h
+        self.t = self.t0 + self.samples * self.h
         self.live = _NONE
         self.dirty = False
         self.pending = True
@@ -608,7 +636,7 @@ class ContinuousBlock(Block):
         raise NotImplementedError
 
     def advance(self, current_time: float, step_size: float) -> None:
-        """Advance the model over the communication step and set ``t`` to its end."""
+        """Advance the model over the communication step, set ``t`` to its end and ``y`` to the outputs there."""
         raise NotImplementedError
 
     def refresh(self, idx: Sequence[int]) -> None:
@@ -638,7 +666,6 @@ class ContinuousBlock(Block):
             if not (current_time == self.grid.next and step_size == self.grid.h0 and self.error is None):
                 self.check_step(current_time, step_size)  # the grid's next step passes it by construction
             self.advance(current_time, step_size)
-            self.evaluate()
             if not _all_finite(self.y):
                 self.check_outputs(range(len(self.y)), self.y)
         except Exception as exc:

@@ -61,7 +61,7 @@ class PlantBlock(ContinuousBlock):
             raise ValueError(f"input tau = ({tau1!r}, {tau2!r}) N.m is not allowed: must be finite")
         # an importer's clock (libcosim: integer ns; fmpy's SSP runner: t += h) snapped to the run's grid
         t, h = self.grid.snap(current_time, step_size)
-        self.model.step(t, h, tau1, tau2)
+        self.y[:] = self.model.step(t, h, tau1, tau2)
         self.t = t + h
 
 

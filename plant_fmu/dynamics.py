@@ -57,7 +57,6 @@ class CablePlantModel:
         self._P_step = self._P if self.fast is kernels else np.array(self._P)
         self._stats = np.zeros(4, dtype=np.int64)
         self._out = np.zeros(20)  # outputs at t + h, then the state at t + h, of the last step
-        self._last: tuple[float, list[float], list[float]] | None = None  # (t, state, outputs) of the last step
         self.reset()
 
     @property
@@ -169,8 +168,8 @@ class CablePlantModel:
         s = self._stats
         return {"event_path_substeps": int(s[0]), "stops": int(s[1]), "releases": int(s[2]), "fallbacks": int(s[3])}
 
-    def step(self, t: float, h: float, tau1: float, tau2: float) -> None:
-        """Advance the state from t to t + h with tau held (RK4, n_substeps, stick-slip)."""
+    def step(self, t: float, h: float, tau1: float, tau2: float) -> list[float]:
+        """Advance the state from t to t + h with tau held (RK4, n_substeps, stick-slip); the outputs at t + h."""
         try:
             status = self.fast.step(self._P_step, tuple(self.state), t, h, tau1, tau2, self.params.n_substeps,
                                     self._stats, self._out)
@@ -183,20 +182,15 @@ class CablePlantModel:
                 f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): plant state is "
                 f"not finite or beyond |q|, |dq|, |theta|, |dtheta| <= {MAX_STATE:g} rad, rad/s: {values[12:]!r}")
         self.state = values[12:]
-        self._last = (t + h, values[12:], values[:12])
+        return values[:12]
 
     def outputs(self, t: float) -> list[float]:
-        """[q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at time t.
+        """[q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at time t (what :meth:`step` returns).
 
         ddq is the stick-slip acceleration (0.0 for a stuck joint); it does not depend on tau.
-        Right after :meth:`step` to t these are the values the step computed.
         """
-        last = self._last
-        if last is not None and last[0] == t and last[1] == self.state:
-            return list(last[2])
-        out = np.zeros(12)
-        kernels.outputs(self._P, tuple(self.state), t, out)
-        return out.tolist()
+        self.fast.outputs(self._P_step, tuple(self.state), t, self._out)
+        return self._out[:12].tolist()
 
 
 def _sign(v: float) -> float:

@@ -75,6 +75,7 @@ class ReferenceBlock(ContinuousBlock):
 
     def advance(self, current_time, step_size):
         self.t = self.grid.end_of_step(current_time, step_size)
+        self.evaluate()
 
 
 class Reference(BlockMethods, Fmi2Slave):

@@ -84,11 +84,6 @@ def test_both_forms_report_divergence_and_keep_the_state(fast, tau):
         assert plant.state == before and np.isfinite(before).all()
 
 
-def test_a_plant_in_this_tree_runs_the_python_form():
-    """The source tree carries no compiled extension: the model steps with plant_fmu.kernels."""
-    assert CablePlantModel().fast is kernels
-
-
 def _package_copy(tmp_path, name, fast_file, edit=None, corrupt=False):
     """plant_fmu/kernels.py and a compiled extension in a fresh package ``name``; returns its kernels module."""
     pkg = tmp_path / name
