@@ -2,13 +2,16 @@
 
 :mod:`fmu_support.compiled` describes the scheme. :func:`extension` returns the file name
 and bytes of the extension module ``_compiled`` built from one package's ``kernels.py``
-(every function its ``EXPORTS`` names, with that signature, and ``source_hash()``), or
-None when numba is not installed (then one line says the FMUs run the Python form; the
-``fast`` extra installs it). The compilation runs in a child process (``python -m
-master.kernels KERNELS OUT``), for the generic CPU of the platform, so an FMU runs on
-any machine of that platform; the result is cached per (source, Python, numba, this
-file) in ``$CABLE_COSIM_NATIVE_CACHE`` or ``~/.cache/cable-cosim/native``, next to the
-FMI library (:mod:`master.native`).
+(every function its ``EXPORTS`` names, with that signature, and ``source_hash()``):
+
+- the one installed next to ``kernels.py`` (a wheel built after ``python -m master.kernels
+  --in-place`` carries them) when it imports here and was compiled from that source; else
+- one compiled in a child process (``python -m master.kernels KERNELS OUT``) for the
+  generic CPU of the platform, so that an FMU runs on any machine of that platform,
+  cached per (source, Python, numba, this file) in ``$CABLE_COSIM_NATIVE_CACHE`` or
+  ``~/.cache/cable-cosim/native``, next to the FMI library (:mod:`master.native`); else
+- None when numba is not installed (one line says so: the FMUs run the Python form; the
+  ``fast`` extra installs numba).
 
 ``CABLE_COSIM_KERNELS=python`` at build time builds FMUs without the extension.
 """
@@ -20,6 +23,7 @@ import importlib.metadata
 import importlib.util
 import inspect
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -57,16 +61,37 @@ def extension(kernels: Path | str) -> tuple[str, bytes] | None:
     """(file name, bytes) of the compiled extension of the module file ``kernels``, or None."""
     if os.environ.get(ENV) == "python":
         return None
-    path = _compiled(Path(kernels).resolve(), native.cache_dir())
+    kernels = Path(kernels).resolve()
+    path = shipped(kernels) or _compiled(kernels, native.cache_dir())
     return None if path is None else (file_name(), path.read_bytes())
 
 
+def shipped(kernels: Path) -> Path | None:
+    """The extension installed next to ``kernels`` if it imports here and was compiled from it, else None."""
+    path = kernels.parent / file_name()
+    if not path.is_file():
+        return None
+    try:
+        spec = importlib.util.spec_from_file_location(f"cable_cosim_shipped_{kernels.parent.name}.{EXTENSION}", path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        fits = module.source_hash() == source_hash(kernels.read_bytes())
+    except Exception:
+        return None
+    return path if fits else None
+
+
 def digest(kernels: Path | str) -> str:
-    """What an FMU's build stamp records of its kernels: the cache key, or "python"."""
-    numba = numba_version()
-    if os.environ.get(ENV) == "python" or numba is None:
+    """What an FMU's build stamp records of its kernels: the extension's identity, or "python"."""
+    if os.environ.get(ENV) == "python":
         return "python"
-    return _key(Path(kernels).read_bytes(), numba)
+    kernels = Path(kernels)
+    found = shipped(kernels.resolve())
+    if found is not None:
+        return "shipped " + hashlib.sha256(found.read_bytes()).hexdigest()[:20]
+    numba = numba_version()
+    return "python" if numba is None else _key(kernels.read_bytes(), numba)
 
 
 @functools.cache
@@ -123,5 +148,25 @@ def compile_kernels(kernels: Path, out_dir: Path) -> Path:
     return out_dir / file_name()
 
 
+def main(argv: list[str]) -> int:
+    """``KERNELS OUT``: compile one module into OUT; ``--in-place``: every package's kernels.py next to it."""
+    if argv == ["--in-place"]:
+        from master.build import KERNELS, PACKAGE_DIRS
+
+        for folder in PACKAGE_DIRS:
+            if (folder / KERNELS).is_file():
+                built = _compiled((folder / KERNELS).resolve(), native.cache_dir())
+                if built is None:
+                    return 1
+                shutil.copyfile(built, folder / file_name())
+                print(f"wrote {folder / file_name()}")
+        return 0
+    if len(argv) != 2:
+        print("usage: python -m master.kernels KERNELS OUT | --in-place", file=sys.stderr)
+        return 2
+    compile_kernels(Path(argv[0]), Path(argv[1]))
+    return 0
+
+
 if __name__ == "__main__":
-    compile_kernels(Path(sys.argv[1]), Path(sys.argv[2]))
+    sys.exit(main(sys.argv[1:]))
