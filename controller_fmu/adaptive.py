@@ -18,29 +18,11 @@ the cases compare by equality as printed::
 The law is kept as printed: at k_max the rate is -eta |s2| whatever |s2|, and
 -1 / (eta |s2| + Delta) is evaluated in SI units although its unit is the
 inverse of that of eta |s2|.
+
+The two functions are the fast form's (:mod:`.kernels`), which the compiled law runs too.
 """
 from __future__ import annotations
 
+from .kernels import adaptive_rate, adaptive_update
 
-def adaptive_rate(k_hat: float, s2: float, eta: float, Phi: float, Delta: float,
-                  k_min: float, k_max: float) -> float:
-    """d/dt k_hat of eq. (12) at (k_hat, s2); values outside the bounds count as at the nearest bound."""
-    a = abs(s2)
-    if k_hat >= k_max:
-        return -eta * a
-    if k_hat <= k_min:
-        return eta * a
-    if a >= Phi:
-        return eta * a
-    return -1.0 / (eta * a + Delta)
-
-
-def adaptive_update(k_hat: float, s2: float, eta: float, Phi: float, Delta: float,
-                    k_min: float, k_max: float, h: float) -> float:
-    """k_hat one sample of period h later: forward Euler of eq. (12), clipped to [k_min, k_max]."""
-    k = k_hat + h * adaptive_rate(k_hat, s2, eta, Phi, Delta, k_min, k_max)
-    if k >= k_max:
-        return k_max
-    if k <= k_min:
-        return k_min
-    return k
+__all__ = ["adaptive_rate", "adaptive_update"]

@@ -10,13 +10,22 @@ A law is a sampled-data system with sample period ``h``. At each sample t_k:
   ``evaluate``; it raises :class:`RuntimeError` if no ``evaluate`` preceded it.
 
 The outputs are thus an algebraic function of (state, inputs), as the FMUs'
-ModelStructure declares.
+ModelStructure declares. A law's per-sample arithmetic is its fast form in
+:mod:`.kernels`, over the law's parameter, state and pending-state vectors.
 """
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from types import ModuleType
 from typing import Any
+
+import numpy as np
+
+from fmu_support.compiled import load
+
+from . import kernels
 
 # (base name, description, unit); FMI names are base[1], base[2].
 INPUTS: tuple[tuple[str, str, str], ...] = (
@@ -36,8 +45,17 @@ def vector_names(specs: Sequence[tuple[str, str, str]]) -> tuple[str, ...]:
 
 
 INPUT_NAMES = vector_names(INPUTS)
+N_INPUTS = len(INPUT_NAMES)
 # Positions of the inputs in the vector passed to evaluate().
 QD1, QD2, DQD1, DQD2, DDQD1, DDQD2, Q1, Q2, DQ1, DQ2, TAUL1, TAUL2, DDQL1, DDQL2 = range(14)
+
+
+def input_tuple(x: Sequence[float]) -> tuple[float, ...]:
+    """x as the compiled kernels take it: a tuple of the 14 inputs (they do not check what they are given)."""
+    xs = tuple(x)
+    if len(xs) != N_INPUTS:
+        raise ValueError(f"{len(xs)} inputs given for the {N_INPUTS} of {', '.join(INPUT_NAMES)}")
+    return xs
 
 
 class ControlLaw(ABC):
@@ -50,13 +68,30 @@ class ControlLaw(ABC):
     #: the frozen parameter dataclass of this law
     Params: type = object
 
-    def __init__(self, params: Any = None, sample_period: float = 1e-3) -> None:
+    def __init__(self, params: Any = None, sample_period: float = 1e-3, fast: ModuleType | None = None) -> None:
         if not (isinstance(sample_period, (int, float)) and 0.0 < sample_period < float("inf")):
             raise ValueError(f"controller parameter sample_period = {sample_period!r} is not allowed: "
                              "must be finite and > 0")
         self.params = params if params is not None else self.Params()
         self.h = float(sample_period)
+        #: the fast form the law runs: the compiled kernels where they load, else controller_fmu.kernels
+        self.fast = load(kernels) if fast is None else fast
         self.reset()
+
+    def vector(self, values: Sequence[float]) -> Any:
+        """``values`` as the fast form takes a vector: a float64 array when compiled, else a list of floats."""
+        if self.fast is kernels:
+            return [float(v) for v in values]
+        return np.array(values, dtype=np.float64)
+
+    def get_state(self) -> dict[str, Any]:
+        """The state as plain data (a copy): every attribute but ``params`` and ``fast``."""
+        return {n: copy.deepcopy(v) for n, v in vars(self).items() if n not in ("params", "fast")}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state of :meth:`get_state`, saved by either form: its vectors become this form's."""
+        for n, v in state.items():
+            setattr(self, n, self.vector(v) if isinstance(getattr(self, n), (list, np.ndarray)) else copy.deepcopy(v))
 
     @classmethod
     def output_names(cls) -> tuple[str, ...]:

@@ -24,16 +24,23 @@ derivative, growing with t for an integral (:func:`window_truncation_bound`).
 :class:`GrunwaldLetnikov` serves several channels (e.g. the two joints) and fits
 the evaluate/commit contract of :mod:`.base`: :meth:`~GrunwaldLetnikov.push`
 stores the samples in a doubled ring buffer and precomputes the past part
-h^(-alpha) sum_{j=1}^{N-1} w_j f_{k+1-j} of the next output as one dot product;
-:meth:`~GrunwaldLetnikov.value` adds the current sample without changing the
-state. Storage is fixed at construction.
+h^(-alpha) sum_{j=1}^{N-1} w_j f_{k+1-j} of the next output as one dot product
+(the fast form's :func:`.kernels.gl_push`); :meth:`~GrunwaldLetnikov.value` adds the
+current sample without changing the state. Storage is fixed at construction
+(:func:`gl_storage`, which the PID-FONTSM law also uses for its four channels).
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from types import ModuleType
+from typing import Any
 
 import numpy as np
+
+from fmu_support.compiled import load
+
+from . import kernels
 
 #: default memory window in samples (1 s at h = 1 ms)
 DEFAULT_MEMORY_LENGTH = 1000
@@ -68,50 +75,87 @@ def window_truncation_bound(alpha: float, h: float, memory_length: int, k: int, 
     return h ** (-alpha) * f_max * tail
 
 
+def gl_storage(alphas: Sequence[float], h: float, memory_length: int,
+               compiled: bool) -> tuple[tuple[float, ...], tuple[Any, ...]]:
+    """(c0, ring): the storage of the windowed operator of orders ``alphas`` (one per channel).
+
+    c0[c] = h^-alpha_c weighs the current sample. ``ring`` holds the pre-scaled past weights
+    h^-alpha_c w_j, j = 1..M = N - 1, and the doubled ring buffer of the last M samples, as
+    the fast form's push takes them: (weights (M, C), buffer (2 M, C)) for the compiled
+    :func:`.kernels.gl_push`, else one (a, b, weights (M,), buffer (2 M, b - a)) per run
+    a..b-1 of channels of equal order, for :func:`.kernels.gl_push_numpy`.
+    """
+    alphas = tuple(float(a) for a in alphas)
+    if not alphas:
+        raise ValueError("at least one channel is required")
+    if not all(math.isfinite(a) for a in alphas):
+        raise ValueError(f"alpha = {alphas!r} must be finite")
+    if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
+        raise ValueError(f"h = {h!r} must be finite and > 0")
+    if isinstance(memory_length, bool) or not isinstance(memory_length, (int, np.integer)) or memory_length < 1:
+        raise ValueError(f"memory_length = {memory_length!r} must be an integer >= 1")
+    n = int(memory_length)
+    nch = len(alphas)
+    c0 = tuple(float(h) ** (-a) for a in alphas)
+    if compiled:
+        w = np.empty((n - 1, nch))
+        for c, a in enumerate(alphas):
+            w[:, c] = c0[c] * gl_weights(a, n)[1:]
+        return c0, (w, np.zeros((2 * (n - 1), nch)))
+    runs = []
+    a = 0
+    while a < nch:
+        b = a + 1
+        while b < nch and alphas[b] == alphas[a]:
+            b += 1
+        runs.append((a, b, c0[a] * gl_weights(alphas[a], n)[1:], np.zeros((2 * (n - 1), b - a))))
+        a = b
+    return c0, tuple(runs)
+
+
+def gl_buffers(ring: tuple[Any, ...]) -> list[np.ndarray]:
+    """The ring buffers of a :func:`gl_storage` ring, whose columns side by side are the channels."""
+    return [ring[1]] if isinstance(ring[0], np.ndarray) else [buf for _, _, _, buf in ring]
+
+
+def gl_samples(ring: tuple[Any, ...]) -> np.ndarray:
+    """A copy of the samples in a :func:`gl_storage` ring, (2 M, C), the same in both forms."""
+    return np.hstack(gl_buffers(ring))
+
+
+def gl_set_samples(ring: tuple[Any, ...], samples: np.ndarray) -> None:
+    """Set the samples of a :func:`gl_storage` ring, as :func:`gl_samples` gives them."""
+    a = 0
+    for buf in gl_buffers(ring):
+        buf[...] = samples[:, a:a + buf.shape[1]]
+        a += buf.shape[1]
+
+
 class GrunwaldLetnikov:
     """Windowed Grunwald-Letnikov operator of order alpha on several channels.
 
     ``alpha`` is a float (same order on every channel; give ``channels``) or a
     sequence with one order per channel. ``h`` is the sample period in s,
     ``memory_length`` the window N in samples (N >= 1; N = 1 keeps only the
-    current sample).
+    current sample). ``fast`` is the fast form that pushes (:mod:`.kernels`; default:
+    the compiled kernels where they load, :func:`fmu_support.compiled.load`).
     """
 
-    __slots__ = ("_m", "_channels", "_c0", "_w", "_uniform", "_buf", "_pos", "_past_arr", "_past", "_count")
+    __slots__ = ("fast", "_channels", "_c0", "_ring", "_pos", "_past", "_count")
 
     def __init__(self, alpha: float | Sequence[float], h: float, memory_length: int = DEFAULT_MEMORY_LENGTH,
-                 channels: int | None = None) -> None:
+                 channels: int | None = None, fast: ModuleType | None = None) -> None:
         if isinstance(alpha, (int, float)):
-            nch = 1 if channels is None else int(channels)
-            alphas = (float(alpha),) * nch
+            alphas: tuple[float, ...] = (float(alpha),) * (1 if channels is None else int(channels))
         else:
             alphas = tuple(float(a) for a in alpha)
-            nch = len(alphas)
-            if channels is not None and channels != nch:
-                raise ValueError(f"channels = {channels!r} does not match {nch} orders in alpha")
-        if nch < 1:
-            raise ValueError("at least one channel is required")
-        if not all(math.isfinite(a) for a in alphas):
-            raise ValueError(f"alpha = {alphas!r} must be finite")
-        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0.0):
-            raise ValueError(f"h = {h!r} must be finite and > 0")
-        if isinstance(memory_length, bool) or not isinstance(memory_length, (int, np.integer)) or memory_length < 1:
-            raise ValueError(f"memory_length = {memory_length!r} must be an integer >= 1")
-        n = int(memory_length)
-        m = self._m = n - 1  # samples kept for the past part
-        self._channels = nch
-        self._c0 = [float(h) ** (-a) for a in alphas]
-        self._uniform = len(set(alphas)) == 1
-        if self._uniform:
-            # pre-scaled past weights h^-alpha w_1..w_{N-1}, shape (M,)
-            self._w = self._c0[0] * gl_weights(alphas[0], n)[1:]
-        else:
-            # one column per channel, shape (M, C)
-            self._w = np.empty((m, nch))
-            for c, a in enumerate(alphas):
-                self._w[:, c] = self._c0[c] * gl_weights(a, n)[1:]
-        self._buf = np.zeros((2 * m, nch))  # doubled ring buffer, rows = samples
-        self._past_arr = np.zeros(nch)
+            if channels is not None and channels != len(alphas):
+                raise ValueError(f"channels = {channels!r} does not match {len(alphas)} orders in alpha")
+        self.fast = load(kernels) if fast is None else fast
+        compiled = self.fast is not kernels
+        self._c0, self._ring = gl_storage(alphas, h, memory_length, compiled)
+        self._channels = len(alphas)
+        self._past: Any = np.zeros(self._channels) if compiled else [0.0] * self._channels
         self.reset()
 
     @property
@@ -122,18 +166,20 @@ class GrunwaldLetnikov:
     @property
     def past(self) -> tuple[float, ...]:
         """Cached past parts p_c of the next output (value(c, f) = h^-alpha_c f + p_c)."""
-        return tuple(self._past)
+        return tuple(float(v) for v in self._past)
 
     @property
     def nbytes(self) -> int:
         """Bytes held by the numeric storage (constant over a run)."""
-        return self._buf.nbytes + self._w.nbytes + self._past_arr.nbytes
+        weights = [self._ring[0]] if isinstance(self._ring[0], np.ndarray) else [w for _, _, w, _ in self._ring]
+        past = self._past.nbytes if isinstance(self._past, np.ndarray) else 8 * self._channels
+        return sum(a.nbytes for a in weights + gl_buffers(self._ring)) + past
 
     def reset(self) -> None:
         """Forget all samples (zero history, next sample is t = 0)."""
-        self._buf.fill(0.0)
-        self._past_arr.fill(0.0)
-        self._past = [0.0] * self._channels
+        for buf in gl_buffers(self._ring):
+            buf.fill(0.0)
+        self._past[:] = [0.0] * self._channels
         self._pos = 0
         self._count = 0
 
@@ -149,25 +195,8 @@ class GrunwaldLetnikov:
 
     def push(self, values: Sequence[float]) -> None:
         """Append the current samples (one per channel) and precompute the past part of the next output."""
-        self._count += 1
-        m = self._m
-        if m == 0:
-            return
-        pos = self._pos - 1 if self._pos > 0 else m - 1
-        buf = self._buf
-        buf[pos:pos + 2 * m:m] = values  # rows pos and pos + m (the doubled copy)
-        self._pos = pos
-        window = buf[pos:pos + m]
-        if self._uniform:
-            np.dot(self._w, window, out=self._past_arr)
+        if self.fast is kernels:
+            self._pos = kernels.gl_push_numpy(self._ring, self._pos, values, self._past)
         else:
-            _rowdot(window, self._w, self._past_arr)
-        self._past = self._past_arr.tolist()
-
-
-if hasattr(np, "vecdot"):
-    def _rowdot(window: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
-        np.vecdot(window, w, axis=0, out=out)  # type: ignore[call-overload]  # the stubs lack the gufunc's axis
-else:  # numpy < 2.0
-    def _rowdot(window: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
-        np.einsum("ij,ij->j", window, w, out=out)
+            self._pos = self.fast.gl_push(*self._ring, self._pos, np.asarray(values, dtype=np.float64), self._past)
+        self._count += 1

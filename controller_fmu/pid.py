@@ -5,15 +5,18 @@ Per joint, with e = qd - q and de = dqd - dq (both from the inputs)::
     tau = K_p e + K_i int e + K_d de
 
 int e uses the rectangle rule I_k = I_{k-1} + h e_k, I_{-1} = 0, as the other
-laws. The TDE inputs and ddqd are ignored.
+laws. The TDE inputs and ddqd are ignored. The fast form is :func:`.kernels.pid_evaluate`.
 """
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from types import ModuleType
 
 from fmu_support.paramspec import param, validate_fields
 
-from .base import DQ1, DQ2, DQD1, DQD2, Q1, Q2, QD1, QD2, ControlLaw
+from . import kernels
+from .base import ControlLaw, input_tuple
 
 Pair = tuple[float, float]
 
@@ -53,8 +56,9 @@ class PidLaw(ControlLaw):
     )
     Params = PidParams
 
-    def __init__(self, params: PidParams | None = None, sample_period: float = 1e-3) -> None:
-        super().__init__(params, sample_period)
+    def __init__(self, params: PidParams | None = None, sample_period: float = 1e-3,
+                 fast: ModuleType | None = None) -> None:
+        super().__init__(params, sample_period, fast)
 
     @classmethod
     def feedthrough(cls) -> dict[str, tuple[str, ...]]:
@@ -63,24 +67,19 @@ class PidLaw(ControlLaw):
 
     def reset(self) -> None:
         p = self.params
-        self._g = tuple((float(p.K_p[i]), float(p.K_i[i]), float(p.K_d[i])) for i in range(2))
-        self._int_e = [0.0, 0.0]
-        self._pending: list[float] | None = None
+        self._p = self.vector(kernels.pid_parameters(p.K_p, p.K_i, p.K_d, self.h))
+        self._s = self.vector(kernels.pid_state())  # int e up to t_{k-1}
+        self._q = self.vector(kernels.pid_state())  # pending: int e up to t_k
+        self._evaluated = False
 
-    def evaluate(self, x) -> list[float]:
-        h = self.h
-        (kp1, ki1, kd1), (kp2, ki2, kd2) = self._g
-        e1 = x[QD1] - x[Q1]
-        e2 = x[QD2] - x[Q2]
-        i1 = self._int_e[0] + h * e1
-        i2 = self._int_e[1] + h * e2
-        self._pending = [i1, i2]
-        return [kp1 * e1 + ki1 * i1 + kd1 * (x[DQD1] - x[DQ1]),
-                kp2 * e2 + ki2 * i2 + kd2 * (x[DQD2] - x[DQ2]),
-                i1, i2]
+    def evaluate(self, x: Sequence[float]) -> list[float]:
+        xs = x if self.fast is kernels else input_tuple(x)
+        out = self.fast.pid_evaluate(self._p, self._s, self._q, xs)
+        self._evaluated = True
+        return list(out)
 
     def commit(self) -> None:
-        if self._pending is None:
+        if not self._evaluated:
             raise RuntimeError("commit() called before evaluate()")
-        self._int_e = self._pending
-        self._pending = None
+        self._s, self._q = self._q, self._s
+        self._evaluated = False

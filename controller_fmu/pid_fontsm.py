@@ -24,9 +24,12 @@ Discretisation with sample period h, at sample k:
 - int s1 and int (k_hat + k_bar_1) sign(s2) use the rectangle rule
   I_k = I_{k-1} + h x_k, I_{-1} = 0; the gain stays inside the integral, as (13)
   prints it.
-- k_hat_k is used at t_k and output as ``k_hat``; commit() computes k_hat_{k+1}
-  from (k_hat_k, s2_k) with :func:`.adaptive.adaptive_update`.
+- k_hat_k is used at t_k and output as ``k_hat``; k_hat_{k+1} follows from
+  (k_hat_k, s2_k) by :func:`.adaptive.adaptive_update`.
 - H_hat uses the delayed inputs prepared by the master's TDE buffer.
+
+The fast form is :func:`.kernels.pid_fontsm_evaluate` and, at commit, the
+Grunwald-Letnikov push :func:`.kernels.gl_push` of the sample's sig(e)^c1, sig(e)^c2.
 
 Units: K_p is dimensionless, K_i in 1/s and K_d in s, so s1 and s2 are in rad/s
 and k_hat, k_bar_1 and the k_1 bounds in rad/s2. a_1 and a_2 carry
@@ -36,12 +39,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Any
 
 from fmu_support.paramspec import param, require, validate_fields
 
-from .adaptive import adaptive_update
-from .base import DDQD1, DDQL1, DQ1, DQD1, Q1, QD1, TAUL1, ControlLaw
-from .fractional import DEFAULT_MEMORY_LENGTH, GrunwaldLetnikov
+from . import kernels
+from .base import ControlLaw, input_tuple
+from .fractional import DEFAULT_MEMORY_LENGTH, gl_samples, gl_set_samples, gl_storage
 
 Pair = tuple[float, float]
 
@@ -94,10 +98,6 @@ class PidFontsmParams:
                 f"memory_length = {self.memory_length!r} must be <= {MAX_MEMORY_LENGTH}")
 
 
-def _floats(pair: Sequence[float]) -> list[float]:
-    return [float(pair[0]), float(pair[1])]
-
-
 class PidFontsmLaw(ControlLaw):
     """TDE-based adaptive PID-FONTSM control, eqs. (6)-(16); see the module docstring."""
 
@@ -123,120 +123,46 @@ class PidFontsmLaw(ControlLaw):
     def reset(self) -> None:
         p = self.params
         h = self.h
-        self._a1 = _floats(p.a_1)
-        self._a2 = _floats(p.a_2)
-        self._c1 = _floats(p.c_1)
-        self._c2 = _floats(p.c_2)
-        self._Kp = _floats(p.K_p)
-        self._Ki = _floats(p.K_i)
-        self._Kd = _floats(p.K_d)
-        self._kbar = _floats(p.k_bar_1)
-        self._Mbar = _floats(p.M_bar)
-        # per joint: (eta, Phi, Delta, k_min, k_max)
-        self._adapt = [(float(p.eta[i]), float(p.Phi[i]), float(p.Delta[i]), float(p.k_1_min[i]),
-                        float(p.k_1_max[i])) for i in range(2)]
-        n = int(p.memory_length)
-        self._gl1 = GrunwaldLetnikov(_floats(p.b_1), h, n)
-        self._gl2 = GrunwaldLetnikov([float(b) - 1.0 for b in p.b_2], h, n)
-        # committed state (values at t_{k-1}, k_hat at t_k)
-        self._k = 0
-        self._y1 = [0.0, 0.0]
-        self._y2 = [0.0, 0.0]
-        self._s1 = [0.0, 0.0]
-        self._Is1 = [0.0, 0.0]
-        self._Iks = [0.0, 0.0]
-        self._k_hat = _floats(p.k_1_min)
-        # pending values of the last evaluate (the sample at t_k)
-        self._p_g1 = [0.0, 0.0]
-        self._p_g2 = [0.0, 0.0]
-        self._p_y1 = [0.0, 0.0]
-        self._p_y2 = [0.0, 0.0]
-        self._p_s1 = [0.0, 0.0]
-        self._p_Is1 = [0.0, 0.0]
-        self._p_Iks = [0.0, 0.0]
-        self._p_s2 = [0.0, 0.0]
+        # the two Grunwald-Letnikov operators of (6) as one on four channels: b_1 on joints 1, 2, then b_2 - 1
+        orders = [float(b) for b in p.b_1] + [float(b) - 1.0 for b in p.b_2]
+        c0, self._ring = gl_storage(orders, h, int(p.memory_length), self.fast is not kernels)
+        self._pos = 0
+        self._past = self.vector([0.0] * 4)  # past parts of the four channels at the next sample
+        self._p = self.vector(kernels.pid_fontsm_parameters(
+            p.a_1, p.a_2, p.c_1, p.c_2, p.K_p, p.K_i, p.K_d, p.k_bar_1, p.M_bar, p.eta, p.Phi, p.Delta, p.k_1_min,
+            p.k_1_max, c0[0:2], c0[2:4], h))
+        # committed state (values at t_{k-1}, k_hat at t_k) and the pending one (the sample at t_k)
+        self._s = self.vector(kernels.pid_fontsm_state(p.k_1_min))
+        self._q = self.vector(kernels.pid_fontsm_state(p.k_1_min))
         self._evaluated = False
+
+    def get_state(self) -> dict[str, Any]:
+        state = super().get_state()
+        state["_ring"] = gl_samples(self._ring)  # the samples only, the same in both forms
+        return state
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state({n: v for n, v in state.items() if n != "_ring"})
+        gl_set_samples(self._ring, state["_ring"])
 
     @property
     def sample_count(self) -> int:
         """Number of committed samples (k of the next sample)."""
-        return self._k
+        return int(self._s[kernels.FONTSM_K])
 
     def evaluate(self, x: Sequence[float]) -> list[float]:
-        h = self.h
-        started = self._k > 0
-        gl1v = self._gl1.value
-        gl2v = self._gl2.value
-        out = [0.0] * 12
-        for i in (0, 1):
-            e = x[QD1 + i] - x[Q1 + i]
-            de = x[DQD1 + i] - x[DQ1 + i]
-            if e > 0.0:
-                g1 = e ** self._c1[i]
-                g2 = e ** self._c2[i]
-            elif e < 0.0:
-                g1 = -((-e) ** self._c1[i])
-                g2 = -((-e) ** self._c2[i])
-            else:
-                g1 = g2 = 0.0
-            y1 = gl1v(i, g1)
-            y2 = gl2v(i, g2)
-            a1 = self._a1[i]
-            a2 = self._a2[i]
-            s1 = de + a1 * y1 + a2 * y2
-            Is1 = self._Is1[i] + h * s1
-            if started:
-                D1 = (y1 - self._y1[i]) / h
-                D2 = (y2 - self._y2[i]) / h
-                ds1 = (s1 - self._s1[i]) / h
-            else:
-                D1 = D2 = ds1 = 0.0
-            Kp = self._Kp[i]
-            Ki = self._Ki[i]
-            Kd = self._Kd[i]
-            s2 = Kp * s1 + Ki * Is1 + Kd * ds1
-            k_hat = self._k_hat[i]
-            if s2 > 0.0:
-                Iks = self._Iks[i] + h * (k_hat + self._kbar[i])
-            elif s2 < 0.0:
-                Iks = self._Iks[i] - h * (k_hat + self._kbar[i])
-            else:
-                Iks = self._Iks[i]
-            u = x[DDQD1 + i] + a1 * D1 + a2 * D2 + (Kp * s1 + Ki * Is1 + Iks) / Kd
-            Mbar = self._Mbar[i]
-            H_hat = x[TAUL1 + i] - Mbar * x[DDQL1 + i]
-            out[i] = Mbar * u + H_hat
-            out[2 + i] = u
-            out[4 + i] = s1
-            out[6 + i] = s2
-            out[8 + i] = k_hat
-            out[10 + i] = H_hat
-            self._p_g1[i] = g1
-            self._p_g2[i] = g2
-            self._p_y1[i] = y1
-            self._p_y2[i] = y2
-            self._p_s1[i] = s1
-            self._p_Is1[i] = Is1
-            self._p_Iks[i] = Iks
-            self._p_s2[i] = s2
+        xs = x if self.fast is kernels else input_tuple(x)
+        out = self.fast.pid_fontsm_evaluate(self._p, self._s, self._q, self._past, xs)
         self._evaluated = True
-        return out
+        return list(out)
 
     def commit(self) -> None:
         if not self._evaluated:
             raise RuntimeError("PidFontsm.commit() called before evaluate() for this sample")
-        self._gl1.push(self._p_g1)
-        self._gl2.push(self._p_g2)
-        # swap committed and pending lists (no allocation); the pending ones are overwritten by evaluate
-        self._y1, self._p_y1 = self._p_y1, self._y1
-        self._y2, self._p_y2 = self._p_y2, self._y2
-        self._s1, self._p_s1 = self._p_s1, self._s1
-        self._Is1, self._p_Is1 = self._p_Is1, self._Is1
-        self._Iks, self._p_Iks = self._p_Iks, self._Iks
-        k_hat = self._k_hat
-        s2 = self._p_s2
-        for i in (0, 1):
-            eta, Phi, Delta, k_min, k_max = self._adapt[i]
-            k_hat[i] = adaptive_update(k_hat[i], s2[i], eta, Phi, Delta, k_min, k_max, self.h)
-        self._k += 1
+        self._s, self._q = self._q, self._s
+        # push the sample's sig(e)^c (s[0:4]) into the operators; the past parts are those of t_{k+1}
+        if self.fast is kernels:
+            self._pos = kernels.gl_push_numpy(self._ring, self._pos, self._s, self._past)
+        else:
+            self._pos = self.fast.gl_push(*self._ring, self._pos, self._s, self._past)
         self._evaluated = False

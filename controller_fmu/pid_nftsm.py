@@ -35,15 +35,18 @@ for velocities of order 1 rad/s). The output ``singular_term`` records it.
 Discretisation with sample period h: integrals by the rectangle rule
 I_k = I_{k-1} + h x_k, I_{-1} = 0; ds3/dt the backward difference, 0 at k = 0;
 k_hat_k is used at t_k and commit() takes the forward-Euler step of (21),
-k_hat_{k+1} = k_hat_k + h eta_bar |s4_k|.
+k_hat_{k+1} = k_hat_k + h eta_bar |s4_k|. The fast form is :func:`.kernels.pid_nftsm_evaluate`.
 """
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from types import ModuleType
 
 from fmu_support.paramspec import param, require, validate_fields
 
-from .base import DDQD1, DDQL1, DQ1, DQD1, INPUTS, Q1, QD1, TAUL1, ControlLaw
+from . import kernels
+from .base import INPUTS, ControlLaw, input_tuple
 from .pid_fontsm import PidFontsmParams
 
 #: Table 1, row 2: "others remain the same as the ones of our control"
@@ -109,8 +112,9 @@ class PidNftsmLaw(ControlLaw):
     )
     Params = PidNftsmParams
 
-    def __init__(self, params: PidNftsmParams | None = None, sample_period: float = 1e-3) -> None:
-        super().__init__(params, sample_period)
+    def __init__(self, params: PidNftsmParams | None = None, sample_period: float = 1e-3,
+                 fast: ModuleType | None = None) -> None:
+        super().__init__(params, sample_period, fast)
 
     @classmethod
     def feedthrough(cls) -> dict[str, tuple[str, ...]]:
@@ -122,86 +126,27 @@ class PidNftsmLaw(ControlLaw):
 
     def reset(self) -> None:
         p = self.params
-        h = self.h
-        # Per-joint constants, precomputed as plain floats.
-        self._c = tuple(
-            (float(p.a_bar_1[i]), float(p.c_bar_1[i]), float(p.c_bar_1[i]) - 1.0,
-             float(p.a_bar_1[i]) * float(p.c_bar_1[i]),
-             float(p.a_bar_2[i]), float(p.c_bar_2[i]), 2.0 - float(p.c_bar_2[i]), 1.0 - float(p.c_bar_2[i]),
-             1.0 / (float(p.a_bar_2[i]) * float(p.c_bar_2[i])),
-             1.0 / (float(p.a_bar_2[i]) * float(p.c_bar_2[i]) * float(p.K_d[i])),
-             float(p.K_p[i]), float(p.K_i[i]), float(p.K_d[i]), float(p.K_d[i]) / h,
-             float(p.k_bar_2[i]), h * float(p.eta_bar[i]), float(p.M_bar[i]))
-            for i in range(2))
-        self._guard = float(p.de_guard)
-        self._printed = bool(p.printed_form)
-        # Committed state (memory up to t_{k-1}), per joint.
-        self._k = 0
-        self._s3_prev = [0.0, 0.0]
-        self._int_s3 = [0.0, 0.0]          # h * sum_{j<k} s3_j
-        self._int_ksig = [0.0, 0.0]        # h * sum_{j<k} (k_hat_j + k_bar) sign(s4_j)
-        self._int_sgn = [0.0, 0.0]         # h * sum_{j<k} sign(s4_j) (printed form of (22) only)
-        self._k_hat = [float(p.k_2_0[0]), float(p.k_2_0[1])]
-        self._pending: list[tuple[float, float, float, float, float]] | None = None
+        self._p = self.vector(kernels.pid_nftsm_parameters(
+            p.a_bar_1, p.c_bar_1, p.a_bar_2, p.c_bar_2, p.K_p, p.K_i, p.K_d, p.k_bar_2, p.eta_bar, p.M_bar,
+            self.h, p.de_guard, p.printed_form))
+        # committed state (s3 at t_{k-1}, the integrals up to t_{k-1}, k_hat at t_k) and the pending one
+        self._s = self.vector(kernels.pid_nftsm_state(p.k_2_0))
+        self._q = self.vector(kernels.pid_nftsm_state(p.k_2_0))
+        self._evaluated = False
 
-    def evaluate(self, x) -> list[float]:
-        h = self.h
-        first = self._k == 0
-        guard = self._guard
-        printed = self._printed
-        out = [0.0] * 16
-        pend = []
-        for i in (0, 1):
-            (a1, c1, c1m1, a1c1, a2, c2, c2p, c2s, inv_a2c2, inv_a2c2kd,
-             kp, ki, kd, kd_h, kbar, h_eta, mbar) = self._c[i]
-            e = x[QD1 + i] - x[Q1 + i]
-            de = x[DQD1 + i] - x[DQ1 + i]
-            ae = abs(e)
-            ade = abs(de)
-            # sig(x)^y = |x|^y sign(x)
-            sig_e = ae ** c1
-            if e < 0.0:
-                sig_e = -sig_e
-            sig_de = ade ** c2
-            if de < 0.0:
-                sig_de = -sig_de
-            s3 = e + a1 * sig_e + a2 * sig_de                       # (17)
-            int_s3 = self._int_s3[i] + h * s3
-            ds3 = 0.0 if first else (s3 - self._s3_prev[i])
-            s4 = kp * s3 + ki * int_s3 + kd_h * ds3                  # (18), backward difference
-            k_hat = self._k_hat[i]
-            sgn4 = (s4 > 0.0) - (s4 < 0.0)
-            int_ksig = self._int_ksig[i] + h * (k_hat + kbar) * sgn4
-            int_sgn = self._int_sgn[i] + h * sgn4
-            singular = (ade if de != 0.0 else guard) ** c2s         # |de|^(1-c2), guarded only at de == 0.0
-            sig_de2 = ade ** c2p                                     # sig(de)^(2-c2), not singular
-            if de < 0.0 and not printed:
-                sig_de2 = -sig_de2
-            switching = (k_hat + kbar) * int_sgn if printed else int_ksig
-            u_bar = inv_a2c2kd * singular * (kp * s3 + ki * int_s3 + switching)   # (34)
-            u = x[DDQD1 + i] + inv_a2c2 * sig_de2 * (1.0 + a1c1 * ae ** c1m1) + u_bar
-            H_hat = x[TAUL1 + i] - mbar * x[DDQL1 + i]               # (15)
-            out[i] = mbar * u + H_hat                               # (22)
-            out[2 + i] = u
-            out[4 + i] = s3
-            out[6 + i] = s4
-            out[8 + i] = k_hat
-            out[10 + i] = H_hat
-            out[12 + i] = u_bar
-            out[14 + i] = singular
-            pend.append((s3, int_s3, int_ksig, int_sgn, k_hat + h_eta * abs(s4)))
-        self._pending = pend
-        return out
+    @property
+    def sample_count(self) -> int:
+        """Number of committed samples (k of the next sample)."""
+        return int(self._s[kernels.NFTSM_K])
+
+    def evaluate(self, x: Sequence[float]) -> list[float]:
+        xs = x if self.fast is kernels else input_tuple(x)
+        out = self.fast.pid_nftsm_evaluate(self._p, self._s, self._q, xs)
+        self._evaluated = True
+        return list(out)
 
     def commit(self) -> None:
-        pend = self._pending
-        if pend is None:
+        if not self._evaluated:
             raise RuntimeError("commit() called before evaluate()")
-        (s3a, ia, ka, sa, kha), (s3b, ib, kb, sb, khb) = pend
-        self._s3_prev = [s3a, s3b]
-        self._int_s3 = [ia, ib]
-        self._int_ksig = [ka, kb]
-        self._int_sgn = [sa, sb]
-        self._k_hat = [kha, khb]   # forward Euler of (21): k_hat + h eta |s4| >= k_hat
-        self._k += 1
-        self._pending = None
+        self._s, self._q = self._q, self._s
+        self._evaluated = False

@@ -10,15 +10,18 @@ Per joint, with e = qd - q, de = dqd - dq and sat(z) = min(1, max(-1, z))::
 As the paper states, sat(s / phi) with the boundary layer phi replaces the
 sign(s) of (33). With ddq = u, ds = -K sat(s / phi). Defaults are Table 1,
 row 5; M_bar is "the same as ours". The law has no memory: commit() only
-checks the call order.
+checks the call order. The fast form is :func:`.kernels.tde_smc_evaluate`.
 """
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from types import ModuleType
 
 from fmu_support.paramspec import param, validate_fields
 
-from .base import DDQD1, DDQL1, DQ1, DQD1, INPUTS, Q1, QD1, TAUL1, ControlLaw
+from . import kernels
+from .base import INPUTS, ControlLaw, input_tuple
 from .pid_fontsm import PidFontsmParams
 
 Pair = tuple[float, float]
@@ -51,8 +54,9 @@ class TdeSmcLaw(ControlLaw):
     )
     Params = TdeSmcParams
 
-    def __init__(self, params: TdeSmcParams | None = None, sample_period: float = 1e-3) -> None:
-        super().__init__(params, sample_period)
+    def __init__(self, params: TdeSmcParams | None = None, sample_period: float = 1e-3,
+                 fast: ModuleType | None = None) -> None:
+        super().__init__(params, sample_period, fast)
 
     @classmethod
     def feedthrough(cls) -> dict[str, tuple[str, ...]]:
@@ -62,26 +66,14 @@ class TdeSmcLaw(ControlLaw):
 
     def reset(self) -> None:
         p = self.params
-        self._c = tuple((float(p.lambda_1[i]), float(p.K[i]), 1.0 / float(p.phi[i]), float(p.M_bar[i]))
-                        for i in range(2))
+        self._p = self.vector(kernels.tde_smc_parameters(p.lambda_1, p.K, p.phi, p.M_bar))
         self._evaluated = False
 
-    def evaluate(self, x) -> list[float]:
-        out = [0.0] * 8
-        for i in (0, 1):
-            lam, k, inv_phi, mbar = self._c[i]
-            de = x[DQD1 + i] - x[DQ1 + i]
-            s = de + lam * (x[QD1 + i] - x[Q1 + i])
-            z = s * inv_phi
-            sat = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
-            u = x[DDQD1 + i] + lam * de + k * sat
-            H_hat = x[TAUL1 + i] - mbar * x[DDQL1 + i]
-            out[i] = mbar * u + H_hat
-            out[2 + i] = u
-            out[4 + i] = s
-            out[6 + i] = H_hat
+    def evaluate(self, x: Sequence[float]) -> list[float]:
+        xs = x if self.fast is kernels else input_tuple(x)
+        out = self.fast.tde_smc_evaluate(self._p, xs)
         self._evaluated = True
-        return out
+        return list(out)
 
     def commit(self) -> None:
         if not self._evaluated:

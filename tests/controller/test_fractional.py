@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 from scipy.special import gamma
 
-from controller_fmu.fractional import DEFAULT_MEMORY_LENGTH, GrunwaldLetnikov, gl_weights, window_truncation_bound
+from controller_fmu import kernels
+from controller_fmu.fractional import (
+    DEFAULT_MEMORY_LENGTH,
+    GrunwaldLetnikov,
+    gl_buffers,
+    gl_weights,
+    window_truncation_bound,
+)
 from tests.oracles.controller_laws import (
     gl_constant,
     gl_direct_sum,
@@ -204,11 +211,14 @@ def test_memory_length_one_keeps_only_current_sample():
     assert op.value(0, 2.0) == pytest.approx(1e-2 ** -0.5 * 2.0)
 
 
-def test_storage_constant_over_long_run():
-    op = GrunwaldLetnikov(0.01, 1e-3, DEFAULT_MEMORY_LENGTH, channels=2)
+@pytest.mark.parametrize("form", ["python", "compiled"])
+def test_storage_constant_over_long_run(form, request):
+    fast = kernels if form == "python" else request.getfixturevalue("fast")
+    op = GrunwaldLetnikov(0.01, 1e-3, DEFAULT_MEMORY_LENGTH, channels=2, fast=fast)
     nbytes0 = op.nbytes
-    buf0 = op._buf
-    assert nbytes0 == (2 * 999 * 2 + 999 + 2) * 8
+    buffers0 = gl_buffers(op._ring)
+    weights = 999 if form == "python" else 999 * 2  # one weight vector per run of equal orders, else per channel
+    assert nbytes0 == (2 * 999 * 2 + weights + 2) * 8
     rng = np.random.default_rng(5)
     vals = rng.normal(size=(30000, 2)).tolist()
     for v in vals[:5000]:
@@ -223,7 +233,7 @@ def test_storage_constant_over_long_run():
     finally:
         tracemalloc.stop()
     assert after - before < 4096, after - before
-    assert op.nbytes == nbytes0 and op._buf is buf0
+    assert op.nbytes == nbytes0 and all(a is b for a, b in zip(gl_buffers(op._ring), buffers0))
     assert op.count == 30000
 
 

@@ -175,7 +175,8 @@ def test_memory_does_not_grow():
     for x in xs[:2000]:  # beyond the 1000-sample window
         law.evaluate(x)
         law.commit()
-    nbytes = (law._gl1.nbytes, law._gl2.nbytes)
+    state = law.get_state()
+    nbytes = sum(v.nbytes for v in state.values() if isinstance(v, np.ndarray)) + len(state)
     tracemalloc.start()
     try:
         before = tracemalloc.get_traced_memory()[0]
@@ -186,4 +187,5 @@ def test_memory_does_not_grow():
     finally:
         tracemalloc.stop()
     assert after - before < 4096, after - before
-    assert (law._gl1.nbytes, law._gl2.nbytes) == nbytes
+    state = law.get_state()
+    assert sum(v.nbytes for v in state.values() if isinstance(v, np.ndarray)) + len(state) == nbytes
