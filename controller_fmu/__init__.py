@@ -9,5 +9,6 @@ and table numbers in this package refer to it.
 - :mod:`.tde_smc`: TDE-based sliding-mode control, eq. (33);
 - :mod:`.pid`: the PID 1 and PID 2 controllers of Table 1;
 - :mod:`.fractional`, :mod:`.adaptive`: the Grunwald-Letnikov operator and the adaptive law (12);
+- :mod:`.kernels`: the laws' per-sample arithmetic, the fast form (compiled with numba where it fits);
 - :mod:`.base`: the evaluate/commit contract the FMU wrappers (``*_fmu.py``) rely on.
 """

@@ -46,8 +46,6 @@ def vector_names(specs: Sequence[tuple[str, str, str]]) -> tuple[str, ...]:
 
 INPUT_NAMES = vector_names(INPUTS)
 N_INPUTS = len(INPUT_NAMES)
-# Positions of the inputs in the vector passed to evaluate().
-QD1, QD2, DQD1, DQD2, DDQD1, DDQD2, Q1, Q2, DQ1, DQ2, TAUL1, TAUL2, DDQL1, DDQL2 = range(14)
 
 
 def input_tuple(x: Sequence[float]) -> tuple[float, ...]:
