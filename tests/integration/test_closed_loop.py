@@ -4,16 +4,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from controller_fmu import kernels
 from controller_fmu.base import INPUT_NAMES
 from controller_fmu.pid_fontsm import PidFontsmLaw
 from master.cosim import RunConfig, run
 from master.results import read_csv, tracking_metrics, write_run
 from plant_fmu.dynamics import CablePlantModel
 from plant_fmu.params import PlantParams
+from tests.kernels import compiled_kernels
 
 pytestmark = pytest.mark.fmu
 H = 1e-3
@@ -27,6 +31,15 @@ def gs_run(fmu_dir):
 @pytest.fixture(scope="module")
 def jacobi_run(fmu_dir):
     return run(RunConfig(stop_time=0.5, coupling="jacobi", fmu_dir=str(fmu_dir), progress=False))
+
+
+@pytest.fixture(scope="module")
+def fmu_kernels(fmu_dir, tmp_path_factory):
+    """The fast form the PidFontsm FMU runs: compiled if it carries the extension, else the Python form."""
+    with zipfile.ZipFile(fmu_dir / "PidFontsm.fmu") as z:
+        if not any(n.rpartition("/")[2].startswith("_compiled.") for n in z.namelist()):
+            return kernels
+    return compiled_kernels(Path(kernels.__file__), tmp_path_factory.mktemp("controller_kernels"))
 
 
 def state_rows(res):
@@ -79,11 +92,11 @@ def test_plant_fmu_steps_the_recorded_torque_over_the_same_step(gs_run):
         np.testing.assert_allclose(plant.state, x[k + 1], rtol=0, atol=1e-12)
 
 
-def test_gauss_seidel_controller_uses_the_sample_of_the_same_instant(gs_run):
+def test_gauss_seidel_controller_uses_the_sample_of_the_same_instant(gs_run, fmu_kernels):
     """Replaying the FMI-free law on the recorded inputs reproduces the FMU's outputs at the same k."""
     res = gs_run
     u = inputs_rows(res)
-    law = PidFontsmLaw(sample_period=H)
+    law = PidFontsmLaw(sample_period=H, fast=fmu_kernels)
     names = [f"controller.{n}" for n in PidFontsmLaw.output_names()]
     out = np.column_stack([res.column(c) for c in names])
     for k in range(len(u)):
@@ -93,14 +106,14 @@ def test_gauss_seidel_controller_uses_the_sample_of_the_same_instant(gs_run):
             np.testing.assert_array_equal(y, out[k])
 
 
-def test_jacobi_controller_output_is_one_step_late(jacobi_run):
+def test_jacobi_controller_output_is_one_step_late(jacobi_run, fmu_kernels):
     """Jacobi as an FMI engine runs the FMU graph: initial exchange, then everything one exchange late."""
     res = jacobi_run
     assert res.ok, res.message
     u = inputs_rows(res)
     names = [f"controller.{n}" for n in PidFontsmLaw.output_names()]
     out = np.column_stack([res.column(c) for c in names])
-    law = PidFontsmLaw(sample_period=H)
+    law = PidFontsmLaw(sample_period=H, fast=fmu_kernels)
     # the initial exchange gives the controller its inputs at t_0 (TDE signals 0): row 0 is its sample 0
     assert not u[0, 10:].any()
     np.testing.assert_array_equal(law.evaluate(list(u[0])), out[0])

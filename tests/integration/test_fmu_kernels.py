@@ -57,20 +57,39 @@ def test_an_fmu_without_a_fitting_extension_runs_the_python_form(fmu_dir, tmp_pa
 
 
 def test_fmus_built_without_numba_give_the_same_closed_loop(fmu_dir, tmp_path):
-    env = {**os.environ, "CABLE_COSIM_KERNELS": "python", "PYTHONPATH": str(ROOT)}
+    """The closed loop of FMUs without the extension against the compiled one: the plant within 1e-12.
+
+    The controllers' Grunwald-Letnikov sums run in another order in the two forms (numpy's
+    dot and the compiled loop), so the laws' surfaces differ by rounding that the adaptive
+    law integrates: 1e-9 of each column's largest magnitude on every other column.
+    """
+    python_env = {**os.environ, "CABLE_COSIM_KERNELS": "python", "PYTHONPATH": str(ROOT)}
+    compiled_env = {k: v for k, v in os.environ.items() if k != "CABLE_COSIM_KERNELS"}
     python_dir = tmp_path / "fmus"
-    subprocess.run([sys.executable, "-m", "master.cli", "build", "--out", str(python_dir)], env=env, check=True,
-                   capture_output=True, timeout=600)
+    subprocess.run([sys.executable, "-m", "master.cli", "build", "--out", str(python_dir)], env=python_env,
+                   check=True, capture_output=True, timeout=600)
     assert extension_members(python_dir / "CablePlant.fmu") == []
+    assert extension_members(python_dir / "PidFontsm.fmu") == []
     tables = {}
-    for label, folder in (("compiled", fmu_dir), ("python", python_dir)):
+    for label, folder, env in (("compiled", fmu_dir, compiled_env), ("python", python_dir, python_env)):
         out = tmp_path / label
-        subprocess.run([sys.executable, "-m", "master.cli", "run", "--fmu-dir", str(folder), "--out", str(out),
-                        "--stop-time", "2", "--no-plot"], env={**os.environ, "PYTHONPATH": str(ROOT)},
-                       check=True, capture_output=True, timeout=600)
+        p = subprocess.run([sys.executable, "-m", "master.cli", "run", "--fmu-dir", str(folder), "--out", str(out),
+                            "--stop-time", "2", "--no-plot"], env={**env, "PYTHONPATH": str(ROOT)},
+                           capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        lines = (p.stdout + p.stderr).splitlines()
+        assert not [ln for ln in lines if ln.startswith(("built ", "rebuilt "))]  # the folder's FMUs ran as built
+        with open(out / "sine_pid_fontsm.csv") as f:
+            columns = f.readline().strip().split(",")
         tables[label] = np.loadtxt(out / "sine_pid_fontsm.csv", delimiter=",", skiprows=1)
-    assert tables["compiled"].shape == tables["python"].shape == (2001, tables["python"].shape[1])
-    assert np.abs(tables["compiled"] - tables["python"]).max() <= TOL
+    a, b = tables["compiled"], tables["python"]
+    assert a.shape == b.shape == (2001, len(columns))
+    states = ("plant.q[", "plant.dq[", "plant.theta[", "plant.dtheta[")
+    plant = [j for j, c in enumerate(columns) if c.startswith(states)]
+    assert len(plant) == 8
+    assert np.abs(a[:, plant] - b[:, plant]).max() <= TOL
+    scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
+    assert (np.abs(a - b).max(axis=0) <= 1e-9 * scale).all()
 
 
 def test_two_builds_carry_the_same_extension(tmp_path):
