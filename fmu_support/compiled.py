@@ -31,9 +31,25 @@ def source_hash(source: bytes) -> int:
     return int(hashlib.sha256(source).hexdigest()[:15], 16)
 
 
+_chosen: dict[str, ModuleType] = {}  # kernels module name -> what load() chose the first time
+
+
 def load(kernels: ModuleType) -> ModuleType:
-    """``kernels``'s compiled extension if it fits this host and source, else ``kernels`` itself."""
-    if os.environ.get(ENV, "compiled") == "python" or not kernels.__package__ or not kernels.__file__:
+    """``kernels``'s compiled extension if it fits this host and source, else ``kernels`` itself.
+
+    Decided once per process and kernels module (an FMU's later instances may come from a
+    folder where the first one's files no longer exist), unless ``CABLE_COSIM_KERNELS=python``.
+    """
+    if os.environ.get(ENV, "compiled") == "python":
+        return kernels
+    chosen = _chosen.get(kernels.__name__)
+    if chosen is None:
+        chosen = _chosen[kernels.__name__] = _find(kernels)
+    return chosen
+
+
+def _find(kernels: ModuleType) -> ModuleType:
+    if not kernels.__package__ or not kernels.__file__:
         return kernels
     try:
         ext = importlib.import_module(f"{kernels.__package__}.{EXTENSION}")

@@ -42,8 +42,8 @@ class PlantDiverged(ArithmeticError):
 class CablePlantModel:
     """State, right-hand side and fixed-step integrator of the plant.
 
-    ``state`` is the list ``[q1, q2, dq1, dq2, th1, th2, dth1, dth2]`` (rad, rad/s) and
-    the whole state: a joint is stuck when its velocity is exactly 0.0 and the friction
+    ``state`` is ``[q1, q2, dq1, dq2, th1, th2, dth1, dth2]`` (rad, rad/s; a copy, set it
+    whole) and the whole state: a joint is stuck when its velocity is exactly 0.0 and the friction
     needed to hold it is within F_c.
     """
 
@@ -56,8 +56,19 @@ class CablePlantModel:
         # the compiled step takes the constants as a float64 array (the Python form is faster with the tuple)
         self._P_step = self._P if self.fast is kernels else np.array(self._P)
         self._stats = np.zeros(4, dtype=np.int64)
-        self._out = np.zeros(20)  # outputs at t + h, then the state at t + h, of the last step
+        self._buf = np.zeros(28)  # outputs, state, rejected state (plant_fmu.kernels.step)
         self.reset()
+
+    @property
+    def state(self) -> list[float]:
+        """[q1, q2, dq1, dq2, th1, th2, dth1, dth2] (rad, rad/s), a copy."""
+        return self._buf[12:20].tolist()
+
+    @state.setter
+    def state(self, x: Sequence[float]) -> None:
+        if len(x) != 8:
+            raise ValueError(f"a plant state has 8 values (q1, q2, dq1, dq2, th1, th2, dth1, dth2), not {len(x)}")
+        self._buf[12:20] = [float(v) for v in x]
 
     @property
     def params(self) -> PlantParams:
@@ -171,26 +182,24 @@ class CablePlantModel:
     def step(self, t: float, h: float, tau1: float, tau2: float) -> list[float]:
         """Advance the state from t to t + h with tau held (RK4, n_substeps, stick-slip); the outputs at t + h."""
         try:
-            status = self.fast.step(self._P_step, tuple(self.state), t, h, tau1, tau2, self.params.n_substeps,
-                                    self._stats, self._out)
+            status = self.fast.step(self._P_step, t, h, tau1, tau2, self.params.n_substeps, self._stats, self._buf)
         except (ArithmeticError, ValueError) as exc:  # an overflow or a math domain error inside the step
             raise PlantDiverged(f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): "
                                 f"{type(exc).__name__}: {exc}") from None
-        values = self._out.tolist()
         if status:
             raise PlantDiverged(
                 f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): plant state is "
-                f"not finite or beyond |q|, |dq|, |theta|, |dtheta| <= {MAX_STATE:g} rad, rad/s: {values[12:]!r}")
-        self.state = values[12:]
-        return values[:12]
+                f"not finite or beyond |q|, |dq|, |theta|, |dtheta| <= {MAX_STATE:g} rad, rad/s: "
+                f"{self._buf[20:28].tolist()!r}")
+        return self._buf[:12].tolist()
 
     def outputs(self, t: float) -> list[float]:
         """[q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at time t (what :meth:`step` returns).
 
         ddq is the stick-slip acceleration (0.0 for a stuck joint); it does not depend on tau.
         """
-        self.fast.outputs(self._P_step, tuple(self.state), t, self._out)
-        return self._out[:12].tolist()
+        self.fast.outputs(self._P_step, t, self._buf)
+        return self._buf[:12].tolist()
 
 
 def _sign(v: float) -> float:

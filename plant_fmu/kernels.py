@@ -24,8 +24,8 @@ MAX_STATE = 1e9
 BACK, STUCK, FORWARD = 1, 2, 4
 
 EXPORTS = {
-    "step": "i8(f8[:], UniTuple(f8, 8), f8, f8, f8, f8, i8, i8[:], f8[:])",
-    "outputs": "void(f8[:], UniTuple(f8, 8), f8, f8[:])",
+    "step": "i8(f8[::1], f8, f8, f8, f8, i8, i8[::1], f8[::1])",
+    "outputs": "void(f8[::1], f8, f8[::1])",
 }
 
 
@@ -394,32 +394,46 @@ def as_tuple(P):
             P[16], P[17], P[18], P[19], P[20], P[21])
 
 
-def outputs(P, x, t, out):
-    """out[0:12] = [q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at state x, time t."""
+#: the layout of the buffer of :func:`step` and :func:`outputs` (28 floats)
+OUTPUTS, STATE, REJECTED = 0, 12, 20
+
+
+def state_of(buf):
+    """The state tuple stored at buf[STATE:STATE + 8]."""
+    return (float(buf[12]), float(buf[13]), float(buf[14]), float(buf[15]),
+            float(buf[16]), float(buf[17]), float(buf[18]), float(buf[19]))
+
+
+def outputs(P, t, buf):
+    """buf[0:12] = [q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at the state in buf, time t."""
     P = as_tuple(P)
+    x = state_of(buf)
     ddq1, ddq2 = accel(P, t, x)
-    out[0], out[1], out[2], out[3], out[4], out[5] = x[0], x[1], x[2], x[3], ddq1, ddq2
-    out[6], out[7], out[8], out[9] = x[4], x[5], x[6], x[7]
-    out[10] = P[6] * (x[4] - x[0]) + P[8] * (x[6] - x[2])  # tau_j (3)
-    out[11] = P[7] * (x[5] - x[1]) + P[9] * (x[7] - x[3])
+    buf[0], buf[1], buf[2], buf[3], buf[4], buf[5] = x[0], x[1], x[2], x[3], ddq1, ddq2
+    buf[6], buf[7], buf[8], buf[9] = x[4], x[5], x[6], x[7]
+    buf[10] = P[6] * (x[4] - x[0]) + P[8] * (x[6] - x[2])  # tau_j (3)
+    buf[11] = P[7] * (x[5] - x[1]) + P[9] * (x[7] - x[3])
 
 
-def step(P, x, t, h, tau1, tau2, n, stats, out):
-    """One communication step: out[12:20] = the state at t + h, out[0:12] = :func:`outputs` there.
+def step(P, t, h, tau1, tau2, n, stats, buf):
+    """One communication step of the state in buf[12:20] from t to t + h, tau held; buf[0:12] the outputs at t + h.
 
     Returns 0, or 1 when the new state is not finite or beyond MAX_STATE (the plant
-    diverged; then only out[12:20] is written).
+    diverged): then the state in buf is unchanged and buf[20:28] holds the rejected one.
     """
     P = as_tuple(P)
-    xn = rk4(P, t, h, tau1, tau2, x, n, stats)
+    xn = rk4(P, t, h, tau1, tau2, state_of(buf), n, stats)
     bounded = True
     for j in range(8):
-        out[12 + j] = xn[j]
         if not abs(xn[j]) <= MAX_STATE:  # also false for nan
             bounded = False
     if not bounded:
+        for j in range(8):
+            buf[20 + j] = xn[j]
         return 1
-    outputs(P, xn, t + h, out)
+    for j in range(8):
+        buf[12 + j] = xn[j]
+    outputs(P, t + h, buf)
     return 0
 
 

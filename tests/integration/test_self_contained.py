@@ -53,8 +53,8 @@ os._exit(0)
 
 def test_a_host_with_shadow_packages_gets_the_fmus_own_results(fmu_dir, tmp_path):
     shadow = copy_tree(tmp_path / "shadow")
-    patch(shadow / "plant_fmu" / "dynamics.py", "tuple(self.state), t, h, tau1, tau2,",
-          "tuple(self.state), t, h, 0.0, 0.0,")  # shadow: ignores the torque
+    patch(shadow / "plant_fmu" / "dynamics.py", "self._P_step, t, h, tau1, tau2,",
+          "self._P_step, t, h, 0.0, 0.0,")  # shadow: ignores the torque
     patch(shadow / "controller_fmu" / "law_block.py", "return self.law.evaluate(self.x)",
           "return [0.0 * v for v in self.law.evaluate(self.x)]")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
