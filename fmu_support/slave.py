@@ -11,8 +11,10 @@
   (``dependencies``), which the build writes into modelDescription.xml
   (``UnitDefinitions``, ``unit`` attributes, ``ModelStructure``);
 - ``get_real``/``set_real`` with one precomputed plan per block of value references: a block
-  of outputs is one refresh and a list comprehension, a block of inputs a loop of stores and
-  one notification; any other block uses the variables' own getters and setters;
+  of outputs is one refresh and a slice (or a list comprehension), a block of inputs a slice
+  (or a loop) of stores and one notification; any other block uses the variables' own getters
+  and setters. The project's FMI library passes the same tuple object for the same value
+  references, so a repeated block finds its plan by identity;
 - the FMU state (:meth:`Block.get_state`, :meth:`Block.set_state`, :func:`state_to_bytes`,
   :func:`state_from_bytes`): everything that determines the future, as plain data.
 
@@ -55,6 +57,10 @@ def _vector(specs: Specs) -> Iterator[tuple[str, str, str, str, int]]:
     for base, description, unit in specs:
         for i in (1, 2):
             yield f"{base}[{i}]", f"{description} (joint {i})", unit, base, i
+
+
+def _no_plan(*args: Any) -> Any:
+    raise TypeError("value references must be a sequence of integers")
 
 
 def _all_finite(values: Sequence[float]) -> bool:
@@ -108,6 +114,9 @@ class Block:
         self._outputs: dict[int, int] = {}  # value reference -> index in y
         self._get_plans: dict[tuple[int, ...], Callable[[], list[float]]] = {}
         self._set_plans: dict[tuple[int, ...], Callable[[Sequence[float]], None]] = {}
+        # the value-reference tuple and plan of the last call (tuple(vrs) is vrs when vrs is a tuple)
+        self._get_last: tuple[tuple[int, ...] | None, Callable[..., Any]] = (None, _no_plan)
+        self._set_last: tuple[tuple[int, ...] | None, Callable[..., Any]] = (None, _no_plan)
 
     # ------------------------------------------------------------ variables
     def add_parameters(self, defaults: Any) -> dict[str, Any]:
@@ -225,21 +234,28 @@ class Block:
 
     # ---------------------------------------------------------- fast access
     def get_real(self, vrs: Sequence[int]) -> list[float]:
+        if vrs is self._get_last[0]:  # the FMI library passes the same tuple for the same value references
+            return self._get_last[1]()
         key = tuple(vrs)
         plan = self._get_plans.get(key)
         if plan is None:
             plan = self._plan_get(key)
             if len(self._get_plans) < self.MAX_PLANS:
                 self._get_plans[key] = plan
+        self._get_last = (key, plan)
         return plan()
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        if vrs is self._set_last[0]:
+            self._set_last[1](values)
+            return
         key = tuple(vrs)
         plan = self._set_plans.get(key)
         if plan is None:
             plan = self._plan_set(key)
             if len(self._set_plans) < self.MAX_PLANS:
                 self._set_plans[key] = plan
+        self._set_last = (key, plan)
         plan(values)
 
     def _plan_get(self, key: tuple[int, ...]) -> Callable[[], list[float]]:

@@ -79,6 +79,13 @@ typedef struct {
     char *message; /* '%' already escaped as "%%": the logger's message is a printf format */
 } LogEntry;
 
+/* The value references of the last get (or set) call, and the Python tuple made of them. */
+typedef struct {
+    fmi2ValueReference *vr;
+    size_t n;
+    PyObject *tuple;
+} VrCache;
+
 typedef struct {
     uint32_t magic;
     char *name;
@@ -97,6 +104,7 @@ typedef struct {
     char *strings; /* storage of the last fmi2GetString result */
     LogEntry *log;
     size_t n_log, cap_log;
+    VrCache get_vrs, set_vrs;
 } Instance;
 
 typedef struct {
@@ -478,18 +486,38 @@ static fmi2Status simple_call(Instance *c, const char *fn, PyObject *name, const
     return r ? fmi2OK : fmi2Error;
 }
 
-static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr) {
-    PyObject *list = PyList_New((Py_ssize_t)nvr);
-    if (!list) return NULL;
+/* The value references as a tuple of ints: the very object of the previous call through the same cache when they
+ * are the same, so that a slave can key its per-block plans on the object. A new reference, or NULL. Needs the GIL. */
+static PyObject *vr_tuple(VrCache *k, const fmi2ValueReference vr[], size_t nvr) {
+    if (k->tuple && k->n == nvr && memcmp(k->vr, vr, nvr * sizeof *vr) == 0) return Py_NewRef(k->tuple);
+    PyObject *t = PyTuple_New((Py_ssize_t)nvr);
+    if (!t) return NULL;
     for (size_t i = 0; i < nvr; i++) {
         PyObject *o = PyLong_FromUnsignedLong(vr[i]);
         if (!o) {
-            Py_DECREF(list);
+            Py_DECREF(t);
             return NULL;
         }
-        PyList_SetItem(list, (Py_ssize_t)i, o);
+        PyTuple_SetItem(t, (Py_ssize_t)i, o); /* steals o */
     }
-    return list;
+    fmi2ValueReference *copy = malloc(nvr * sizeof *vr);
+    if (copy) {
+        memcpy(copy, vr, nvr * sizeof *vr);
+        free(k->vr);
+        k->vr = copy;
+        k->n = nvr;
+        PyObject *old = k->tuple;
+        k->tuple = Py_NewRef(t);
+        Py_XDECREF(old);
+    }
+    return t;
+}
+
+static void vr_cache_clear(VrCache *k) {
+    Py_CLEAR(k->tuple);
+    free(k->vr);
+    k->vr = NULL;
+    k->n = 0;
 }
 
 /* ------------------------------------------------------- file and URI helpers */
@@ -727,6 +755,8 @@ static void free_instance_memory(Instance *c) {
     free(c->categories);
     free(c->strings);
     free(c->log);
+    free(c->get_vrs.vr); /* their tuples are released with the GIL in fmi2FreeInstance */
+    free(c->set_vrs.vr);
     free(c);
 }
 
@@ -852,6 +882,8 @@ void fmi2FreeInstance(fmi2Component comp) {
         drain(c);
         Py_CLEAR(c->inst);
         Py_CLEAR(c->cls);
+        vr_cache_clear(&c->get_vrs);
+        vr_cache_clear(&c->set_vrs);
         PyErr_Clear();
         PyErr_Restore(t, v, tb);
         PyGILState_Release(gil);
@@ -952,7 +984,7 @@ static int to_boolean(PyObject *item, size_t i, void *values) {
 /* Call get_xxx(vrs) and convert its sequence result into values[]. Needs the GIL. */
 static int get_values(Instance *c, PyObject *name, const char *where, const fmi2ValueReference vr[], size_t nvr,
                       void *values, Convert convert) {
-    PyObject *vrs = vr_list(vr, nvr);
+    PyObject *vrs = vr_tuple(&c->get_vrs, vr, nvr);
     PyObject *args = vrs ? PyTuple_Pack(1, vrs) : NULL;
     Py_XDECREF(vrs);
     if (!args) {
@@ -1027,7 +1059,7 @@ fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size
     }
     /* get_values borrows the items from the sequence; hold the result alive while copying */
     int ok = 0;
-    PyObject *vrs = vr_list(vr, nvr);
+    PyObject *vrs = vr_tuple(&c->get_vrs, vr, nvr);
     PyObject *args = vrs ? PyTuple_Pack(1, vrs) : NULL;
     Py_XDECREF(vrs);
     PyObject *r = args ? call_slave(c, n_get_string, args, "get_string") : NULL;
@@ -1094,7 +1126,7 @@ static fmi2Status set_call(Instance *c, const char *fn, PyObject **name, const c
     if (nvr == 0) return fmi2OK;
     Gil g;
     if (!gil_take(c, &g, fn)) return finish(c, fmi2Error);
-    PyObject *vrs = vr_list(vr, nvr);
+    PyObject *vrs = vr_tuple(&c->set_vrs, vr, nvr);
     PyObject *vals = vrs ? PyList_New((Py_ssize_t)nvr) : NULL;
     int ok = vals != NULL;
     for (size_t i = 0; ok && i < nvr; i++) {
