@@ -4,10 +4,11 @@ Run:  python benchmarks/closed_loop.py [--controller pid_fontsm] [--stop-time 20
 
 It prints, per 1 ms step:
 - the whole co-simulation loop through fmpy and the two PythonFMU FMUs;
-- the plant's math alone (the same RK4 steps with the recorded torques);
-- the controller's law alone (evaluate + commit on the recorded inputs);
+- the plant's math alone (the same RK4 steps with the recorded torques) and the control
+  law alone (evaluate + commit on the recorded inputs), each in the form the FMUs run
+  (compiled kernels when numba built them, see fmu_support/compiled.py) and in Python;
 - the difference: master + FMI + PythonFMU overhead;
-- an in-process loop without FMI (plant + law + TDE buffer in one interpreter).
+- an in-process loop without FMI (plant + law + TDE buffer in one interpreter, the FMUs' form).
 Best of --repeat runs (the machine has 2 cores and other work: treat the figures
 as +-10 %).
 """
@@ -19,10 +20,13 @@ import time
 
 import numpy as np
 
+import controller_fmu.kernels
+import plant_fmu.kernels
 from controller_fmu.base import INPUT_NAMES
 from master.build import build_all
 from master.controllers import get_controller
 from master.cosim import RunConfig, run
+from master.kernels import import_built
 from plant_fmu.dynamics import CablePlantModel
 from signal_fmu.tde_buffer import TdeBuffer
 
@@ -60,15 +64,19 @@ def main() -> None:
     tau = np.column_stack([res.column("controller.tau[1]"), res.column("controller.tau[2]")]).tolist()
     x_in = inputs_matrix(res)
 
-    def time_plant():
-        plant = CablePlantModel(params.plant)
+    with tempfile.TemporaryDirectory() as tmp:
+        plant_fast = import_built(plant_fmu.kernels.__file__, tmp) or plant_fmu.kernels
+        law_fast = import_built(controller_fmu.kernels.__file__, tmp) or controller_fmu.kernels
+
+    def time_plant(fast):
+        plant = CablePlantModel(params.plant, fast=fast)
         t0 = time.perf_counter()
         for k in range(n):
             plant.step(k * h, h, tau[k][0], tau[k][1])
         return time.perf_counter() - t0
 
-    def time_law():
-        law = entry.law(params.controller, h)
+    def time_law(fast):
+        law = entry.law(params.controller, h, fast=fast)
         rows = x_in[:n].tolist()
         t0 = time.perf_counter()
         for r in rows:
@@ -77,8 +85,8 @@ def main() -> None:
         return time.perf_counter() - t0
 
     def time_in_process():
-        plant = CablePlantModel(params.plant)
-        law = entry.law(params.controller, h)
+        plant = CablePlantModel(params.plant, fast=plant_fast)
+        law = entry.law(params.controller, h, fast=law_fast)
         tde = TdeBuffer(cfg.tde_delay_steps, h)
         ref = params.reference.evaluate(np.arange(n + 1) * h).tolist()
         t0 = time.perf_counter()
@@ -91,8 +99,11 @@ def main() -> None:
             plant.step(k * h, h, y[0], y[1])
         return time.perf_counter() - t0
 
-    plant_s = min(time_plant() for _ in range(args.repeat))
-    law_s = min(time_law() for _ in range(args.repeat))
+    form = "compiled" if law_fast is not controller_fmu.kernels else "Python (numba not installed)"
+    plant_s = min(time_plant(plant_fast) for _ in range(args.repeat))
+    law_s = min(time_law(law_fast) for _ in range(args.repeat))
+    plant_py = min(time_plant(plant_fmu.kernels) for _ in range(args.repeat))
+    law_py = min(time_law(controller_fmu.kernels) for _ in range(args.repeat))
     inproc_s = min(time_in_process() for _ in range(args.repeat))
     us = lambda s: 1e6 * s / n  # noqa: E731
     sim = args.stop_time
@@ -102,8 +113,11 @@ def main() -> None:
           f"real-time factor {sim / loop:6.1f}x")
     print(f"  {'  whole run incl. FMU load and setup':44s} {us(wall):7.1f} us/step   "
           f"real-time factor {sim / wall:6.1f}x")
-    print(f"  {'  plant math (RK4 sub-steps)':44s} {us(plant_s):7.1f} us/step   {100 * plant_s / loop:5.1f} %")
-    print(f"  {'  controller law (evaluate + commit)':44s} {us(law_s):7.1f} us/step   {100 * law_s / loop:5.1f} %")
+    print(f"  kernels: {form}")
+    print(f"  {'  plant math (RK4 sub-steps)':44s} {us(plant_s):7.1f} us/step   {100 * plant_s / loop:5.1f} %   "
+          f"(Python form {us(plant_py):.1f})")
+    print(f"  {'  controller law (evaluate + commit)':44s} {us(law_s):7.1f} us/step   {100 * law_s / loop:5.1f} %   "
+          f"(Python form {us(law_py):.1f})")
     over = loop - plant_s - law_s
     print(f"  {'  master + FMI + PythonFMU overhead':44s} {us(over):7.1f} us/step   {100 * over / loop:5.1f} %")
     print(f"  {'in-process loop, no FMI':44s} {us(inproc_s):7.1f} us/step   "

@@ -29,6 +29,7 @@ import sys
 import sysconfig
 import tempfile
 from pathlib import Path
+from types import ModuleType
 
 from fmu_support.compiled import ENV, EXTENSION, source_hash
 from master import native
@@ -64,6 +65,23 @@ def extension(kernels: Path | str) -> tuple[str, bytes] | None:
     kernels = Path(kernels).resolve()
     path = shipped(kernels) or _compiled(kernels, native.cache_dir())
     return None if path is None else (file_name(), path.read_bytes())
+
+
+def import_built(kernels: Path | str, folder: Path | str) -> ModuleType | None:
+    """The extension :func:`extension` gives for ``kernels``, written into ``folder`` and imported
+    privately (for benchmarks and tests that run the compiled form in this process), or None."""
+    built = extension(kernels)
+    if built is None:
+        return None
+    package = Path(kernels).resolve().parent.name
+    path = Path(folder) / package / built[0]  # one folder per package: a library path is loaded once
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(built[1])
+    spec = importlib.util.spec_from_file_location(f"{package}_built.{EXTENSION}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def shipped(kernels: Path) -> Path | None:
