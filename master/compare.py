@@ -6,7 +6,8 @@ writes into the output folder:
 - ``<scenario>_<controller>.csv`` (+ ``.json`` sidecar) for every run;
 - ``metrics.csv`` and ``metrics.md``: the metrics of :mod:`master.metrics` per
   scenario, controller and joint;
-- the figures that correspond to the paper's Figures 3-16 (``fig03_...png``);
+- the figures that correspond to the paper's Figures 3-16 (``fig03_...png``), drawn by tasks
+  on the same Dask cluster as the runs they draw finish;
 - ``REPORT.md``: the paper's claims of section 4.2, one by one, against what
   this simulation shows (verdicts computed from the metrics, with numbers).
 """
@@ -15,6 +16,8 @@ from __future__ import annotations
 import json
 import os
 import time
+import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +27,12 @@ from . import figures
 from .controllers import CONTROLLERS
 from .cosim import RunConfig
 from .metrics import METRIC_COLUMNS, REACH_TOL, STEADY_FROM, run_metrics
-from .results import atomic_write, read_csv, tracking_metrics, write_run
+from .results import atomic_write, tracking_metrics, write_run
 
 SCENARIOS_ORDER = ("sine", "triangle")
 CONTROLLERS_ORDER = ("pid_fontsm", "pid_nftsm", "pid1", "pid2", "tde_smc")
+# the order the runs start in: the laws that most figures draw first, so that the figures start early
+RUN_ORDER = ("pid_nftsm", "pid_fontsm", "tde_smc", "pid1", "pid2")
 FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, van, van zoom)
     "sine": (3, 4, 5, 6, 7, 8, 9),
     "triangle": (10, 11, 12, 13, 14, 15, 16),
@@ -38,11 +43,15 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
             tde_delay_steps: int = 1, coupling: str = "gauss-seidel", fmu_dir: str = "fmus",
             controllers=CONTROLLERS_ORDER, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
             figures: bool = True, log=print, client=None) -> dict[str, Any]:
-    """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the CSVs.
+    """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the runs.
 
     ``jobs`` local worker processes run the 10 runs (or ``client``'s cluster); each run's CSV and
-    sidecar are the files of ``cable-cosim run``, written atomically as the run finishes.
+    sidecar are the files of ``cable-cosim run``, written atomically as the run finishes. With
+    ``figures`` each figure is a task on the same cluster, submitted as soon as the runs it draws
+    are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
+    import pandas as pd
+
     from .build import build_all
     from .study import execute, open_client
     from .study_file import run_id
@@ -51,7 +60,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = []
     for s in scenarios:
-        for c in controllers:
+        for c in sorted(controllers, key=RUN_ORDER.index):
             cfg = RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
                             coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
             cfg.validate()
@@ -65,6 +74,8 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         raise ValueError(f"jobs = {jobs!r} is not allowed: must be >= 1")
     t0 = time.perf_counter()
     runs: list[dict] = []
+    tables: dict[tuple[str, str], tuple[Any, dict]] = {}
+    drawing: FigureTasks | None = None
 
     def on_done(spec, outcome):
         row, result = outcome["row"], outcome["result"]
@@ -74,26 +85,29 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         if result is not None:
             paths = write_run(result, out_dir, plot=False, metrics=tracking_metrics(result))
             r.update(csv=str(paths["csv"]), json=str(paths["json"]), rows=len(result.data))
+            if len(result.data):  # the CSV's table, from memory: the CSV holds every float exactly
+                tables[(r["scenario"], r["controller"])] = (pd.DataFrame(result.data, columns=result.columns),
+                                                            json.loads(paths["json"].read_text()))
         else:
             for stale in (out_dir / f"{stem}.csv", out_dir / f"{stem}.json"):
                 stale.unlink(missing_ok=True)
         runs.append(r)
+        if drawing is not None:
+            drawing.finished(r["scenario"], r["controller"], tables.get((r["scenario"], r["controller"])))
         if log:
             log(f"  [{len(runs):2d}/{len(specs)}] {r['scenario']:8s} {r['controller']:10s} {r['status']:8s} "
                 f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
                 + (f"  {r['message']}" if r["status"] != "ok" else ""))
 
     with open_client(client, workers=jobs) as (c, _):
+        if figures:
+            drawing = FigureTasks(c, scenarios, controllers, out_dir)
         execute(specs, c, fmu_dir, True, on_done)
-    wall = time.perf_counter() - t0
-    tables = {}
-    for r in runs:
-        if r["csv"] and r["rows"]:
-            tables[(r["scenario"], r["controller"])] = (read_csv(r["csv"]), json.loads(Path(r["json"]).read_text()))
-    rows = metrics_rows(tables)
-    write_metrics(rows, out_dir)
-    fig_paths = make_figures(tables, out_dir) if figures else []
-    report = write_report(rows, tables, out_dir, stop_time, wall, jobs)
+        wall = time.perf_counter() - t0
+        rows = metrics_rows(tables)
+        write_metrics(rows, out_dir)
+        report = write_report(rows, tables, out_dir, stop_time, wall, jobs)
+        fig_paths = drawing.write() if drawing is not None else []
     summary = {"runs": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall, "jobs": jobs,
                "figures": [str(p) for p in fig_paths], "report": str(report)}
     atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
@@ -180,44 +194,94 @@ def metric_definitions() -> str:
 
 
 # -------------------------------------------------------------------- figures
-def make_figures(tables, out_dir: Path) -> list[Path]:
-    """The paper's Figures 3-16 from the runs ``tables`` {(scenario, controller): (df, meta)}, as PNGs."""
-    plt = figures.pyplot()
-    return [figures.save(plt, fig, Path(out_dir) / name) for name, fig in comparison_figures(plt, tables)]
+ADAPTIVE = ("pid_fontsm", "pid_nftsm")
+TDE_LAWS = ("pid_fontsm", "pid_nftsm", "tde_smc")
+
+
+def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., Any]]]:
+    """The paper's figures of scenario ``s``: ``(file name, controllers it draws, draw(plt, runs) -> figure)``.
+
+    ``runs``: {controller: (df, meta)} of the runs of those controllers that gave a table, in
+    :data:`CONTROLLERS_ORDER`; a figure is drawn when at least one of them did.
+    """
+    f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = FIGURES[s]
+    ref = f"{'sinusoidal' if s == 'sine' else 'triangular wave'} reference"
+    return [
+        (f"fig{f_track:02d}_{s}_tracking.png", CONTROLLERS_ORDER, lambda plt, runs: _per_joint(
+            plt, runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
+            lambda df, meta, j: df[f"plant.q[{j}]"], ref=True, zoom=0.15)),
+        (f"fig{f_err:02d}_{s}_tracking_error.png", CONTROLLERS_ORDER, lambda plt, runs: _per_joint(
+            plt, runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
+            lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"])),
+        (f"fig{f_tau:02d}_{s}_control.png", CONTROLLERS_ORDER, lambda plt, runs: _per_joint(
+            plt, runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
+            lambda df, meta, j: df[f"controller.tau[{j}]"], zoom=0.25)),
+        (f"fig{f_khat:02d}_{s}_k_hat.png", ADAPTIVE, lambda plt, runs: _k_hat(
+            plt, runs, list(runs), f"Fig. {f_khat}: adaptive gain k_hat, {ref}")),
+        (f"fig{f_tde:02d}_{s}_tde_error.png", TDE_LAWS, lambda plt, runs: _per_joint(
+            plt, runs, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error, zoom=0.1)),
+        (f"fig{f_van:02d}_{s}_van_singular.png", ("pid_nftsm",), lambda plt, runs: _van(
+            plt, runs["pid_nftsm"][0], f"Fig. {f_van}: Van's control, {ref}: de, u_bar and the singular element")),
+        (f"fig{f_zoom:02d}_{s}_van_singular_zoom.png", ("pid_nftsm",), lambda plt, runs: _van_zoom(
+            plt, runs["pid_nftsm"][0], f"Fig. {f_zoom}: Van's control, {ref}, zoom: u_bar and the singular "
+                                        "element spike where de crosses zero")),
+    ]
 
 
 def comparison_figures(plt, tables):
     """Yield ``(file name, figure)`` for the paper's Figures 3-16, one figure at a time."""
-    for s, nums in FIGURES.items():
-        runs = {c: tables[(s, c)] for c in CONTROLLERS_ORDER if (s, c) in tables}
-        if not runs:
-            continue
-        f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = nums
-        ref = f"{'sinusoidal' if s == 'sine' else 'triangular wave'} reference"
-        yield f"fig{f_track:02d}_{s}_tracking.png", _per_joint(
-            plt, runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
-            lambda df, meta, j: df[f"plant.q[{j}]"], ref=True, zoom=0.15)
-        yield f"fig{f_err:02d}_{s}_tracking_error.png", _per_joint(
-            plt, runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
-            lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"])
-        yield f"fig{f_tau:02d}_{s}_control.png", _per_joint(
-            plt, runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
-            lambda df, meta, j: df[f"controller.tau[{j}]"], zoom=0.25)
-        adaptive = [c for c in ("pid_fontsm", "pid_nftsm") if c in runs]
-        if adaptive:
-            yield f"fig{f_khat:02d}_{s}_k_hat.png", _k_hat(plt, runs, adaptive,
-                                                           f"Fig. {f_khat}: adaptive gain k_hat, {ref}")
-        tde = {c: r for c, r in runs.items() if c in ("pid_fontsm", "pid_nftsm", "tde_smc")}
-        if tde:
-            yield f"fig{f_tde:02d}_{s}_tde_error.png", _per_joint(
-                plt, tde, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error, zoom=0.1)
-        if "pid_nftsm" in runs:
-            df = runs["pid_nftsm"][0]
-            yield f"fig{f_van:02d}_{s}_van_singular.png", _van(
-                plt, df, f"Fig. {f_van}: Van's control, {ref}: de, u_bar and the singular element")
-            yield f"fig{f_zoom:02d}_{s}_van_singular_zoom.png", _van_zoom(
-                plt, df, f"Fig. {f_zoom}: Van's control, {ref}, zoom: u_bar and the singular element spike "
-                         "where de crosses zero")
+    for s in FIGURES:
+        for name, uses, draw in scenario_figures(s):
+            runs = {c: tables[(s, c)] for c in CONTROLLERS_ORDER if c in uses and (s, c) in tables}
+            if runs:
+                yield name, draw(plt, runs)
+
+
+def figure_png(s: str, index: int, runs) -> bytes:
+    """Figure ``index`` of :func:`scenario_figures` of ``s`` from ``runs``, as PNG bytes (a Dask task)."""
+    plt = figures.pyplot()
+    _, _, draw = scenario_figures(s)[index]
+    return figures.png_bytes(plt, draw(plt, runs))
+
+
+class FigureTasks:
+    """The figures of a comparison as Dask tasks, each submitted as soon as the runs it draws have finished.
+
+    ``finished(s, c, table)`` records a run (``table`` None if it gave none) and submits the figures
+    whose runs have all finished, at a higher priority than the runs still queued, with their tables
+    scattered once to the cluster; ``write()`` writes the PNGs into ``out_dir`` as they come and
+    returns their paths in the order of :func:`comparison_figures`.
+    """
+
+    def __init__(self, client, scenarios, controllers, out_dir: Path) -> None:
+        self.client, self.out_dir = client, out_dir
+        self.todo = [(s, i, name, tuple(c for c in uses if c in controllers))
+                     for s in FIGURES if s in scenarios for i, (name, uses, _) in enumerate(scenario_figures(s))]
+        self.done: set[tuple[str, str]] = set()
+        self.tables: dict[tuple[str, str], Any] = {}  # (scenario, controller) -> the scattered (df, meta)
+        self.futures: dict[str, Any] = {}  # file name -> its task
+
+    def finished(self, s: str, c: str, table) -> None:
+        self.done.add((s, c))
+        if table is not None:
+            self.tables[(s, c)] = self.client.scatter(table, hash=False)
+        for job in [job for job in self.todo if all((job[0], c) in self.done for c in job[3])]:
+            self.todo.remove(job)
+            s, index, name, uses = job
+            runs = {c: self.tables[(s, c)] for c in uses if (s, c) in self.tables}
+            if runs:
+                self.futures[name] = self.client.submit(figure_png, s, index, runs, priority=1,
+                                                        key=f"figure-{name}-{uuid.uuid4().hex[:8]}")
+
+    def write(self) -> list[Path]:
+        from dask.distributed import as_completed
+
+        names = {fut.key: name for name, fut in self.futures.items()}
+        for fut in as_completed(list(self.futures.values())):
+            png = fut.result()
+            atomic_write(self.out_dir / names[fut.key], lambda f, png=png: f.write(png), binary=True)
+        order = [name for s in FIGURES for name, _, _ in scenario_figures(s)]
+        return [self.out_dir / name for name in sorted(self.futures, key=order.index)]
 
 
 def _tde_error(df, meta, j):

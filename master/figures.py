@@ -124,6 +124,18 @@ def save(plt, fig, path: Path) -> Path:
     return path
 
 
+def png_bytes(plt, fig) -> bytes:
+    """The figure as PNG bytes, those :func:`save` writes."""
+    import io
+
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format="png", dpi=DPI)
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
 def run_title(result) -> str:
     """The run figure's title: controller, reference, step, and whatever differs from the defaults."""
     cfg = result.resolved.config
@@ -141,18 +153,21 @@ def run_title(result) -> str:
     return title
 
 
-def plot_tracking_error(result, path: Path) -> None:
+def plot_tracking_error(result, path: Path, title: str | None = None) -> None:
     """Write the run figure (:func:`tracking_figure`) as PNG."""
     plt = pyplot()
-    save(plt, tracking_figure(plt, result), path)
+    save(plt, tracking_figure(plt, result, title), path)
 
 
-def tracking_figure(plt, result):
-    """The run figure: qd and q per joint, the tracking error e = qd - q, the motor torque tau."""
+def tracking_figure(plt, result, title: str | None = None):
+    """The run figure: qd and q per joint, the tracking error e = qd - q, the motor torque tau.
+
+    ``result`` needs only ``column(name)``; ``title`` defaults to :func:`run_title` of ``result``.
+    """
     t = result.column("time")
     fig, axes, windows = phase_grid(
         plt, ["joint 1: q [rad]", "joint 2: q [rad]", "e = qd - q [rad]", "motor torque τ [N·m]"],
-        float(t[-1]), run_title(result), row_height=1.7)
+        float(t[-1]), run_title(result) if title is None else title, row_height=1.7)
     for i in (1, 2):
         colour, ls = JOINT[i]
         qd, q = result.column(f"reference.qd[{i}]"), result.column(f"plant.q[{i}]")

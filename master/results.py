@@ -5,8 +5,10 @@ communication point including t = 0, floats written with 17 significant
 digits (``%.17g``) so that they read back bit for bit.
 
 ``cable-cosim run`` streams the rows into ``<out>/.cable-cosim-tmp/<pid>/``
-(:class:`RunDir`) as the run proceeds (:class:`CsvSink`) and renames the
-finished files into ``<out>``, so a reader never sees a half written file. A
+(:class:`RunDir`) as the run proceeds (:class:`CsvSink`), through a child
+process that formats them beside the loop and then draws the figure
+(:class:`OutputProcess`), and renames the finished files into ``<out>``, so
+a reader never sees a half written file. A
 run that did not end "ok" writes its completed rows under
 ``<stem>_<status>`` (``_interrupted``, ``_failed``, ``_diverged``) and never
 replaces a complete result; every run removes the stale files of its own name
@@ -23,6 +25,7 @@ import platform
 import shutil
 import sys
 import tempfile
+import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -32,7 +35,7 @@ import numpy as np
 from fmu_support.paramspec import flat_dict
 
 from .cosim import BLOCK_ROWS
-from .figures import plot_tracking_error
+from .figures import plot_tracking_error, run_title
 from .metrics import STEADY_FROM, joint_metrics
 
 
@@ -43,13 +46,16 @@ def file_mode() -> int:
     return 0o666 & ~mask
 
 
-def atomic_write(path: Path, write) -> None:
-    """Write ``path`` through ``write(f)`` into a temporary file beside it, then rename it into place."""
+def atomic_write(path: Path, write, binary: bool = False) -> None:
+    """Write ``path`` through ``write(f)`` into a temporary file beside it, then rename it into place.
+
+    ``f`` is a text file, or with ``binary`` a bytes file.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", newline="") as f:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as f:
             write(f)
         os.chmod(tmp, file_mode())
         os.replace(tmp, path)
@@ -126,7 +132,6 @@ class RunDir:
 def _stale(folder: Path) -> bool:
     """Whether the RunDir ``folder`` belongs to no live run: its lock is free and its process gone or it is old."""
     import fcntl
-    import time
 
     from .fmi import pid_alive
     try:
@@ -151,15 +156,21 @@ def _stale(folder: Path) -> bool:
 class CsvSink:
     """A :class:`master.cosim.Sink` that writes the rows to a CSV as they come, with the run summary's sums.
 
-    ``metrics()`` gives :func:`tracking_metrics`'s values from running sums
-    over the blocks (equal to the whole-table values up to rounding in the
-    last bits of the RMS values).
+    With ``output`` (an :class:`OutputProcess`) the rows go to that process, which formats and
+    writes them and keeps the run figure's columns of the run's ``planned_rows`` rows; the loop
+    then only copies each block into a pipe. ``close`` returns once the CSV is complete and keeps
+    its duration in ``close_s`` [s]. ``metrics()`` gives :func:`tracking_metrics`'s values from
+    running sums over the blocks (equal to the whole-table values up to rounding in the last bits
+    of the RMS values).
     """
 
-    def __init__(self, path: Path | str) -> None:
+    def __init__(self, path: Path | str, output: OutputProcess | None = None, planned_rows: int = 0) -> None:
         self.path = Path(path)
         self._f: Any = None
+        self._output = output
+        self._planned_rows = planned_rows
         self.rows = 0
+        self.close_s = 0.0
 
     def open(self, columns: list[str]) -> None:
         col = columns.index
@@ -168,11 +179,17 @@ class CsvSink:
         self._sums = np.zeros((2, 2))  # per joint: sum e^2 over the run, over t > STEADY_FROM
         self._n_steady = 0
         self._max = np.full((2, 2), -np.inf)  # per joint: max |e| for t > STEADY_FROM, max |tau|
-        self._f = open(self.path, "w", newline="")
-        self._f.write(",".join(columns) + "\n")
+        if self._output is not None:
+            self._output.open_csv(self.path, columns, self._planned_rows)
+        else:
+            self._f = open(self.path, "w", newline="")
+            self._f.write(",".join(columns) + "\n")
 
     def write(self, block: np.ndarray) -> None:
-        self._f.write(format_rows(block))
+        if self._output is not None:
+            self._output.write_rows(block)
+        else:
+            self._f.write(format_rows(block))
         self.rows += len(block)
         steady = block[:, self._t] > STEADY_FROM
         self._n_steady += int(np.count_nonzero(steady))
@@ -186,7 +203,12 @@ class CsvSink:
             self._max[i, 1] = max(self._max[i, 1], float(np.max(np.abs(block[:, jt]))))
 
     def close(self, status: str) -> None:
-        self._f.close()
+        t0 = time.perf_counter()
+        if self._output is not None:
+            self._output.close_csv()
+        else:
+            self._f.close()
+        self.close_s = time.perf_counter() - t0
 
     def metrics(self) -> dict[str, Any]:
         if not self.rows:
@@ -201,38 +223,242 @@ class CsvSink:
         return out
 
 
-#: the columns the run figure draws, and how many rows of them it reads at most
+class OutputProcess:
+    """A child process that writes a run's CSV as its rows come and then draws the run figure from them.
+
+    Forked (multiprocessing's "fork") before the run starts, it has what the parent has imported and
+    no FMU. The loop sends it each block of rows through a pipe (:class:`CsvSink` with ``output``);
+    the child formats and writes them beside the loop and keeps the figure's columns
+    (:class:`FigureRows`). With ``figure`` it imports matplotlib in a thread meanwhile, so that after
+    the loop only the drawing is left (:meth:`draw`, then :meth:`wait_drawn`). It ignores SIGINT and
+    SIGTERM (the parent decides how the run ends and writes its results) and ends when the parent
+    closes the pipe (:meth:`close`) or dies. An error in the child is raised in the parent by the
+    call that waits for it (:meth:`close_csv`, :meth:`wait_drawn`).
+    """
+
+    def __init__(self, figure: bool) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("fork")
+        jobs_out, self._jobs = ctx.Pipe(duplex=False)
+        self._replies, replies_in = ctx.Pipe(duplex=False)
+        try:  # room for a few blocks of rows, so that the loop does not wait while the child is busy
+            import fcntl
+            fcntl.fcntl(self._jobs.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), 1 << 20)
+        except OSError:
+            pass
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self._proc = ctx.Process(target=_output_child, args=(jobs_out, replies_in, (self._jobs, self._replies), figure),
+                                 name="cable-cosim-output", daemon=True)
+        self._proc.start()
+        jobs_out.close()
+        replies_in.close()
+
+    def __enter__(self) -> OutputProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def open_csv(self, path: Path, columns: list[str], planned_rows: int) -> None:
+        self._send(("open", str(path), columns, planned_rows))
+
+    def write_rows(self, block: np.ndarray) -> None:
+        self._send(("rows", np.ascontiguousarray(block, dtype=np.float64).tobytes()))
+
+    def close_csv(self) -> None:
+        """Wait until the CSV is written and closed."""
+        self._send(("close",))
+        self._reply()
+
+    def draw(self, path: Path, title: str) -> None:
+        """Start drawing the run figure titled ``title`` into the PNG ``path``."""
+        self._send(("draw", str(path), title))
+
+    def wait_drawn(self) -> float:
+        """Wait for the figure of :meth:`draw`; return the child's drawing time [s]."""
+        return self._reply()
+
+    def close(self) -> None:
+        """End the child: close the pipe, which it takes as the end; kill it if it has not ended after 10 s."""
+        self._jobs.close()
+        self._replies.close()
+        self._proc.join(10.0)
+        if self._proc.exitcode is None:
+            self._proc.kill()
+            self._proc.join()
+
+    def _send(self, message: tuple) -> None:
+        try:
+            self._jobs.send(message)
+        except (OSError, EOFError):
+            raise self._ended() from None
+
+    def _reply(self) -> Any:
+        try:
+            kind, value = self._replies.recv()
+        except (OSError, EOFError):
+            raise self._ended() from None
+        except Exception as exc:  # an error that does not unpickle
+            raise RuntimeError(f"the process writing the CSV and the figure failed: {exc}") from None
+        if kind == "error":
+            raise value
+        return value
+
+    def _ended(self) -> OSError:
+        self._proc.join(1.0)
+        return OSError(f"the process writing the CSV and the figure (pid {self._proc.pid}) ended early "
+                       f"(exit code {self._proc.exitcode})")
+
+
+def _output_child(jobs, replies, parent_ends, figure: bool) -> None:
+    """The child of :class:`OutputProcess`: "open", "rows"..., "close", "draw", until the pipe closes.
+
+    After an error it skips the rows and sends the error at the next message that waits for a reply.
+    """
+    import signal
+    import threading
+
+    for conn in parent_ends:  # the parent's ends: closed here, so that the parent's exit ends the pipe
+        conn.close()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    importer = None
+    if figure:
+        importer = threading.Thread(target=_import_pyplot, daemon=True)
+        importer.start()
+    f: Any = None
+    rows: FigureRows | None = None
+    width = 0
+    error: BaseException | None = None
+    while True:
+        try:
+            message = jobs.recv()
+        except (OSError, EOFError):
+            return
+        kind, value = message[0], None
+        if error is None:
+            try:
+                if kind == "open":
+                    _, path, columns, planned_rows = message
+                    width = len(columns)
+                    rows = FigureRows(columns, planned_rows) if figure else None
+                    f = open(path, "w", newline="")
+                    f.write(",".join(columns) + "\n")
+                elif kind == "rows":
+                    block = np.frombuffer(message[1], dtype=np.float64).reshape(-1, width)
+                    f.write(format_rows(block))
+                    if rows is not None:
+                        rows.add(block)
+                elif kind == "close":
+                    f.close()
+                elif kind == "draw":
+                    _, path, title = message
+                    t0 = time.perf_counter()
+                    if importer is not None:
+                        importer.join()
+                    assert rows is not None
+                    plot_tracking_error(rows.table(), Path(path), title)
+                    value = time.perf_counter() - t0
+            except Exception as exc:
+                error = exc
+        if kind in ("close", "draw"):
+            reply = ("error", error) if error is not None else ("ok", value)
+            try:
+                replies.send(reply)
+            except (OSError, EOFError):
+                return
+            except Exception:  # an error that does not pickle
+                try:
+                    replies.send(("error", RuntimeError(f"{type(error).__name__}: {error}")))
+                except Exception:
+                    return
+
+
+def _import_pyplot() -> None:
+    try:
+        from .figures import pyplot
+        pyplot()
+    except Exception:
+        pass  # the drawing imports it again and raises
+
+
+#: the columns the run figure draws, and how many rows of them it keeps at most
 FIGURE_COLUMNS = ("time", "reference.qd[1]", "reference.qd[2]", "plant.q[1]", "plant.q[2]",
                   "controller.tau[1]", "controller.tau[2]")
 FIGURE_ROWS = 40_000
 
 
-def figure_table(result, path: Path, max_rows: int = FIGURE_ROWS):
-    """``result`` with the run figure's columns read back from its CSV, in bounded memory.
+@dataclasses.dataclass
+class Columns:
+    """A table of named columns: what the run figure draws from."""
 
-    A run of up to ``max_rows`` rows is read whole. A longer one is read in chunks and cut
-    into equal buckets of rows; each bucket keeps its first row and the rows where a drawn
-    series (qd, q, tau per joint) has its minimum or maximum, so every peak of the series
-    survives and the figure's memory does not grow with the run's length.
+    columns: list[str]
+    data: np.ndarray
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, self.columns.index(name)]
+
+
+class FigureRows:
+    """The run figure's columns of a run's rows, given block by block (any sizes), in bounded memory.
+
+    Up to ``max_rows`` rows are kept whole. A longer run is cut into equal buckets of rows from its
+    first row, sized for ``planned_rows`` rows; each bucket keeps its first row and the rows where a
+    drawn series (qd, q, tau per joint) has its minimum or maximum, so every peak of the series
+    survives and the memory does not grow with the run's length. A bucket with a non-finite value
+    (a diverged run's end) is kept whole.
     """
+
+    def __init__(self, columns: list[str], planned_rows: int, max_rows: int = FIGURE_ROWS) -> None:
+        self._index = [columns.index(c) for c in FIGURE_COLUMNS]
+        self._max_rows = max_rows
+        per_bucket = 1 + 2 * (len(FIGURE_COLUMNS) - 1)
+        self._bucket = max(1, -(-planned_rows * per_bucket // max_rows))  # rows per bucket, rounded up
+        self._whole: list[np.ndarray] | None = []  # the rows so far, while they are <= max_rows
+        self._rows = 0
+        self._kept: list[np.ndarray] = []
+        self._pending = np.empty((0, len(FIGURE_COLUMNS)))  # the rows of the bucket not yet complete
+
+    def add(self, block: np.ndarray) -> None:
+        part = block[:, self._index]
+        self._rows += len(part)
+        if self._whole is not None:
+            self._whole.append(part)
+            if self._rows <= self._max_rows:
+                return
+            part, self._whole = np.concatenate(self._whole), None
+        values = np.concatenate([self._pending, part])
+        full = len(values) // self._bucket * self._bucket
+        self._kept += [self._extremes(values[k:k + self._bucket]) for k in range(0, full, self._bucket)]
+        self._pending = values[full:]
+
+    @staticmethod
+    def _extremes(part: np.ndarray) -> np.ndarray:
+        series = part[:, 1:]
+        if not np.isfinite(series).all():
+            return part
+        return part[sorted({0, *series.argmin(axis=0).tolist(), *series.argmax(axis=0).tolist()})]
+
+    def table(self) -> Columns:
+        if self._whole is not None:
+            parts = self._whole
+        else:
+            parts = self._kept + ([self._extremes(self._pending)] if len(self._pending) else [])
+        data = np.concatenate(parts) if parts else np.empty((0, len(FIGURE_COLUMNS)))
+        return Columns(list(FIGURE_COLUMNS), data)
+
+
+def figure_table(result, path: Path, max_rows: int = FIGURE_ROWS) -> Columns:
+    """The run figure's columns of ``result``, read back from its CSV ``path`` in chunks (:class:`FigureRows`)."""
     import pandas as pd
 
     columns = list(FIGURE_COLUMNS)
-    if result.n_rows <= max_rows:
-        data = pd.read_csv(path, usecols=columns)[columns].to_numpy()
-        return dataclasses.replace(result, columns=columns, data=data)
-    per_bucket = 1 + 2 * (len(columns) - 1)
-    bucket = -(-result.n_rows * per_bucket // max_rows)  # rows per bucket, rounded up
-    kept = []
-    for chunk in pd.read_csv(path, usecols=columns, chunksize=bucket * 1000):
-        values = chunk[columns].to_numpy()
-        for start in range(0, len(values), bucket):
-            part = values[start:start + bucket]
-            series = part[:, 1:]
-            if np.isfinite(series).all():
-                part = part[sorted({0, *series.argmin(axis=0).tolist(), *series.argmax(axis=0).tolist()})]
-            kept.append(part)  # a bucket with a non-finite value (a diverged run's end) is kept whole
-    return dataclasses.replace(result, columns=columns, data=np.concatenate(kept))
+    rows = FigureRows(columns, result.n_rows, max_rows)
+    for chunk in pd.read_csv(path, usecols=columns, chunksize=max_rows):
+        rows.add(chunk[columns].to_numpy())
+    return rows.table()
 
 
 def read_csv(path: Path):
@@ -332,22 +558,26 @@ def name_set(out_dir: Path, name: str) -> dict[str, Path]:
 
 
 def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None, *,
-              stem: str | None = None, csv: Path | None = None, work: Path | None = None) -> dict[str, Path]:
+              stem: str | None = None, csv: Path | None = None, work: Path | None = None,
+              output: OutputProcess | None = None) -> dict[str, Path]:
     """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths.
 
     The files are ``<stem>.*`` for an "ok" run, else ``<stem>_<status>.*``
     (``stem`` defaults to :func:`run_stem`). ``csv``: the run's CSV already
     streamed into ``work`` (:class:`CsvSink`), then ``metrics`` must be given;
-    otherwise the CSV is written from ``result.data``. ``metrics`` default to
-    :func:`tracking_metrics`. Files are made in ``work`` (default: a
-    :class:`RunDir` of ``out_dir``) and renamed into ``out_dir``; the stale
-    files of the name set are removed, and an "ok" run also removes its
-    stem's partial results.
+    otherwise the CSV is written from ``result.data``. ``output``: the
+    :class:`OutputProcess` that wrote ``csv``; it draws the figure from the rows
+    it kept while the sidecar is put together. ``metrics`` default to
+    :func:`tracking_metrics`. The sidecar's timing gets ``figure_s``, how long the
+    figure took after the loop [s] (and ``figure_draw_s``, the drawing in the
+    output process). Files are made in ``work`` (default: a :class:`RunDir` of
+    ``out_dir``) and renamed into ``out_dir``; the stale files of the name set
+    are removed, and an "ok" run also removes its stem's partial results.
     """
     out_dir = Path(out_dir)
     if work is None:
         with RunDir(out_dir) as rd:
-            return write_run(result, out_dir, plot, metrics, stem=stem, csv=csv, work=rd.path)
+            return write_run(result, out_dir, plot, metrics, stem=stem, csv=csv, work=rd.path, output=output)
     stem = stem or run_stem(result.resolved.config)
     name = stem if result.ok else f"{stem}_{result.status}"
     made = name_set(Path(work), name)
@@ -358,14 +588,22 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     else:
         os.replace(csv, made["csv"])
     assert metrics is not None
-    meta = strict_json(sidecar(result, made["csv"].name, metrics))
-    with open(made["json"], "w") as f:
-        json.dump(meta, f, indent=2, default=str, allow_nan=False)
-    if plot and result.n_rows > 1:
-        table = result if csv is None else figure_table(result, made["csv"])
-        plot_tracking_error(table, made["png"])
+    drawn = plot and result.n_rows > 1
+    t0 = time.perf_counter()
+    if drawn and output is not None:
+        output.draw(made["png"], run_title(result))
+    meta = sidecar(result, made["csv"].name, metrics)
+    if drawn:
+        if output is not None:
+            meta["timing"]["figure_draw_s"] = output.wait_drawn()
+        else:
+            table = result if csv is None else figure_table(result, made["csv"])
+            plot_tracking_error(table, made["png"], run_title(result))
+        meta["timing"]["figure_s"] = time.perf_counter() - t0
     else:
         del made["png"]
+    with open(made["json"], "w") as f:
+        json.dump(strict_json(meta), f, indent=2, default=str, allow_nan=False)
     mode = file_mode()
     final = name_set(out_dir, name)
     for kind, path in made.items():
@@ -377,4 +615,3 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     for path in stale:
         path.unlink(missing_ok=True)
     return {kind: final[kind] for kind in made}
-

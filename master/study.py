@@ -214,9 +214,10 @@ def execute(specs: list[dict[str, Any]], client, fmu_dir: str | Path, keep_serie
     payloads = {name: client.scatter(p, broadcast=True, hash=False)
                 for name, p in fmu_payloads(fmu_dir, names).items()}
     futures = {}
-    for spec in specs:
+    for i, spec in enumerate(specs):  # the runs start in the order of specs (priorities 0, -1, ...)
         fut = client.submit(execute_run, spec, payloads["CablePlant"], payloads[CONTROLLERS[spec["controller"]].fmu],
-                            str(fmu_dir), keep_series, key=f"run-{spec['run_id']}-{uuid.uuid4().hex[:8]}")
+                            str(fmu_dir), keep_series, key=f"run-{spec['run_id']}-{uuid.uuid4().hex[:8]}",
+                            priority=-i)
         futures[fut] = spec
     ac = as_completed(futures)
     try:
