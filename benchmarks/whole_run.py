@@ -127,7 +127,6 @@ PHASES = (  # sidecar timing key -> what it is
     ("sink_s", "loop: rows handed to the CSV sink"),
     ("csv_s", "CSV finished after the loop"),
     ("figure_s", "figure (after the loop, as the command waits for it)"),
-    ("json_s", "JSON sidecar"),
 )
 
 
@@ -136,7 +135,7 @@ def phase_table(r: dict, start: float, imports: float) -> None:
     rows = [("Python start (python -c pass, own process)", start),
             ("imports: import master.cli (own process, less start)", imports - start)]
     rows += [(text, t[key]) for key, text in PHASES if key in t]
-    rows.append(("rest: files renamed, output printed, exit", r["wall"] - sum(v for _, v in rows)))
+    rows.append(("rest: JSON, files renamed, output printed, exit", r["wall"] - sum(v for _, v in rows)))
     print("  phases of the fastest run with PNG (sidecar timing where the checkout records it):")
     for text, value in rows:
         print(f"    {text:<58}{value:7.3f} s")
@@ -172,22 +171,24 @@ def main() -> None:
         phase_table(png, start, imports)
 
         if not args.skip_compare:
-            best: tuple[float, float, int, float] | None = None
+            best: tuple[float, float, int, float, float] | None = None
             for _ in range(args.compare_repeat):
                 cmp_out = Path(tmp) / "compare"
                 shutil.rmtree(cmp_out, ignore_errors=True)
                 wall, rss = cli("compare", "--fmu-dir", fmus, "--out", str(cmp_out))
                 loops = [json.loads(p.read_text())["timing"]["loop_s"] for p in cmp_out.glob("*_*.json")
                          if p.name != "compare.json"]
+                runs_s = json.loads((cmp_out / "compare.json").read_text())["wall_s"]
                 if best is None or wall < best[0]:
-                    best = (wall, sum(loops), len(loops), rss)
+                    best = (wall, sum(loops), len(loops), rss, runs_s)
             assert best is not None
-            wall, loop_sum, n, rss = best
+            wall, loop_sum, n, rss, runs_s = best
             target = 1.3 * loop_sum / cores + 2.0
             print(f"cable-cosim compare ({n} runs of 20 s, figures, report; best of {args.compare_repeat}):")
             print(f"  whole {wall:6.2f} s; the runs' loop_s summed {loop_sum:6.2f} s, / {cores} cores = "
-                  f"{loop_sum / cores:5.2f} s; target <= 1.3 x that + 2 s = {target:5.2f} s: {verdict(wall <= target)}"
-                  f"  (peak RSS {rss:6.1f} MiB)")
+                  f"{loop_sum / cores:5.2f} s; target <= 1.3 x that + 2 s = {target:5.2f} s: {verdict(wall <= target)}")
+            print(f"  until the last run ended (compare.json wall_s, cluster start included) {runs_s:6.2f} s, after it "
+                  f"{wall - runs_s:5.2f} s (start-up, figures still drawing, report, exit); peak RSS {rss:6.1f} MiB")
 
         if not args.skip_long:
             long = timed_run(cli, fmus, out, args.long_repeat, "--stop-time", "200")

@@ -23,6 +23,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -223,6 +224,9 @@ class CsvSink:
         return out
 
 
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
 class OutputProcess:
     """A child process that writes a run's CSV as its rows come and then draws the run figure from them.
 
@@ -251,7 +255,11 @@ class OutputProcess:
         sys.stderr.flush()
         self._proc = ctx.Process(target=_output_child, args=(jobs_out, replies_in, (self._jobs, self._replies), figure),
                                  name="cable-cosim-output", daemon=True)
-        self._proc.start()
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)  # until the child ignores them
+        try:
+            self._proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         jobs_out.close()
         replies_in.close()
 
@@ -317,13 +325,13 @@ def _output_child(jobs, replies, parent_ends, figure: bool) -> None:
 
     After an error it skips the rows and sends the error at the next message that waits for a reply.
     """
-    import signal
     import threading
 
     for conn in parent_ends:  # the parent's ends: closed here, so that the parent's exit ends the pipe
         conn.close()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for sig in _STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     importer = None
     if figure:
         importer = threading.Thread(target=_import_pyplot, daemon=True)
