@@ -77,8 +77,16 @@ def phase_grid(plt, ylabels: Sequence[str], t_end: float, title: str, extra: Seq
     """
     windows = phase_windows(t_end)
     ratios = [1.0, 3.0][: len(windows)] + [1.3] * len(extra)
-    fig = plt.figure(figsize=(width, 1.2 + row_height * len(ylabels)), layout="constrained")
-    axes = fig.subplots(len(ylabels), len(ratios), sharex="col", squeeze=False, gridspec_kw={"width_ratios": ratios})
+    rows, height = len(ylabels), 1.2 + row_height * len(ylabels)
+    # a fixed layout, in inches (a layout engine would cost more than the drawing): the title's lines and the
+    # column titles above, the y labels on the left, the x labels and the legend below
+    top, bottom, left, right, row_gap, col_gap = 0.38 + 0.17 * (title.count("\n") + 1), 0.9, 0.95, 0.15, 0.14, 0.55
+    axes_h = (height - top - bottom - row_gap * (rows - 1)) / rows
+    axes_w = (width - left - right - col_gap * (len(ratios) - 1)) / len(ratios)
+    fig = plt.figure(figsize=(width, height))
+    axes = fig.subplots(rows, len(ratios), sharex="col", squeeze=False, gridspec_kw={
+        "width_ratios": ratios, "left": left / width, "right": 1.0 - right / width, "top": 1.0 - top / height,
+        "bottom": bottom / height, "hspace": row_gap / axes_h, "wspace": col_gap / axes_w})
     for col, head in enumerate([w[2] for w in windows] + list(extra)):
         axes[0][col].set_title(head, fontsize=9)
         axes[-1][col].set_xlabel("time t [s]")
@@ -89,7 +97,7 @@ def phase_grid(plt, ylabels: Sequence[str], t_end: float, title: str, extra: Seq
         for ax in axes[row]:
             ax.grid(True, alpha=0.3)
             ax.tick_params(labelsize=8)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=10, y=1.0 - 0.08 / height, va="top")
     return fig, axes, windows
 
 
@@ -107,7 +115,12 @@ def legend_below(fig, axes, ncol: int = 3) -> None:
         for handle, label in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(label, handle)
     if seen:
-        fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=ncol, fontsize=8, frameon=False)
+        if fig.get_layout_engine() is None:  # a fixed layout (phase_grid) leaves room at the bottom
+            fig.legend(list(seen.values()), list(seen), loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=ncol,
+                       fontsize=8, frameon=False)
+        else:
+            fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=ncol, fontsize=8,
+                       frameon=False)
 
 
 def save(plt, fig, path: Path) -> Path:
