@@ -727,10 +727,15 @@ class CommunicationGrid:
         return k
 
     def snap(self, t: float, h: float) -> tuple[float, float]:
-        k = self.index(t, h)
-        if k is None or self.h0 is None:
+        if t == self.next and h == self.h0:  # the step after the grid's last one, exactly (index's first case)
+            n = self._k_next + 1
+            self._k_next = n
+            self.next = self.t0 + n * h
             return t, h
-        return self.t0 + k * self.h0, self.h0
+        j = self.index(t, h)
+        if j is None or self.h0 is None:
+            return t, h
+        return self.t0 + j * self.h0, self.h0
 
     def end_of_step(self, t: float, h: float) -> float:
         """The communication point after the step (t, h): t0 + (k + 1) h0 on the grid, else t + h."""

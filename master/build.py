@@ -123,13 +123,13 @@ def base_unit(unit: str) -> dict[str, int]:
 # ----------------------------------------------------------------- sources
 def source_hash() -> str:
     """Hash of PythonFMU's version, every package an FMU carries, the FMI library and this build script."""
-    from pythonfmu import __version__
+    from importlib.metadata import version
 
     h = hashlib.sha256()
     h.update(native.source_digest().encode())
     h.update(b"native" if native.library_bytes() is not None else b"stock")
     h.update(f"format {BUILD_FORMAT}".encode())
-    h.update(__version__.encode())
+    h.update(version("pythonfmu").encode())
     for d in PACKAGE_DIRS:
         for f in sorted(d.glob("*.py")):
             h.update(f.name.encode())

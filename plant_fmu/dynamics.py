@@ -57,6 +57,8 @@ class CablePlantModel:
         self._P_step = self._P if self.fast is kernels else np.array(self._P)
         self._stats = np.zeros(4, dtype=np.int64)
         self._buf = np.zeros(28)  # outputs, state, rejected state (plant_fmu.kernels.step)
+        self._outputs = self._buf[:12]
+        self._n = int(p.n_substeps)
         self.reset()
 
     @property
@@ -182,7 +184,7 @@ class CablePlantModel:
     def step(self, t: float, h: float, tau1: float, tau2: float) -> list[float]:
         """Advance the state from t to t + h with tau held (RK4, n_substeps, stick-slip); the outputs at t + h."""
         try:
-            status = self.fast.step(self._P_step, t, h, tau1, tau2, self.params.n_substeps, self._stats, self._buf)
+            status = self.fast.step(self._P_step, t, h, tau1, tau2, self._n, self._stats, self._buf)
         except (ArithmeticError, ValueError) as exc:  # an overflow or a math domain error inside the step
             raise PlantDiverged(f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): "
                                 f"{type(exc).__name__}: {exc}") from None
@@ -191,7 +193,7 @@ class CablePlantModel:
                 f"the plant diverged in the step from t = {t:.6g} s (tau = {tau1!r}, {tau2!r} N.m): plant state is "
                 f"not finite or beyond |q|, |dq|, |theta|, |dtheta| <= {MAX_STATE:g} rad, rad/s: "
                 f"{self._buf[20:28].tolist()!r}")
-        return self._buf[:12].tolist()
+        return self._outputs.tolist()
 
     def outputs(self, t: float) -> list[float]:
         """[q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at time t (what :meth:`step` returns).
@@ -199,7 +201,7 @@ class CablePlantModel:
         ddq is the stick-slip acceleration (0.0 for a stuck joint); it does not depend on tau.
         """
         self.fast.outputs(self._P_step, t, self._buf)
-        return self._buf[:12].tolist()
+        return self._outputs.tolist()
 
 
 def _sign(v: float) -> float:
