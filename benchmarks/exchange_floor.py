@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
+import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -35,6 +35,9 @@ from master.build import build_all
 from master.controllers import get_controller
 from master.cosim import PLANT_OUTPUTS, ResolvedConfig, RunConfig, run
 from master.fmi import FmuInstance
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
+from benchmarks.machine import cpu_model, load  # noqa: E402
 
 CONTROLLERS = ("pid_fontsm", "pid_nftsm", "pid1", "tde_smc")
 PLANT_INPUTS = ("tau[1]", "tau[2]")
@@ -120,21 +123,6 @@ def loop_us(resolved: ResolvedConfig, plant_path: Path, ctrl_path: Path, repeat:
         plant.close()
         ctrl.close()
     return best / resolved.config.n_steps() * 1e6
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def load() -> str:
-    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def main() -> None:

@@ -38,25 +38,13 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
+from benchmarks.machine import cpu_model, load  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 STEM = "sine_pid_fontsm"
 MARGIN_PNG, MARGIN_NO_PLOT = 0.8, 0.4  # s over the loop: issue 8, target 2
 LONG_FACTOR = 10.5  # 200 s against 20 s
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def load() -> str:
-    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def verdict(ok: bool) -> str:
