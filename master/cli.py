@@ -108,19 +108,20 @@ def cmd_run(args) -> int:
                                   or args.name != args.name.strip()):
         raise CliError(f"--name {args.name!r} is not allowed: give a file stem without '/' or a leading '.'")
     entry = resolved.entry
-    t0 = time.perf_counter()
-    build_all(args.fmu_dir, names={"CablePlant", entry.fmu}, log=lambda m: print(m, file=sys.stderr))
-    build_check_s = time.perf_counter() - t0
     stop = StopRequest()
-    # the CSV and the figure are written by a child process beside the loop (forked before the run dir is locked)
-    with OutputProcess(figure=not args.no_plot) as output, RunDir(args.out) as work, \
-            stop_on_signals(stop) as caught:
-        sink = CsvSink(work.path / "rows.csv", output, planned_rows=cfg.n_steps() + 1)
-        result = run(resolved, sink=sink, stop=stop)
-        during_run = list(caught)
-        result.timing.update(build_check_s=build_check_s, csv_s=sink.close_s)
-        paths = write_run(result, args.out, plot=not args.no_plot, metrics=sink.metrics(),
-                          stem=args.name or run_stem(cfg), csv=sink.path, work=work.path, output=output)
+    # the CSV and the figure are written by a child process beside the loop; it is forked first, so that it
+    # imports matplotlib while the FMUs are checked and loaded (and before the run dir is locked)
+    with OutputProcess(figure=not args.no_plot) as output:
+        t0 = time.perf_counter()
+        build_all(args.fmu_dir, names={"CablePlant", entry.fmu}, log=lambda m: print(m, file=sys.stderr))
+        build_check_s = time.perf_counter() - t0
+        with RunDir(args.out) as work, stop_on_signals(stop) as caught:
+            sink = CsvSink(work.path / "rows.csv", output, planned_rows=cfg.n_steps() + 1)
+            result = run(resolved, sink=sink, stop=stop)
+            during_run = list(caught)
+            result.timing.update(build_check_s=build_check_s, csv_s=sink.close_s)
+            paths = write_run(result, args.out, plot=not args.no_plot, metrics=sink.metrics(),
+                              stem=args.name or run_stem(cfg), csv=sink.path, work=work.path, output=output)
     m = sink.metrics()
     if result.status == "interrupted" and during_run:
         print(f"interrupted by {signal.Signals(during_run[0]).name}: {result.message}; the {result.n_rows} "
