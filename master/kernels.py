@@ -52,8 +52,8 @@ def file_name() -> str:
 
 def _key(source: bytes, numba: str) -> str:
     h = hashlib.sha256(source)
-    for part in (sys.version, numba, Path(__file__).read_bytes().decode()):
-        h.update(part.encode())
+    for part in (sys.version.encode(), numba.encode(), Path(__file__).read_bytes()):
+        h.update(part)
         h.update(b"\0")
     return h.hexdigest()[:20]
 

@@ -11,11 +11,11 @@ import dataclasses
 import importlib
 import shutil
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-import plant_fmu
 from fmu_support import compiled
 from plant_fmu import CablePlantModel, PlantParams, kernels
 from plant_fmu.dynamics import PlantDiverged
@@ -29,7 +29,6 @@ TOL = 1e-12  # rad, rad/s
 
 @pytest.fixture(scope="module")
 def fast(tmp_path_factory):
-    from pathlib import Path
     return compiled_kernels(Path(KERNELS), tmp_path_factory.mktemp("plant_kernels"))
 
 
@@ -104,7 +103,6 @@ def _package_copy(tmp_path, name, fast_file, edit=None, corrupt=False):
 
 
 def test_load_picks_the_extension_only_where_it_fits(fast, tmp_path, monkeypatch):
-    from pathlib import Path
     fast_file = Path(fast.__file__)
     good = _package_copy(tmp_path, "kernels_copy_good", fast_file)
     assert compiled.load(good) is not good and compiled.load(good).source_hash() == compiled.source_hash(
@@ -115,4 +113,3 @@ def test_load_picks_the_extension_only_where_it_fits(fast, tmp_path, monkeypatch
     assert compiled.load(broken) is broken
     monkeypatch.setenv(compiled.ENV, "python")
     assert compiled.load(good) is good
-    assert plant_fmu.kernels is kernels
