@@ -272,13 +272,14 @@ class Block:
                 refresh(idx)
                 return [y[i] for i in idx]
             return read
-        getters = []
-        for vr in key:
-            var = self.slave.vars.get(vr)
-            if not isinstance(var, Real):
-                raise TypeError(f"no Real variable has valueReference {vr}")
-            getters.append(var.getter)
+        getters = [self._real(vr).getter for vr in key]
         return lambda: [g() for g in getters]
+
+    def _real(self, vr: int) -> Real:
+        var = self.slave.vars.get(vr)
+        if not isinstance(var, Real):
+            raise TypeError(f"no Real variable has valueReference {vr}")
+        return var
 
     def _plan_set(self, key: tuple[int, ...]) -> Callable[[Sequence[float]], None]:
         if key and all(vr in self._inputs for vr in key):
@@ -300,9 +301,7 @@ class Block:
             return write
         setters = []
         for vr in key:
-            var = self.slave.vars.get(vr)
-            if not isinstance(var, Real):
-                raise TypeError(f"no Real variable has valueReference {vr}")
+            var = self._real(vr)
             if var.setter is None or var.causality not in (Fmi2Causality.input, Fmi2Causality.parameter):
                 raise TypeError(f"{var.name} (valueReference {vr}) is an {var.causality.name}: "
                                 "only inputs and parameters can be set")
