@@ -10,11 +10,12 @@ import tempfile
 import time
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .cosim import COUPLINGS, ConfigError, StopRequest
-from .options import DEFAULTS, HelpFormatter, add_run_options, config_from_args
-from .portable import register_commands
-from .study import add_study_command
+from .errors import ConfigError
+
+if TYPE_CHECKING:
+    from .output import OutputProcess
 
 
 class CliError(ConfigError):
@@ -70,7 +71,7 @@ def check_paths(args) -> None:
 
 
 @contextlib.contextmanager
-def stop_on_signals(stop: StopRequest):
+def stop_on_signals(stop):
     """SIGINT and SIGTERM set ``stop`` (the run ends at the next step boundary); yields the signals caught.
 
     Further signals are only recorded, so the writing of the results is never
@@ -98,8 +99,11 @@ def cmd_build(args) -> int:
 
 def cmd_run(args) -> int:
     from .build import build_all
-    from .cosim import run
-    from .results import CsvSink, OutputProcess, RunDir, run_stem, write_run
+    from .cosim import StopRequest, run
+    from .figures import config_title
+    from .options import config_from_args
+    from .output import OutputProcess
+    from .results import CsvSink, RunDir, run_stem, write_run
 
     progress = {"auto": None, "on": True, "off": False}[args.progress]
     cfg = config_from_args(args, divergence_limit=args.divergence_limit, progress=progress)
@@ -109,9 +113,11 @@ def cmd_run(args) -> int:
         raise CliError(f"--name {args.name!r} is not allowed: give a file stem without '/' or a leading '.'")
     entry = resolved.entry
     stop = StopRequest()
-    # the CSV and the figure are written by a child process beside the loop; it is forked first, so that it
-    # imports matplotlib while the FMUs are checked and loaded (and before the run dir is locked)
-    with OutputProcess(figure=not args.no_plot) as output:
+    # the CSV and the figure are written by a child process beside the loop (entry() forks it before the heavy
+    # imports); it imports matplotlib and lays the figure out while the FMUs are checked and loaded and the loop runs
+    output = args.output or OutputProcess(figure=not args.no_plot)
+    output.expect_figure(None if args.no_plot else (cfg.n_steps() * cfg.step, config_title(resolved)))
+    with output:
         t0 = time.perf_counter()
         build_all(args.fmu_dir, names={"CablePlant", entry.fmu}, log=lambda m: print(m, file=sys.stderr))
         build_check_s = time.perf_counter() - t0
@@ -189,6 +195,11 @@ def cmd_info(args) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from .cosim import COUPLINGS
+    from .options import DEFAULTS, HelpFormatter, add_run_options
+    from .portable import register_commands
+    from .study import add_study_command
+
     fmt = HelpFormatter
     p = argparse.ArgumentParser(prog="cable-cosim", formatter_class=fmt, description=(
         "Co-simulation of the adaptive PID-FONTSM control with time-delay estimation for a cable-driven "
@@ -236,9 +247,11 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> int:
+    """Run the command of ``argv``; ``output``: the output process forked for a ``run`` (else it forks one)."""
     parser = make_parser()
     args = parser.parse_args(argv)
+    args.output = output
     try:
         check_paths(args)
         return args.func(args)
@@ -254,12 +267,25 @@ def main(argv: list[str] | None = None) -> int:
         where = f" {exc.filename}" if exc.filename else ""
         print(f"error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 2
+    finally:
+        if output is not None:  # a run that failed before it used it
+            output.close()
 
 
 def entry() -> None:
-    """Console-script entry point: see :func:`master.fmi.hard_exit` for why it ends with os._exit."""
+    """Console-script entry point: see :func:`master.fmi.hard_exit` for why it ends with os._exit.
+
+    For ``run`` it forks the output process first, before the imports of the master and the command
+    line, so that the child has that time to import matplotlib and lay the figure out (``--no-plot``
+    spares it the import; the parsed options then tell it whether a figure is drawn).
+    """
+    argv = sys.argv[1:]
+    output = None
+    if argv[:1] == ["run"] and not {"-h", "--help"} & set(argv):
+        from .output import OutputProcess
+        output = OutputProcess(figure="--no-plot" not in argv)
     try:
-        code = main()
+        code = main(argv, output)
     except BrokenPipeError:  # the reader of stdout went away (e.g. '| head'): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         code = 2

@@ -199,7 +199,7 @@ TDE_LAWS = ("pid_fontsm", "pid_nftsm", "tde_smc")
 
 
 def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., Any]]]:
-    """The paper's figures of scenario ``s``: ``(file name, controllers it draws, draw(plt, runs) -> figure)``.
+    """The paper's figures of scenario ``s``: ``(file name, controllers it draws, draw(runs) -> figure)``.
 
     ``runs``: {controller: (df, meta)} of the runs of those controllers that gave a table, in
     :data:`CONTROLLERS_ORDER`; a figure is drawn when at least one of them did.
@@ -207,41 +207,40 @@ def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., A
     f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = FIGURES[s]
     ref = f"{'sinusoidal' if s == 'sine' else 'triangular wave'} reference"
     return [
-        (f"fig{f_track:02d}_{s}_tracking.png", CONTROLLERS_ORDER, lambda plt, runs: _per_joint(
-            plt, runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
+        (f"fig{f_track:02d}_{s}_tracking.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
+            runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
             lambda df, meta, j: df[f"plant.q[{j}]"], ref=True, zoom=0.15)),
-        (f"fig{f_err:02d}_{s}_tracking_error.png", CONTROLLERS_ORDER, lambda plt, runs: _per_joint(
-            plt, runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
+        (f"fig{f_err:02d}_{s}_tracking_error.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
+            runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
             lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"])),
-        (f"fig{f_tau:02d}_{s}_control.png", CONTROLLERS_ORDER, lambda plt, runs: _per_joint(
-            plt, runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
+        (f"fig{f_tau:02d}_{s}_control.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
+            runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
             lambda df, meta, j: df[f"controller.tau[{j}]"], zoom=0.25)),
-        (f"fig{f_khat:02d}_{s}_k_hat.png", ADAPTIVE, lambda plt, runs: _k_hat(
-            plt, runs, list(runs), f"Fig. {f_khat}: adaptive gain k_hat, {ref}")),
-        (f"fig{f_tde:02d}_{s}_tde_error.png", TDE_LAWS, lambda plt, runs: _per_joint(
-            plt, runs, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error, zoom=0.1)),
-        (f"fig{f_van:02d}_{s}_van_singular.png", ("pid_nftsm",), lambda plt, runs: _van(
-            plt, runs["pid_nftsm"][0], f"Fig. {f_van}: Van's control, {ref}: de, u_bar and the singular element")),
-        (f"fig{f_zoom:02d}_{s}_van_singular_zoom.png", ("pid_nftsm",), lambda plt, runs: _van_zoom(
-            plt, runs["pid_nftsm"][0], f"Fig. {f_zoom}: Van's control, {ref}, zoom: u_bar and the singular "
+        (f"fig{f_khat:02d}_{s}_k_hat.png", ADAPTIVE, lambda runs: _k_hat(
+            runs, list(runs), f"Fig. {f_khat}: adaptive gain k_hat, {ref}")),
+        (f"fig{f_tde:02d}_{s}_tde_error.png", TDE_LAWS, lambda runs: _per_joint(
+            runs, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error, zoom=0.1)),
+        (f"fig{f_van:02d}_{s}_van_singular.png", ("pid_nftsm",), lambda runs: _van(
+            runs["pid_nftsm"][0], f"Fig. {f_van}: Van's control, {ref}: de, u_bar and the singular element")),
+        (f"fig{f_zoom:02d}_{s}_van_singular_zoom.png", ("pid_nftsm",), lambda runs: _van_zoom(
+            runs["pid_nftsm"][0], f"Fig. {f_zoom}: Van's control, {ref}, zoom: u_bar and the singular "
                                         "element spike where de crosses zero")),
     ]
 
 
-def comparison_figures(plt, tables):
+def comparison_figures(tables):
     """Yield ``(file name, figure)`` for the paper's Figures 3-16, one figure at a time."""
     for s in FIGURES:
         for name, uses, draw in scenario_figures(s):
             runs = {c: tables[(s, c)] for c in CONTROLLERS_ORDER if c in uses and (s, c) in tables}
             if runs:
-                yield name, draw(plt, runs)
+                yield name, draw(runs)
 
 
 def figure_png(s: str, index: int, runs) -> bytes:
     """Figure ``index`` of :func:`scenario_figures` of ``s`` from ``runs``, as PNG bytes (a Dask task)."""
-    plt = figures.pyplot()
     _, _, draw = scenario_figures(s)[index]
-    return figures.png_bytes(plt, draw(plt, runs))
+    return figures.png_bytes(draw(runs))
 
 
 class FigureTasks:
@@ -290,7 +289,7 @@ def _tde_error(df, meta, j):
     return df[f"controller.tau[{j}]"] - m_bar * df[f"plant.ddq[{j}]"] - df[f"controller.H_hat[{j}]"]
 
 
-def _per_joint(plt, runs, title, ylabel, series, ref=False, zoom=0.0):
+def _per_joint(runs, title, ylabel, series, ref=False, zoom=0.0):
     """``series(df, meta, j)`` of every run, one row per joint, transient and steady phase side by side.
 
     ``runs``: {controller: (df, meta)}. With ``ref`` the reference qd is drawn too. With ``zoom`` > 0
@@ -309,7 +308,7 @@ def _per_joint(plt, runs, title, ylabel, series, ref=False, zoom=0.0):
         tc = t[steady[np.argmax(spread)]]
         windows_zoom = [(max(STEADY_FROM, tc - zoom), min(t[-1], tc + zoom), "")]
     fig, axes, windows = figures.phase_grid(
-        plt, [f"joint {j}: {ylabel}" for j in (1, 2)], float(t[-1]), title,
+        [f"joint {j}: {ylabel}" for j in (1, 2)], float(t[-1]), title,
         extra=(f"zoom at t = {windows_zoom[0][0]:.2f}-{windows_zoom[0][1]:.2f} s",) if windows_zoom else (),
         row_height=2.6)
     for j, row in zip((1, 2), axes):
@@ -325,9 +324,9 @@ def _per_joint(plt, runs, title, ylabel, series, ref=False, zoom=0.0):
     return fig
 
 
-def _k_hat(plt, runs, adaptive, title):
+def _k_hat(runs, adaptive, title):
     """k_hat of the adaptive laws, one column per law (their gains have different units), one row per joint."""
-    fig = plt.figure(figsize=(10, 5.6), layout="constrained")
+    fig = figures.new_figure(figsize=(10, 5.6), layout="constrained")
     axes = fig.subplots(2, len(adaptive), sharex=True, squeeze=False)
     for col, c in enumerate(adaptive):
         df = runs[c][0]
@@ -355,24 +354,24 @@ def _van_signals(df, j):
             df[f"controller.singular_term[{j}]"].to_numpy())
 
 
-def _van(plt, df, title):
+def _van(df, title):
     """Van's de, u_bar and singular element over the whole run: a row per signal and joint."""
     t = df["time"].to_numpy()
     labels = [f"joint {j}: {name}" for j in (1, 2) for name, _ in VAN_SIGNALS]
-    fig, axes, windows = figures.phase_grid(plt, labels, float(t[-1]), title, row_height=1.45)
+    fig, axes, windows = figures.phase_grid(labels, float(t[-1]), title, row_height=1.45)
     for j in (1, 2):
         for k, (y, (_, colour)) in enumerate(zip(_van_signals(df, j), VAN_SIGNALS)):
             figures.plot_windows(axes[3 * (j - 1) + k], windows, t, y, color=colour, lw=0.8)
     return fig
 
 
-def _van_zoom(plt, df, title, half_width=0.04):
+def _van_zoom(df, title, half_width=0.04):
     """De, u_bar and the singular element around the largest steady-phase spike, one column per joint.
 
     Vertical lines mark the zero crossings of de (linear interpolation between samples).
     """
     t = df["time"].to_numpy()
-    fig = plt.figure(figsize=(10, 7.5), layout="constrained")
+    fig = figures.new_figure(figsize=(10, 7.5), layout="constrained")
     axes = fig.subplots(3, 2, sharex="col", squeeze=False)
     for j in (1, 2):
         de, ub, sg = signals = _van_signals(df, j)

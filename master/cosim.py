@@ -24,15 +24,12 @@ from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 from signal_fmu.tde_buffer import TdeBuffer
 
 from .controllers import ControllerEntry, get_controller
+from .errors import ConfigError
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
 COUPLINGS = ("gauss-seidel", "jacobi", "dependency")
 COMPONENTS = ("plant", "controller", "reference")
-
-
-class ConfigError(ValueError):
-    """A run configuration value that is not allowed (the message names it)."""
 
 
 @dataclasses.dataclass

@@ -5,8 +5,9 @@ controllers told apart by colour and line style (:data:`STYLE`, Okabe-Ito
 colours, safe for colour-blind readers), and the legend below the axes. A
 time history is split into the initial transient (t <= 2 s,
 :data:`master.metrics.STEADY_FROM`) and the steady phase, side by side, each
-with its own y range. Figures are drawn with matplotlib's Agg backend;
-pyplot is imported only when a figure is drawn.
+with its own y range. Figures are matplotlib Figures on the Agg canvas, made
+without pyplot (:func:`new_figure`: no global figure registry, and a lighter
+import); matplotlib is imported only when a figure is drawn.
 """
 from __future__ import annotations
 
@@ -54,11 +55,20 @@ def output_unit(controller: str, name: str) -> str:
     raise KeyError(f"{controller} has no output {name!r}")
 
 
-def pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+def import_matplotlib() -> None:
+    """Import what :func:`new_figure` needs (ahead of the first figure, e.g. in a thread)."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+
+
+def new_figure(**kw: Any):
+    """A matplotlib ``Figure(**kw)`` on the Agg canvas; it needs no closing (nothing but its owner refers to it)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**kw)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def phase_windows(t_end: float) -> list[tuple[float, float, str]]:
@@ -69,7 +79,7 @@ def phase_windows(t_end: float) -> list[tuple[float, float, str]]:
     return [(0.0, t_end, "whole run")]
 
 
-def phase_grid(plt, ylabels: Sequence[str], t_end: float, title: str, extra: Sequence[str] = (),
+def phase_grid(ylabels: Sequence[str], t_end: float, title: str, extra: Sequence[str] = (),
                row_height: float = 1.9, width: float = 10.0):
     """A figure with one row per quantity and one column per phase window (plus ``extra`` columns).
 
@@ -83,7 +93,7 @@ def phase_grid(plt, ylabels: Sequence[str], t_end: float, title: str, extra: Seq
     top, bottom, left, right, row_gap, col_gap = 0.38 + 0.17 * (title.count("\n") + 1), 0.9, 0.95, 0.15, 0.14, 0.55
     axes_h = (height - top - bottom - row_gap * (rows - 1)) / rows
     axes_w = (width - left - right - col_gap * (len(ratios) - 1)) / len(ratios)
-    fig = plt.figure(figsize=(width, height))
+    fig = new_figure(figsize=(width, height))
     axes = fig.subplots(rows, len(ratios), sharex="col", squeeze=False, gridspec_kw={
         "width_ratios": ratios, "left": left / width, "right": 1.0 - right / width, "top": 1.0 - top / height,
         "bottom": bottom / height, "hspace": row_gap / axes_h, "wspace": col_gap / axes_w})
@@ -97,8 +107,13 @@ def phase_grid(plt, ylabels: Sequence[str], t_end: float, title: str, extra: Seq
         for ax in axes[row]:
             ax.grid(True, alpha=0.3)
             ax.tick_params(labelsize=8)
-    fig.suptitle(title, fontsize=10, y=1.0 - 0.08 / height, va="top")
+    grid_title(fig, title)
     return fig, axes, windows
+
+
+def grid_title(fig, title: str) -> None:
+    """Set the title of a :func:`phase_grid` figure (its room is laid out for the title's number of lines)."""
+    fig.suptitle(title, fontsize=10, y=1.0 - 0.08 / fig.get_figheight(), va="top")
 
 
 def plot_windows(row_axes, windows, t: np.ndarray, y: np.ndarray, **kw) -> None:
@@ -106,6 +121,18 @@ def plot_windows(row_axes, windows, t: np.ndarray, y: np.ndarray, **kw) -> None:
     for ax, (t0, t1, _) in zip(row_axes, windows):
         sel = (t >= t0) & (t <= t1)
         ax.plot(t[sel], y[sel], **kw)
+
+
+def window_lines(row_axes, windows, **kw) -> list[Any]:
+    """An empty line in each window's axis, for :func:`set_window_data`."""
+    return [ax.plot([], [], **kw)[0] for ax, _ in zip(row_axes, windows)]
+
+
+def set_window_data(lines, windows, t: np.ndarray, y: np.ndarray) -> None:
+    """Give each window's line the samples of y(t) inside its window, as :func:`plot_windows` plots them."""
+    for line, (t0, t1, _) in zip(lines, windows):
+        sel = (t >= t0) & (t <= t1)
+        line.set_data(t[sel], y[sel])
 
 
 def legend_below(fig, axes, ncol: int = 3) -> None:
@@ -123,7 +150,7 @@ def legend_below(fig, axes, ncol: int = 3) -> None:
                        frameon=False)
 
 
-def save(plt, fig, path: Path) -> Path:
+def save(fig, path: Path) -> Path:
     """Write the figure as PNG under a temporary name in the same folder, then rename it into place."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
@@ -131,34 +158,35 @@ def save(plt, fig, path: Path) -> Path:
         fig.savefig(tmp, dpi=DPI)
         os.replace(tmp, path)
     finally:
-        plt.close(fig)
         if tmp.exists():
             tmp.unlink()
     return path
 
 
-def png_bytes(plt, fig) -> bytes:
+def png_bytes(fig) -> bytes:
     """The figure as PNG bytes, those :func:`save` writes."""
     import io
 
     buf = io.BytesIO()
-    try:
-        fig.savefig(buf, format="png", dpi=DPI)
-    finally:
-        plt.close(fig)
+    fig.savefig(buf, format="png", dpi=DPI)
     return buf.getvalue()
 
 
 def run_title(result) -> str:
     """The run figure's title: controller, reference, step, and whatever differs from the defaults."""
-    cfg = result.resolved.config
-    parts = [f"{result.resolved.entry.label}, {cfg.scenario} reference, h = {cfg.step * 1e3:g} ms"]
+    return config_title(result.resolved, result.status, float(result.data[-1, 0]) if len(result.data) else 0.0)
+
+
+def config_title(resolved, status: str = "ok", t_last: float = 0.0) -> str:
+    """The run figure's title for ``resolved`` (a ResolvedConfig), the run ended ``status`` at ``t_last`` [s]."""
+    cfg = resolved.config
+    parts = [f"{resolved.entry.label}, {cfg.scenario} reference, h = {cfg.step * 1e3:g} ms"]
     if cfg.tde_delay_steps != 1:
         parts.append(f"L = {cfg.tde_delay_steps} steps")
     if cfg.coupling != "gauss-seidel":
         parts.append(f"{cfg.coupling} coupling")
-    if result.status != "ok":
-        parts.append(f"run {result.status} at t = {result.data[-1, 0]:g} s")
+    if status != "ok":
+        parts.append(f"run {status} at t = {t_last:g} s")
     title = ", ".join(parts)
     if cfg.overrides:
         title += "\n" + textwrap.fill("--set " + ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
@@ -168,28 +196,57 @@ def run_title(result) -> str:
 
 def plot_tracking_error(result, path: Path, title: str | None = None) -> None:
     """Write the run figure (:func:`tracking_figure`) as PNG."""
-    plt = pyplot()
-    save(plt, tracking_figure(plt, result, title), path)
+    save(tracking_figure(result, title), path)
 
 
-def tracking_figure(plt, result, title: str | None = None):
+def tracking_figure(result, title: str | None = None):
     """The run figure: qd and q per joint, the tracking error e = qd - q, the motor torque tau.
 
     ``result`` needs only ``column(name)``; ``title`` defaults to :func:`run_title` of ``result``.
     """
-    t = result.column("time")
-    fig, axes, windows = phase_grid(
-        plt, ["joint 1: q [rad]", "joint 2: q [rad]", "e = qd - q [rad]", "motor torque τ [N·m]"],
-        float(t[-1]), run_title(result) if title is None else title, row_height=1.7)
-    for i in (1, 2):
-        colour, ls = JOINT[i]
-        qd, q = result.column(f"reference.qd[{i}]"), result.column(f"plant.q[{i}]")
-        plot_windows(axes[i - 1], windows, t, qd, label="reference qd", **REFERENCE)
-        plot_windows(axes[i - 1], windows, t, q, color=colour, ls=ls, lw=1.0, zorder=3, label=f"joint {i}")
-        with np.errstate(invalid="ignore"):  # a diverged run's inf - inf
-            e = qd - q
-        plot_windows(axes[2], windows, t, e, color=colour, ls=ls, lw=1.0, label=f"joint {i}")
-        plot_windows(axes[3], windows, t, result.column(f"controller.tau[{i}]"), color=colour, ls=ls, lw=1.0,
-                     label=f"joint {i}")
-    legend_below(fig, axes)
-    return fig
+    title = run_title(result) if title is None else title
+    return TrackingFigure(float(result.column("time")[-1]), title).fill(result, title)
+
+
+class TrackingFigure:
+    """The run figure of :func:`tracking_figure`, laid out before its data are known.
+
+    ``TrackingFigure(t_end, title)`` makes the axes, labels, legend and empty lines of
+    the figure of a run whose last row is at ``t_end`` [s]; :meth:`fits` tells whether a
+    run's last time and title fit that layout, :meth:`fill` puts the run's columns into it.
+    The output process (:class:`master.output.OutputProcess`) makes it while the loop runs.
+    """
+
+    ROWS = ("joint 1: q [rad]", "joint 2: q [rad]", "e = qd - q [rad]", "motor torque τ [N·m]")
+
+    def __init__(self, t_end: float, title: str) -> None:
+        self.fig, self.axes, self.windows = phase_grid(self.ROWS, t_end, title, row_height=1.7)
+        self.title_lines = title.count("\n")
+        self.lines: dict[tuple[str, int], list[Any]] = {}
+        for i in (1, 2):
+            colour, ls = JOINT[i]
+            joint = {"color": colour, "ls": ls, "lw": 1.0}
+            self.lines[("qd", i)] = window_lines(self.axes[i - 1], self.windows, label="reference qd", **REFERENCE)
+            self.lines[("q", i)] = window_lines(self.axes[i - 1], self.windows, zorder=3, label=f"joint {i}", **joint)
+            self.lines[("e", i)] = window_lines(self.axes[2], self.windows, label=f"joint {i}", **joint)
+            self.lines[("tau", i)] = window_lines(self.axes[3], self.windows, label=f"joint {i}", **joint)
+        legend_below(self.fig, self.axes)
+
+    def fits(self, t_end: float, title: str) -> bool:
+        """Whether a run whose last row is at ``t_end`` [s], titled ``title``, has this figure's layout."""
+        return phase_windows(t_end) == self.windows and title.count("\n") == self.title_lines
+
+    def fill(self, result, title: str):
+        """Put the columns of ``result`` (``column(name)``) into the lines, scale the axes, set the title."""
+        t = result.column("time")
+        for i in (1, 2):
+            qd, q = result.column(f"reference.qd[{i}]"), result.column(f"plant.q[{i}]")
+            with np.errstate(invalid="ignore"):  # a diverged run's inf - inf
+                e = qd - q
+            for name, y in (("qd", qd), ("q", q), ("e", e), ("tau", result.column(f"controller.tau[{i}]"))):
+                set_window_data(self.lines[(name, i)], self.windows, t, y)
+        for ax in np.ravel(self.axes):
+            ax.relim()
+            ax.autoscale_view()
+        grid_title(self.fig, title)
+        return self.fig

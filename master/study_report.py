@@ -135,9 +135,7 @@ def write_report(df, study: Study, out_dir: Path) -> list[Path]:
 
 
 def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .figures import new_figure
 
     paths: list[Path] = []
     ok = df[df["status"] == "ok"]
@@ -148,11 +146,11 @@ def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
         p, tmp = out_dir / name, out_dir / f".{name}.tmp.png"
         fig.tight_layout()
         fig.savefig(tmp, dpi=100)
-        plt.close(fig)
         os.replace(tmp, p)
         paths.append(p)
 
-    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.1 * len(study.controllers) * len(study.scenarios)), 4.2))
+    fig = new_figure(figsize=(max(6.0, 1.1 * len(study.controllers) * len(study.scenarios)), 4.2))
+    axes = fig.subplots(1, 2)
     for j, ax in zip((1, 2), axes):
         data, labels = [], []
         for s in study.scenarios:
@@ -170,7 +168,8 @@ def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
 
     if study.distributions:
         for name in study.varied:
-            fig, ax = plt.subplots(figsize=(6.5, 4.2))
+            fig = new_figure(figsize=(6.5, 4.2))
+            ax = fig.subplots()
             for k, c in enumerate(study.controllers):
                 for s, marker in zip(study.scenarios, "o^sv"):
                     sub = ok[(ok["controller"] == c) & (ok["scenario"] == s)]

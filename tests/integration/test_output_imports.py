@@ -32,10 +32,10 @@ def matplotlib_modules():
 
 
 report = {}
-if case == "cli":
+if case in ("cli", "cli-figure"):
     from master.cli import main
-    report["rc"] = main(["run", "--fmu-dir", fmu_dir, "--out", out, "--stop-time", "0.5", "--progress", "off",
-                         "--no-plot"])
+    report["rc"] = main(["run", "--fmu-dir", fmu_dir, "--out", out, "--stop-time", "0.5", "--progress", "off"]
+                        + (["--no-plot"] if case == "cli" else []))
 elif case == "api":
     from master.cosim import RunConfig, run
     from master.results import write_run
@@ -77,6 +77,13 @@ def test_a_run_without_its_figure_imports_no_matplotlib(fmu_dir, tmp_path, case)
     report = modules_after(case, fmu_dir, tmp_path)
     assert report["rc"] == 0 and report["client"] == []
     assert sorted(p.suffix for p in tmp_path.glob("sine_pid_fontsm*")) == [".csv", ".json"]
+
+
+def test_a_run_draws_its_figure_in_the_output_process_only(fmu_dir, tmp_path):
+    """The command's own process never imports matplotlib: the output process draws the figure."""
+    report = modules_after("cli-figure", fmu_dir, tmp_path)
+    assert report["rc"] == 0 and report["client"] == []
+    assert sorted(p.suffix for p in tmp_path.glob("sine_pid_fontsm*")) == [".csv", ".json", ".png"]
 
 
 def test_a_study_imports_no_matplotlib_in_its_workers_or_without_its_report(fmu_dir, tmp_path):

@@ -34,11 +34,6 @@ def _table(shift: float) -> pd.DataFrame:
 
 
 @pytest.fixture(scope="module")
-def plt():
-    return figures.pyplot()
-
-
-@pytest.fixture(scope="module")
 def tables():
     meta = {"parameters": {"controller": {"M_bar[1]": 0.5, "M_bar[2]": 0.2}}}
     return {(s, c): (_table(0.1 * k), meta) for s in FIGURES for k, c in enumerate(CONTROLLERS_ORDER)}
@@ -75,12 +70,12 @@ def test_style_table_tells_every_controller_apart():
     assert len({label for _, _, label in figures.STYLE.values()}) == len(CONTROLLERS_ORDER)
 
 
-def test_run_figure(plt, tmp_path):
+def test_run_figure(tmp_path):
     resolved = RunConfig(controller="pid_nftsm", coupling="jacobi", tde_delay_steps=2,
                          overrides={"plant.m2": 1.5, "controller.K_p[1]": 50.0}).validate()
     df = _table(0.0)
     result = RunResult(resolved, list(df.columns), df.to_numpy(), "ok", "", 1.0, {})
-    fig = figures.tracking_figure(plt, result)
+    fig = figures.tracking_figure(result)
     title = fig.get_suptitle()
     assert "plant.m2 = 1.5" in title and "controller.K_p[1] = 50" in title
     assert "jacobi" in title and "L = 2 steps" in title
@@ -88,15 +83,31 @@ def test_run_figure(plt, tmp_path):
     # the torque spike at t = 0 lies in the transient panel; the steady panel scales to the steady phase
     tau_steady = fig.axes[7]
     assert tau_steady.get_xlim()[0] == 2.0 and tau_steady.get_ylim()[1] < 50
-    plt.close(fig)
     path = tmp_path / "run.png"
     figures.plot_tracking_error(result, path)
     assert path.stat().st_size > 10_000 and list(tmp_path.iterdir()) == [path]
 
 
-def test_comparison_figures(plt, tables):
+@pytest.mark.parametrize("end", ["ok", "diverged"])
+def test_run_figure_laid_out_ahead_is_the_figure_made_at_once(end):
+    """The output process lays the run figure out during the loop, then fills it: the PNG is byte for
+    byte that of the figure made from the data at once (a diverged run's inf included)."""
+    resolved = RunConfig(controller="pid_fontsm", overrides={"plant.m2": 1.5}).validate()
+    df = _table(0.3)
+    if end == "diverged":
+        df.loc[df.index[-3:], "plant.q[1]"] = np.inf
+    result = RunResult(resolved, list(df.columns), df.to_numpy(), end, "", 1.0, {})
+    title = figures.run_title(result)
+    ahead = figures.TrackingFigure(T_END, figures.config_title(resolved))  # the title planned for an ok run
+    assert ahead.fits(float(df["time"].iloc[-1]), title)
+    assert figures.png_bytes(ahead.fill(result, title)) == figures.png_bytes(figures.tracking_figure(result, title))
+    assert not ahead.fits(T_END / 2, title)  # a run that stopped early: other windows, a figure made anew
+    assert not ahead.fits(T_END, title + "\none more line")
+
+
+def test_comparison_figures(tables):
     names = []
-    for name, fig in comparison_figures(plt, tables):
+    for name, fig in comparison_figures(tables):
         names.append(name)
         _check_layout(fig)
         if "k_hat" in name:  # each law's gain with its own unit (rad/s2 proposed, rad/s Van)
@@ -118,7 +129,6 @@ def test_comparison_figures(plt, tables):
                 assert t1 - t0 < 0.1
                 guides = [line for line in ax.get_lines() if line.get_xdata()[0] == line.get_xdata()[-1]]
                 assert len(guides) >= 5  # the zero crossings of de, 10 ms apart
-        plt.close(fig)
     assert len(names) == sum(len(nums) for nums in FIGURES.values())
     for s, nums in FIGURES.items():
         for num in nums:
@@ -138,7 +148,8 @@ def test_figure_table_reads_a_long_run_in_bounded_memory_and_keeps_every_peak(tm
 
     import numpy as np
 
-    from master.results import FIGURE_COLUMNS, figure_table, write_csv
+    from master.output import FIGURE_COLUMNS
+    from master.results import figure_table, write_csv
 
     @dataclasses.dataclass
     class Table:

@@ -11,7 +11,8 @@ import pytest
 from PIL import Image
 
 from master.compare import CONTROLLERS_ORDER, FIGURES, FigureTasks, scenario_figures
-from master.results import FIGURE_COLUMNS, CsvSink, FigureRows, OutputProcess, figure_table, write_csv
+from master.output import FIGURE_COLUMNS, FigureRows, OutputProcess
+from master.results import CsvSink, figure_table, write_csv
 
 COLUMNS = ["time", "reference.qd[1]", "reference.qd[2]", "plant.q[1]", "plant.dq[1]", "plant.q[2]",
            "controller.tau[1]", "controller.tau[2]", "controller.k_hat[1]"]

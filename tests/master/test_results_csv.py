@@ -6,7 +6,8 @@ import io
 import numpy as np
 import pytest
 
-from master.results import CsvSink, format_rows, read_csv, write_csv
+from master.output import format_rows
+from master.results import CsvSink, read_csv, write_csv
 
 TRICKY = np.array([
     0.0, -0.0,  # zero and negative zero ("0", "-0")
