@@ -14,8 +14,8 @@ before anything is timed.
   ``loop_s - sink_s``, ``sink_s`` being the time the loop spent handing rows to the CSV sink), and the
   targets "whole <= loop + 0.8 s" (PNG) and "whole <= loop + 0.4 s" (--no-plot), with the loop taken as
   the stepping (the issue's "loop" phase; its CSV is part of the 0.8 s) and, in brackets, as ``loop_s``;
-- a phase table of the fastest run: Python's start and the import of ``master.cli`` (each measured in
-  a process of its own), then the phases of the sidecar's ``timing`` that the checkout records, and the
+- a phase table of the fastest run: Python's start and the imports of ``run`` (:data:`RUN_IMPORTS`, each measured
+  in a process of its own), then the phases of the sidecar's ``timing`` that the checkout records, and the
   rest (files renamed, output printed, exit);
 - ``compare`` (10 runs of 20 s on a local Dask cluster, figures, report): its wall time against
   1.3 x (the 10 runs' loop_s summed / cores) + 2 s;
@@ -45,6 +45,8 @@ ROOT = Path(__file__).resolve().parents[1]
 STEM = "sine_pid_fontsm"
 MARGIN_PNG, MARGIN_NO_PLOT = 0.8, 0.4  # s over the loop: issue 8, target 2
 LONG_FACTOR = 10.5  # 200 s against 20 s
+# what `cable-cosim run` imports: the command line, then (after forking its output process) the master
+RUN_IMPORTS = "import master.cli, master.build, master.cosim, master.options, master.portable, master.study"
 
 
 def verdict(ok: bool) -> str:
@@ -121,7 +123,7 @@ PHASES = (  # sidecar timing key -> what it is
 def phase_table(r: dict, start: float, imports: float) -> None:
     t = dict(r["timing"], stepping=r["stepping"])
     rows = [("Python start (python -c pass, own process)", start),
-            ("imports: import master.cli (own process, less start)", imports - start)]
+            ("imports: master.cli and what run imports (own process, less start)", imports - start)]
     rows += [(text, t[key]) for key, text in PHASES if key in t]
     rows.append(("rest: JSON, files renamed, output printed, exit", r["wall"] - sum(v for _, v in rows)))
     print("  phases of the fastest run with PNG (sidecar timing where the checkout records it):")
@@ -155,7 +157,7 @@ def main() -> None:
         no_plot = timed_run(cli, fmus, out, args.repeat, "--no-plot")
         report_run("--no-plot", no_plot, MARGIN_NO_PLOT)
         start = cli.python("pass", args.repeat)
-        imports = cli.python("import master.cli", args.repeat)
+        imports = cli.python(RUN_IMPORTS, args.repeat)
         phase_table(png, start, imports)
 
         if not args.skip_compare:
