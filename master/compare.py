@@ -326,8 +326,7 @@ def _per_joint(runs, title, ylabel, series, ref=False, zoom=0.0):
 
 def _k_hat(runs, adaptive, title):
     """k_hat of the adaptive laws, one column per law (their gains have different units), one row per joint."""
-    fig = figures.new_figure(figsize=(10, 5.6), layout="constrained")
-    axes = fig.subplots(2, len(adaptive), sharex=True, squeeze=False)
+    fig, axes = figures.fixed_grid(2, len(adaptive), 10.0, 5.6, title, col_gap=1.1, sharex=True)
     for col, c in enumerate(adaptive):
         df = runs[c][0]
         u = figures.output_unit(c, "k_hat")
@@ -337,7 +336,7 @@ def _k_hat(runs, adaptive, title):
             ax.set_ylabel(f"joint {j}: k_hat [{u}]")
             ax.grid(True, alpha=0.3)
         axes[-1][col].set_xlabel("time t [s]")
-    fig.suptitle(title, fontsize=10)
+    figures.grid_title(fig, title)
     figures.legend_below(fig, axes)
     return fig
 
@@ -371,8 +370,7 @@ def _van_zoom(df, title, half_width=0.04):
     Vertical lines mark the zero crossings of de (linear interpolation between samples).
     """
     t = df["time"].to_numpy()
-    fig = figures.new_figure(figsize=(10, 7.5), layout="constrained")
-    axes = fig.subplots(3, 2, sharex="col", squeeze=False)
+    fig, axes = figures.fixed_grid(3, 2, 10.0, 7.5, title, col_gap=1.2, bottom=0.6, left=1.1)
     for j in (1, 2):
         de, ub, sg = signals = _van_signals(df, j)
         idx = np.flatnonzero(t > STEADY_FROM)
@@ -393,7 +391,7 @@ def _van_zoom(df, title, half_width=0.04):
         axes[0][j - 1].axhline(0.0, color="0.3", lw=0.6)
         axes[0][j - 1].set_title(f"joint {j}: {len(crossings)} zero crossings of de (dotted lines)", fontsize=9)
         axes[-1][j - 1].set_xlabel("time t [s]")
-    fig.suptitle(title, fontsize=10)
+    figures.grid_title(fig, title)
     return fig
 
 

@@ -79,6 +79,24 @@ def phase_windows(t_end: float) -> list[tuple[float, float, str]]:
     return [(0.0, t_end, "whole run")]
 
 
+def fixed_grid(rows: int, cols: int, width: float, height: float, title: str, *, width_ratios=None,
+               col_gap: float = 0.55, bottom: float = 0.9, left: float = 0.95, sharex: bool | str = "col"):
+    """A figure of ``rows`` x ``cols`` axes (``axes[row][column]``) laid out with fixed margins [in].
+
+    A layout engine would cost more than the drawing. The margins leave room for the title's lines
+    and column titles above, the y labels on the left (``left``; ``col_gap`` between columns, wider
+    when every column has its own y label) and the x labels and a legend below (``bottom``).
+    """
+    top, right, row_gap = 0.38 + 0.17 * (title.count("\n") + 1), 0.15, 0.14
+    axes_h = (height - top - bottom - row_gap * (rows - 1)) / rows
+    axes_w = (width - left - right - col_gap * (cols - 1)) / cols
+    fig = new_figure(figsize=(width, height))
+    axes = fig.subplots(rows, cols, sharex=sharex, squeeze=False, gridspec_kw={
+        "width_ratios": width_ratios, "left": left / width, "right": 1.0 - right / width, "top": 1.0 - top / height,
+        "bottom": bottom / height, "hspace": row_gap / axes_h, "wspace": col_gap / axes_w})
+    return fig, axes
+
+
 def phase_grid(ylabels: Sequence[str], t_end: float, title: str, extra: Sequence[str] = (),
                row_height: float = 1.9, width: float = 10.0):
     """A figure with one row per quantity and one column per phase window (plus ``extra`` columns).
@@ -87,16 +105,8 @@ def phase_grid(ylabels: Sequence[str], t_end: float, title: str, extra: Sequence
     """
     windows = phase_windows(t_end)
     ratios = [1.0, 3.0][: len(windows)] + [1.3] * len(extra)
-    rows, height = len(ylabels), 1.2 + row_height * len(ylabels)
-    # a fixed layout, in inches (a layout engine would cost more than the drawing): the title's lines and the
-    # column titles above, the y labels on the left, the x labels and the legend below
-    top, bottom, left, right, row_gap, col_gap = 0.38 + 0.17 * (title.count("\n") + 1), 0.9, 0.95, 0.15, 0.14, 0.55
-    axes_h = (height - top - bottom - row_gap * (rows - 1)) / rows
-    axes_w = (width - left - right - col_gap * (len(ratios) - 1)) / len(ratios)
-    fig = new_figure(figsize=(width, height))
-    axes = fig.subplots(rows, len(ratios), sharex="col", squeeze=False, gridspec_kw={
-        "width_ratios": ratios, "left": left / width, "right": 1.0 - right / width, "top": 1.0 - top / height,
-        "bottom": bottom / height, "hspace": row_gap / axes_h, "wspace": col_gap / axes_w})
+    fig, axes = fixed_grid(len(ylabels), len(ratios), width, 1.2 + row_height * len(ylabels), title,
+                           width_ratios=ratios)
     for col, head in enumerate([w[2] for w in windows] + list(extra)):
         axes[0][col].set_title(head, fontsize=9)
         axes[-1][col].set_xlabel("time t [s]")
@@ -136,18 +146,15 @@ def set_window_data(lines, windows, t: np.ndarray, y: np.ndarray) -> None:
 
 
 def legend_below(fig, axes, ncol: int = 3) -> None:
-    """One legend for the figure, below the axes, from the labelled lines of every axis (first label wins)."""
+    """One legend for the figure, in the room :func:`fixed_grid` leaves below the axes, from the labelled lines
+    of every axis (first label wins)."""
     seen: dict[str, Any] = {}
     for ax in np.ravel(axes):
         for handle, label in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(label, handle)
     if seen:
-        if fig.get_layout_engine() is None:  # a fixed layout (phase_grid) leaves room at the bottom
-            fig.legend(list(seen.values()), list(seen), loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=ncol,
-                       fontsize=8, frameon=False)
-        else:
-            fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=ncol, fontsize=8,
-                       frameon=False)
+        fig.legend(list(seen.values()), list(seen), loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=ncol,
+                   fontsize=8, frameon=False)
 
 
 def save(fig, path: Path) -> Path:
