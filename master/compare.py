@@ -99,7 +99,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                 f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
                 + (f"  {r['message']}" if r["status"] != "ok" else ""))
 
-    with open_client(client, workers=jobs) as (c, _):
+    with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
         if figures:
             drawing = FigureTasks(c, scenarios, controllers, out_dir)
         execute(specs, c, fmu_dir, True, on_done)

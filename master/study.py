@@ -149,8 +149,10 @@ def execute_run(spec: dict[str, Any], plant: tuple[str, bytes], controller: tupl
 # ------------------------------------------------------------------ client side
 @contextlib.contextmanager
 def open_client(client=None, scheduler: str | None = None, workers: int | None = None,
-                log: Callable[[str], None] | None = None) -> Iterator[tuple[Any, dict[str, Any]]]:
-    """The Dask client to use and a description of its cluster: the given one, a scheduler's, or a LocalCluster."""
+                log: Callable[[str], None] | None = None,
+                dashboard: bool = True) -> Iterator[tuple[Any, dict[str, Any]]]:
+    """The Dask client to use and a description of its cluster: the given one, a scheduler's, or a LocalCluster
+    (with the dashboard on a free port if ``dashboard``)."""
     import dask
     from dask.distributed import Client, LocalCluster
 
@@ -163,10 +165,11 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
         return
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0" if dashboard else None)
     try:
         with Client(cluster) as c:
-            info = _describe(c, f"LocalCluster, {n} worker process(es)")
+            info = _describe(c, f"LocalCluster, {n} worker process(es)", dashboard)
             if log:
                 log(f"Dask {info['kind']}; dashboard: {info['dashboard']}")
             yield c, info
@@ -174,15 +177,15 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
         cluster.close()
 
 
-def _describe(client, kind: str) -> dict[str, Any]:
+def _describe(client, kind: str, dashboard: bool = True) -> dict[str, Any]:
     try:
         import bokeh  # noqa: F401  the dashboard needs it
-        dashboard = client.dashboard_link
+        link = client.dashboard_link if dashboard else "off"
     except ImportError:
-        dashboard = "not served (pip install bokeh)"
+        link = "not served (pip install bokeh)"
     workers = client.scheduler_info(n_workers=-1)["workers"] if _takes_n_workers(client) \
         else client.scheduler_info()["workers"]
-    return {"kind": kind, "scheduler": client.scheduler.address, "dashboard": dashboard,
+    return {"kind": kind, "scheduler": client.scheduler.address, "dashboard": link,
             "workers": len(workers), "threads": sum(w.get("nthreads", 1) for w in workers.values())}
 
 
