@@ -50,8 +50,6 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     ``figures`` each figure is a task on the same cluster, submitted as soon as the runs it draws
     are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
-    import pandas as pd
-
     from .build import build_all
     from .study import execute, open_client
     from .study_file import run_id
@@ -67,8 +65,6 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
             config = {"controller": c, "scenario": s, "stop_time": stop_time, "step": step, "coupling": coupling,
                       "tde_delay_steps": tde_delay_steps, "divergence_limit": cfg.divergence_limit, "overrides": {}}
             specs.append({**config, "run_id": run_id(config), "sample": 0, "varied": {}})
-    build_all(fmu_dir, names={"CablePlant"} | {CONTROLLERS[c].fmu for c in controllers},
-              log=(lambda m: log(m)) if log else None)
     jobs = jobs or max(1, min(len(specs), os.cpu_count() or 1))
     if jobs < 1:
         raise ValueError(f"jobs = {jobs!r} is not allowed: must be >= 1")
@@ -99,7 +95,12 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                 f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
                 + (f"  {r['message']}" if r["status"] != "ok" else ""))
 
+    # the cluster first: its workers start while the FMUs are checked (and built if stale)
     with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
+        build_all(fmu_dir, names={"CablePlant"} | {CONTROLLERS[name].fmu for name in controllers},
+                  log=(lambda m: log(m)) if log else None)
+        import pandas as pd
+
         if figures:
             drawing = FigureTasks(c, scenarios, controllers, out_dir)
         execute(specs, c, fmu_dir, True, on_done)
