@@ -13,6 +13,10 @@ After PythonFMU has built an FMU we therefore rewrite its modelDescription:
 - start values written with ``repr`` (they round-trip to the float64 defaults);
 - ``DefaultExperiment`` (0 to 20 s, step 1 ms: ``cable-cosim run``'s defaults) and
   ``canGetAndSetFMUstate``/``canSerializeFMUstate``;
+- the bytecode of every Python file under ``resources/`` for the building Python, as
+  hash-checked ``.pyc`` files (PEP 552, :func:`bytecode`): the FMU's modules then load
+  without being compiled, also on a host that writes no bytecode; another Python, or a
+  source that differs, compiles the sources as always;
 - a build stamp in ``resources/cable_cosim_build.json``: the hash of the sources (stale
   FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt,
   :func:`verify_fmu`).
@@ -67,7 +71,7 @@ PACKAGE_DIRS = tuple(PACKAGES.values())
 BUILD_STAMP = "resources/cable_cosim_build.json"
 #: a package's fast form; the FMU also carries its compiled extension when numba can build it (master.kernels)
 KERNELS = "kernels.py"
-BUILD_FORMAT = 2
+BUILD_FORMAT = 3
 #: every modelDescription's DefaultExperiment: cable-cosim run's defaults
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001"}
 
@@ -318,6 +322,30 @@ def _complete_model_description(xml_bytes: bytes, slave: Fmi2Slave) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
+def bytecode(members: list[tuple[zipfile.ZipInfo, bytes]], tmp: Path) -> list[tuple[zipfile.ZipInfo, bytes]]:
+    """Zip members ``resources/.../__pycache__/NAME.<cache tag>.pyc``: the hash-checked bytecode of every
+    Python file under ``resources/`` in ``members``, compiled by this Python (``tmp``: a scratch folder)."""
+    import py_compile
+
+    out = []
+    for item, data in members:
+        name = item.filename
+        if not (name.startswith("resources/") and name.endswith(".py")):
+            continue
+        source = tmp / name
+        source.parent.mkdir(parents=True, exist_ok=True)
+        source.write_bytes(data)
+        folder, _, file = name.rpartition("/")
+        member = f"{folder}/__pycache__/{file[:-3]}.{sys.implementation.cache_tag}.pyc"
+        compiled = tmp / member
+        py_compile.compile(str(source), cfile=str(compiled), dfile=name, doraise=True,
+                           invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+        info = zipfile.ZipInfo(member, date_time=item.date_time)
+        info.compress_type = zipfile.ZIP_DEFLATED
+        out.append((info, compiled.read_bytes()))
+    return out
+
+
 def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     """Build one FMU into out_dir atomically; returns its path.
 
@@ -350,6 +378,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
                     members[i] = item, library
                 if item.filename == "modelDescription.xml":
                     members[i] = item, _complete_model_description(data, slave)
+            members += bytecode(members, Path(tmp) / "bytecode")
             stamp = {"model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
                      "python": sys.version.split()[0],
                      "content_hash": content_hash({item.filename: data for item, data in members})}

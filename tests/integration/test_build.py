@@ -1,9 +1,11 @@
 """The build: archive verification and rebuild of a corrupt FMU, start values, capabilities."""
 from __future__ import annotations
 
+import importlib.util
 import math
 import shutil
 import struct
+import sys
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -94,6 +96,21 @@ def test_verify_names_a_missing_stamp_and_a_file_that_is_not_an_fmu(copy_dir):
 def _starts(root) -> dict[str, str]:
     return {sv.get("name"): sv.find("Real").get("start") for sv in root.iterfind("ModelVariables/ScalarVariable")
             if sv.find("Real") is not None and sv.find("Real").get("start") is not None}
+
+
+@pytest.mark.parametrize("name", sorted(FMUS))
+def test_every_python_file_of_an_fmu_carries_its_hash_checked_bytecode(fmu_dir, name):
+    """The FMU's modules load without being compiled, also on a host that writes no bytecode: beside each
+    source under resources/, the .pyc of the building Python, valid for that source's hash only (PEP 552)."""
+    with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+        sources = [n for n in z.namelist() if n.startswith("resources/") and n.endswith(".py")]
+        assert any("plant_fmu" in n or "controller_fmu" in n or "signal_fmu" in n for n in sources)
+        for source in sources:
+            folder, _, file = source.rpartition("/")
+            pyc = z.read(f"{folder}/__pycache__/{file[:-3]}.{sys.implementation.cache_tag}.pyc")
+            assert pyc[:4] == importlib.util.MAGIC_NUMBER, source
+            assert int.from_bytes(pyc[4:8], "little") == 0b11, source  # hash-based and checked
+            assert pyc[8:16] == importlib.util.source_hash(z.read(source)), source
 
 
 def test_start_values_round_trip_to_the_parameter_defaults(fmu_dir):
