@@ -1,7 +1,7 @@
 """Benchmark: the whole ``cable-cosim run`` and ``compare`` commands against their loop time (issue 8, targets 2, 3).
 
 Run:  python benchmarks/whole_run.py [--repeat 3] [--compare-repeat 1] [--long-repeat 1] [--skip-compare]
-      [--skip-long] [--root DIR]
+      [--skip-long] [--root DIR] [--env-as-is]
 
 Every figure comes from the real command line, one process per command: the ``cable-cosim`` console
 script beside this Python (else ``python -m master.cli``), with ``PYTHONPATH`` set to ``--root`` (default:
@@ -24,6 +24,9 @@ before anything is timed.
   a drawing child included).
 
 Also the machine and the load average at start and end: the machine is shared, so the figures move with it.
+The commands run with Python's default of writing and reusing bytecode: ``PYTHONDONTWRITEBYTECODE`` is
+dropped from their environment unless ``--env-as-is`` (with it, every start compiles the project's modules
+of an editable install, about 0.1 s more per command).
 """
 from __future__ import annotations
 
@@ -56,10 +59,12 @@ def verdict(ok: bool) -> str:
 class Cli:
     """The command line of the checkout ``root``: each call is a process whose wall time and peak RSS are kept."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, env_as_is: bool = False) -> None:
         script = Path(sys.executable).parent / "cable-cosim"
         self.prefix = [str(script)] if script.exists() else [sys.executable, "-m", "master.cli"]
         self.env = dict(os.environ, PYTHONPATH=str(root))
+        if not env_as_is:  # Python's default: bytecode written and reused (else every start compiles every module)
+            self.env.pop("PYTHONDONTWRITEBYTECODE", None)
         self.root = root
 
     def __call__(self, *args: str) -> tuple[float, float]:
@@ -140,12 +145,16 @@ def main() -> None:
     ap.add_argument("--skip-compare", action="store_true")
     ap.add_argument("--skip-long", action="store_true")
     ap.add_argument("--root", type=Path, default=ROOT, help="the checkout to measure")
+    ap.add_argument("--env-as-is", action="store_true",
+                    help="keep PYTHONDONTWRITEBYTECODE if it is set (default: Python's default, bytecode written)")
     args = ap.parse_args()
     cores = os.cpu_count() or 1
-    cli = Cli(args.root.resolve())
+    cli = Cli(args.root.resolve(), args.env_as_is)
     print(f"machine: {cores} cores, {cpu_model()}, Python {platform.python_version()}")
     print(f"load average at start: {load()}")
-    print(f"checkout: {cli.root}; command: {' '.join(cli.prefix)}")
+    print(f"checkout: {cli.root}; command: {' '.join(cli.prefix)}; bytecode "
+          + ("not written (PYTHONDONTWRITEBYTECODE: every start compiles the modules)"
+             if cli.env.get("PYTHONDONTWRITEBYTECODE") else "written and reused (Python's default)"))
     with tempfile.TemporaryDirectory(prefix="whole_run_") as tmp:
         fmus, out = str(Path(tmp) / "fmus"), Path(tmp) / "out"
         cli("build", "--out", fmus)
