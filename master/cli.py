@@ -248,7 +248,8 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> int:
-    """Run the command of ``argv``; ``output``: the output process forked for a ``run`` (else it forks one)."""
+    """Run the command of ``argv``; ``output``: the output process forked for a ``run`` (else it forks one),
+    which the caller closes."""
     parser = make_parser()
     args = parser.parse_args(argv)
     args.output = output
@@ -267,9 +268,6 @@ def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> 
         where = f" {exc.filename}" if exc.filename else ""
         print(f"error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 2
-    finally:
-        if output is not None:  # a run that failed before it used it
-            output.close()
 
 
 def entry() -> None:
@@ -283,7 +281,10 @@ def entry() -> None:
     output = None
     if argv[:1] == ["run"] and not {"-h", "--help"} & set(argv):
         from .output import OutputProcess
-        output = OutputProcess(figure="--no-plot" not in argv)
+        try:
+            output = OutputProcess(figure="--no-plot" not in argv)
+        except OSError:  # no process to be had now: the run tries again and reports it in one line
+            output = None
     try:
         code = main(argv, output)
     except BrokenPipeError:  # the reader of stdout went away (e.g. '| head'): stop quietly
@@ -293,6 +294,9 @@ def entry() -> None:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
         if not isinstance(exc.code, int) and exc.code is not None:
             print(exc.code, file=sys.stderr)
+    finally:
+        if output is not None:  # ended here whatever happened (it ignores the signals multiprocessing ends it by)
+            output.close()
     from .fmi import hard_exit
     hard_exit(code)
 

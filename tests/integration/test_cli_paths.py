@@ -87,3 +87,16 @@ def test_help_states_each_default_once(tmp_path, command):
     text = " ".join(proc.stdout.split())
     assert "(default: None)" not in text
     assert text.count("(default: one per core)") == (command == "compare")
+
+
+@pytest.mark.parametrize("args, code", [(["run", "--no-such-option"], 2), (["run", "--he"], 0), (["run", "-h"], 0)])
+def test_run_whose_options_do_not_parse_ends_at_once(tmp_path, args, code):
+    """``run`` forks its output process before it parses the options; a usage error or --help (here
+    abbreviated) ends the command and that process at once, nothing written."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), XDG_CACHE_HOME=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, "-m", "master.cli", *args], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=30)
+    assert proc.returncode == code, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert ("usage: cable-cosim" in proc.stderr) if code else proc.stdout.startswith("usage: cable-cosim run")
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "cache") == []
