@@ -64,8 +64,11 @@ def _no_plan(*args: Any) -> Any:
 
 
 def _all_finite(values: Sequence[float]) -> bool:
-    """Every value finite (a finite sum proves it; an overflowing one is checked value by value)."""
-    return _isfinite(sum(values)) or all(map(_isfinite, values))
+    """Every value finite (a finite sum proves it; an overflowing one is checked value by value).
+
+    The sum starts from 0.0, which keeps it on the float path of ``sum`` from the first value.
+    """
+    return _isfinite(sum(values, 0.0)) or all(map(_isfinite, values))
 
 
 def require_finite(names: Sequence[str], values: Sequence[float]) -> None:
