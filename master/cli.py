@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 from .errors import ConfigError
 
 if TYPE_CHECKING:
+    from .cosim import StopRequest
     from .output import OutputProcess
 
 
@@ -71,7 +72,7 @@ def check_paths(args) -> None:
 
 
 @contextlib.contextmanager
-def stop_on_signals(stop):
+def stop_on_signals(stop: StopRequest):
     """SIGINT and SIGTERM set ``stop`` (the run ends at the next step boundary); yields the signals caught.
 
     Further signals are only recorded, so the writing of the results is never

@@ -7,7 +7,7 @@ digits (``%.17g``) so that they read back bit for bit.
 ``cable-cosim run`` streams the rows into ``<out>/.cable-cosim-tmp/<pid>/``
 (:class:`RunDir`) as the run proceeds (:class:`CsvSink`), through a child
 process that formats them beside the loop and then draws the figure
-(:class:`OutputProcess`), and renames the finished files into ``<out>``, so
+(:class:`master.output.OutputProcess`), and renames the finished files into ``<out>``, so
 a reader never sees a half written file. A
 run that did not end "ok" writes its completed rows under
 ``<stem>_<status>`` (``_interrupted``, ``_failed``, ``_diverged``) and never
@@ -139,7 +139,7 @@ def _stale(folder: Path) -> bool:
 class CsvSink:
     """A :class:`master.cosim.Sink` that writes the rows to a CSV as they come, with the run summary's sums.
 
-    With ``output`` (an :class:`OutputProcess`) the rows go to that process, which formats and
+    With ``output`` (a :class:`master.output.OutputProcess`) the rows go to that process, which formats and
     writes them and keeps the run figure's columns of the run's ``planned_rows`` rows; the loop
     then only copies each block into a pipe. ``close`` returns once the CSV is complete and keeps
     its duration in ``close_s`` [s]. ``metrics()`` gives :func:`tracking_metrics`'s values from
@@ -322,7 +322,7 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     (``stem`` defaults to :func:`run_stem`). ``csv``: the run's CSV already
     streamed into ``work`` (:class:`CsvSink`), then ``metrics`` must be given;
     otherwise the CSV is written from ``result.data``. ``output``: the
-    :class:`OutputProcess` that wrote ``csv``; it draws the figure from the rows
+    :class:`master.output.OutputProcess` that wrote ``csv``; it draws the figure from the rows
     it kept while the sidecar is put together. ``metrics`` default to
     :func:`tracking_metrics`. The sidecar's timing gets ``figure_s``, how long the
     figure took after the loop [s] (and ``figure_draw_s``, the drawing in the
