@@ -327,7 +327,9 @@ def bytecode(members: list[tuple[zipfile.ZipInfo, bytes]], tmp: Path) -> list[tu
     Python file under ``resources/`` in ``members``, compiled by this Python (``tmp``: a scratch folder)."""
     import py_compile
 
-    out = []
+    out: list[tuple[zipfile.ZipInfo, bytes]] = []
+    if sys.implementation.cache_tag is None:  # a Python that reads and writes no bytecode
+        return out
     for item, data in members:
         name = item.filename
         if not (name.startswith("resources/") and name.endswith(".py")):

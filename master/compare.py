@@ -95,7 +95,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                 f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
                 + (f"  {r['message']}" if r["status"] != "ok" else ""))
 
-    # the cluster first: its workers start while the FMUs are checked (and built if stale)
+    # the cluster first: its workers start while the FMUs are checked (and built if stale) and pandas is imported
     with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
         build_all(fmu_dir, names={"CablePlant"} | {CONTROLLERS[name].fmu for name in controllers},
                   log=(lambda m: log(m)) if log else None)

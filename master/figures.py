@@ -122,7 +122,7 @@ def phase_grid(ylabels: Sequence[str], t_end: float, title: str, extra: Sequence
 
 
 def grid_title(fig, title: str) -> None:
-    """Set the title of a :func:`phase_grid` figure (its room is laid out for the title's number of lines)."""
+    """Set the title of a :func:`fixed_grid` figure (its room is laid out for the title's number of lines)."""
     fig.suptitle(title, fontsize=10, y=1.0 - 0.08 / fig.get_figheight(), va="top")
 
 
