@@ -271,6 +271,17 @@ def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> 
         return 2
 
 
+def fork_output(figure: bool) -> OutputProcess | None:
+    """The output process of a run, forked now; None if no process can be had (the run then tries again
+    and reports why in one line)."""
+    from .output import OutputProcess
+
+    try:
+        return OutputProcess(figure=figure)
+    except OSError:
+        return None
+
+
 def entry() -> None:
     """Console-script entry point: see :func:`master.fmi.hard_exit` for why it ends with os._exit.
 
@@ -280,13 +291,9 @@ def entry() -> None:
     """
     argv = sys.argv[1:]
     output = None
-    if argv[:1] == ["run"] and not {"-h", "--help"} & set(argv):
-        from .output import OutputProcess
-        try:
-            output = OutputProcess(figure="--no-plot" not in argv)
-        except OSError:  # no process to be had now: the run tries again and reports it in one line
-            output = None
     try:
+        if argv[:1] == ["run"] and not {"-h", "--help"} & set(argv):
+            output = fork_output(figure="--no-plot" not in argv)
         code = main(argv, output)
     except BrokenPipeError:  # the reader of stdout went away (e.g. '| head'): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -295,6 +302,9 @@ def entry() -> None:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
         if not isinstance(exc.code, int) and exc.code is not None:
             print(exc.code, file=sys.stderr)
+    except KeyboardInterrupt:  # SIGINT while the command line and the master are imported
+        print("error: interrupted", file=sys.stderr)
+        code = 130
     finally:
         if output is not None:  # ended here whatever happened (it ignores the signals multiprocessing ends it by)
             output.close()
