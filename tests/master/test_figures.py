@@ -88,10 +88,28 @@ def test_run_figure(tmp_path):
     assert path.stat().st_size > 10_000 and list(tmp_path.iterdir()) == [path]
 
 
+def _plotted_with_the_data(result, title):
+    """The run figure made the plain way, each line plotted with its data (``Axes.plot``), as a reference."""
+    t = result.column("time")
+    fig, axes, windows = figures.phase_grid(figures.TrackingFigure.ROWS, float(t[-1]), title, row_height=1.7)
+    for i in (1, 2):
+        colour, ls = figures.JOINT[i]
+        qd, q = result.column(f"reference.qd[{i}]"), result.column(f"plant.q[{i}]")
+        figures.plot_windows(axes[i - 1], windows, t, qd, label="reference qd", **figures.REFERENCE)
+        figures.plot_windows(axes[i - 1], windows, t, q, color=colour, ls=ls, lw=1.0, zorder=3, label=f"joint {i}")
+        with np.errstate(invalid="ignore"):
+            e = qd - q
+        figures.plot_windows(axes[2], windows, t, e, color=colour, ls=ls, lw=1.0, label=f"joint {i}")
+        figures.plot_windows(axes[3], windows, t, result.column(f"controller.tau[{i}]"), color=colour, ls=ls,
+                             lw=1.0, label=f"joint {i}")
+    figures.legend_below(fig, axes)
+    return fig
+
+
 @pytest.mark.parametrize("end", ["ok", "diverged"])
 def test_run_figure_laid_out_ahead_is_the_figure_made_at_once(end):
     """The output process lays the run figure out during the loop, then fills it: the PNG is byte for
-    byte that of the figure made from the data at once (a diverged run's inf included)."""
+    byte that of the figure plotted with its data at once (a diverged run's inf included)."""
     resolved = RunConfig(controller="pid_fontsm", overrides={"plant.m2": 1.5}).validate()
     df = _table(0.3)
     if end == "diverged":
@@ -100,7 +118,9 @@ def test_run_figure_laid_out_ahead_is_the_figure_made_at_once(end):
     title = figures.run_title(result)
     ahead = figures.TrackingFigure(T_END, figures.config_title(resolved))  # the title planned for an ok run
     assert ahead.fits(float(df["time"].iloc[-1]), title)
-    assert figures.png_bytes(ahead.fill(result, title)) == figures.png_bytes(figures.tracking_figure(result, title))
+    reference = figures.png_bytes(_plotted_with_the_data(result, title))
+    assert figures.png_bytes(ahead.fill(result, title)) == reference
+    assert figures.png_bytes(figures.tracking_figure(result, title)) == reference
     assert not ahead.fits(T_END / 2, title)  # a run that stopped early: other windows, a figure made anew
     assert not ahead.fits(T_END, title + "\none more line")
 

@@ -50,6 +50,25 @@ def test_the_output_process_writes_the_csv_of_the_sink_and_its_figure(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["child.csv", "here.csv", "run.png"]
 
 
+@pytest.mark.parametrize("rows", [4001, 2500], ids=["as planned", "stopped early"])
+def test_the_figure_laid_out_ahead_is_the_figure_of_the_rows(tmp_path, rows):
+    """Told the planned run (4 s), the process lays the figure out during the loop: a run that ends as
+    planned fills it, one that stops early gets it made anew; both PNGs are those made from the rows."""
+    from master import figures
+    from master.output import Columns
+
+    data = table(rows)
+    with OutputProcess(figure=True) as output:
+        output.expect_figure((4.0, "a title"))
+        stream(CsvSink(tmp_path / "child.csv", output, planned_rows=4001), data)
+        output.draw(tmp_path / "run.png", "a title")
+        output.wait_drawn()
+    made = figures.png_bytes(figures.tracking_figure(Columns(list(FIGURE_COLUMNS), data[:, [COLUMNS.index(c) for c in
+                                                                                          FIGURE_COLUMNS]]),
+                                                     "a title"))
+    assert (tmp_path / "run.png").read_bytes() == made
+
+
 def test_an_error_in_the_output_process_is_raised_by_the_call_that_waits_for_it(tmp_path):
     with OutputProcess(figure=False) as output:
         sink = CsvSink(tmp_path / "no such folder" / "rows.csv", output, planned_rows=10)
