@@ -178,11 +178,13 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
 
 
 def _describe(client, kind: str, dashboard: bool = True) -> dict[str, Any]:
-    try:
-        import bokeh  # noqa: F401  the dashboard needs it
-        link = client.dashboard_link if dashboard else "off"
-    except ImportError:
-        link = "not served (pip install bokeh)"
+    link = "off"
+    if dashboard:
+        try:
+            import bokeh  # noqa: F401  the dashboard needs it
+            link = client.dashboard_link
+        except ImportError:
+            link = "not served (pip install bokeh)"
     workers = client.scheduler_info(n_workers=-1)["workers"] if _takes_n_workers(client) \
         else client.scheduler_info()["workers"]
     return {"kind": kind, "scheduler": client.scheduler.address, "dashboard": link,
