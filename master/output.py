@@ -2,7 +2,7 @@
 
 :class:`OutputProcess` is a child process forked before the run; the loop hands it the rows
 block by block (:class:`master.results.CsvSink`), it formats them into the CSV
-(:func:`format_rows`, the text of ``np.savetxt`` with ``%.17g``) and keeps the figure's
+(:func:`format_rows`, each float as the shortest decimal that reads back to it) and keeps the figure's
 columns in bounded memory (:class:`FigureRows`), and after the loop it draws the run figure,
 which it has laid out meanwhile (:class:`master.figures.TrackingFigure`). This module imports
 only numpy, so that the command line can fork the process before its other imports.
@@ -22,21 +22,31 @@ from typing import Any
 import numpy as np
 
 
-@functools.lru_cache(maxsize=4)
-def _rows_format(rows: int, cols: int) -> str:
-    return ("%.17g," * (cols - 1) + "%.17g\n") * rows
-
-
 def format_rows(block: np.ndarray) -> str:
-    """The CSV text of a 2-D float block, byte for byte that of ``np.savetxt(f, block, fmt="%.17g", delimiter=",")``.
+    """The CSV rows of a 2-D float block: each value as the shortest decimal text that reads back to the same
+    double (the digits of Python's ``repr``), ``nan``, ``inf`` and ``-inf`` for the others.
 
-    ``np.savetxt`` applies ``%`` to one row at a time; this applies one format string for the whole block to
-    its values as Python floats, which formats them by the same C routine about 1.6 times faster.
+    pyarrow's CSV writer formats them (about 4 us a row of 35 values, against 14 us for ``%`` with ``%.17g``);
+    it is imported at the first call. The columns reach it as buffers (``pa.array`` of an ndarray would
+    import pandas).
     """
     rows, cols = block.shape
     if not rows:
         return ""
-    return _rows_format(rows, cols) % tuple(block.ravel().tolist())
+    import pyarrow as pa
+    import pyarrow.csv
+
+    columns = np.ascontiguousarray(block.T, dtype=np.float64)
+    arrays = [pa.Array.from_buffers(pa.float64(), rows, [None, pa.py_buffer(c)]) for c in columns]  # no copy
+    batch = pa.RecordBatch.from_arrays(arrays, names=_column_names(cols))
+    out = pa.BufferOutputStream()
+    pyarrow.csv.write_csv(batch, out, pyarrow.csv.WriteOptions(include_header=False))
+    return out.getvalue().to_pybytes().decode("ascii")
+
+
+@functools.lru_cache(maxsize=4)
+def _column_names(cols: int) -> list[str]:
+    return [str(i) for i in range(cols)]
 
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}

@@ -1,8 +1,8 @@
 """Results of a run: CSV, configuration sidecar, summary metrics, figures.
 
 CSV: first column ``time``, then ``component.variable`` columns, one row per
-communication point including t = 0, floats written with 17 significant
-digits (``%.17g``) so that they read back bit for bit.
+communication point including t = 0, each float written as the shortest
+decimal that reads back to it bit for bit (:func:`master.output.format_rows`).
 
 ``cable-cosim run`` streams the rows into ``<out>/.cable-cosim-tmp/<pid>/``
 (:class:`RunDir`) as the run proceeds (:class:`CsvSink`), through a child
@@ -17,6 +17,7 @@ set. Files get the mode ``0o666 & ~umask``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -225,14 +226,20 @@ def read_csv(path: Path):
     return pd.read_csv(path, float_precision="round_trip")
 
 
-def versions() -> dict[str, str]:
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple[tuple[str, str], ...]:
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for pkg in ("cable-cosim", "fmpy", "pythonfmu", "numpy", "pandas"):
+    for pkg in ("cable-cosim", "fmpy", "pythonfmu", "numpy", "pandas", "pyarrow"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
-    return out
+    return tuple(out.items())
+
+
+def versions() -> dict[str, str]:
+    """Python, the platform and the versions of the packages a run's results depend on (read once per process)."""
+    return dict(_versions())
 
 
 def tracking_metrics(result) -> dict[str, Any]:

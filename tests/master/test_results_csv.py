@@ -1,7 +1,5 @@
-"""The results CSV: its formatter gives np.savetxt's "%.17g" bytes, and every float reads back bit for bit."""
+"""The results CSV: every float written as the shortest text that reads back to it, bit for bit."""
 from __future__ import annotations
-
-import io
 
 import numpy as np
 import pytest
@@ -13,18 +11,34 @@ TRICKY = np.array([
     0.0, -0.0,  # zero and negative zero ("0", "-0")
     5e-324, -5e-324, 2.225073858507201e-308,  # subnormals
     2.2250738585072014e-308, 1.7976931348623157e308, -1.7976931348623157e308,  # smallest normal, largest
-    1e300, -1e300, 1e-300,  # need 17 digits: 1.0000000000000001e+300
-    0.1, 1 / 3, 2 / 3, 0.30000000000000004, np.pi, 9.999999999999999e22, 5e-7,  # 17 digits
+    1e300, -1e300, 1e-300,  # one significant digit, where %.17g writes 1.0000000000000001e+300
+    0.1, 1 / 3, 2 / 3, 0.30000000000000004, np.pi, 9.999999999999999e22, 5e-7,  # 1 to 17 digits
     1.0, -1.0, 2.0, 1e16, 2.0 ** 53, 2.0 ** 53 + 2, 1e17, 123456789012345678.0,  # integers as floats
     1e-5, 1e-4, 1e15, 1e-310,  # where %g switches to and from exponents
     np.nan, np.inf, -np.inf,
 ])
 
 
-def savetxt(block: np.ndarray) -> str:
-    f = io.StringIO()
-    np.savetxt(f, block, fmt="%.17g", delimiter=",")
-    return f.getvalue()
+def significand(text: str) -> str:
+    """The significant digits of a decimal float text: sign, point, exponent and outer zeros dropped."""
+    return text.lstrip("-").split("e")[0].replace(".", "").strip("0")
+
+
+def check_text(block: np.ndarray, text: str) -> None:
+    """``text`` has ``block``'s shape, and every field reads back to its double (NaN to a NaN) and has the
+    significant digits of Python's ``repr``: the shortest that read back (CPython's own dtoa)."""
+    lines = text.split("\n")
+    assert lines[-1] == "" and len(lines) == len(block) + 1
+    for row, line in zip(block, lines):
+        fields = line.split(",")
+        assert len(fields) == len(row)
+        for x, field in zip(row.tolist(), fields):
+            back = float(field)
+            if np.isnan(x):
+                assert np.isnan(back) and field == "nan"
+            else:
+                assert np.float64(back).view(np.uint64) == np.float64(x).view(np.uint64), (field, x)  # -0.0 too
+                assert significand(field) == significand(repr(x)), (field, repr(x))
 
 
 def random_doubles(n: int, seed: int = 8) -> np.ndarray:
@@ -35,21 +49,25 @@ def random_doubles(n: int, seed: int = 8) -> np.ndarray:
 
 
 @pytest.mark.parametrize("shape", [(1, len(TRICKY)), (len(TRICKY), 1), (3, len(TRICKY))])
-def test_format_rows_gives_the_bytes_of_savetxt_on_tricky_values(shape):
+def test_format_rows_gives_the_shortest_text_that_reads_back_on_tricky_values(shape):
     block = np.resize(TRICKY, shape)
-    assert format_rows(block) == savetxt(block)
-    assert format_rows(np.ascontiguousarray(block.T).T) == savetxt(block)  # a strided block too
+    check_text(block, format_rows(block))
+    assert format_rows(np.ascontiguousarray(block.T).T) == format_rows(block)  # a strided block too
 
 
-def test_format_rows_gives_the_bytes_of_savetxt_on_random_bit_patterns():
+def test_format_rows_gives_the_shortest_text_that_reads_back_on_random_bit_patterns():
     values = random_doubles(35_000)
     for rows, cols in ((1000, 35), (7, 5000), (1, 1)):
         block = values[: rows * cols].reshape(rows, cols)
-        assert format_rows(block) == savetxt(block)
+        check_text(block, format_rows(block))
     assert format_rows(np.empty((0, 35))) == ""
-    text = format_rows(TRICKY[None, :])
-    assert text.startswith("0,-0,4.9406564584124654e-324,") and "1.0000000000000001e+300" in text
-    assert ",1,-1,2,10000000000000000,9007199254740992," in text and text.endswith(",nan,inf,-inf\n")
+    fields = format_rows(TRICKY[None, :]).rstrip("\n").split(",")
+    assert fields[:2] == ["0", "-0"] and fields[-3:] == ["nan", "inf", "-inf"]
+    shortest = dict(zip(TRICKY.tolist(), fields))  # a few by hand: fewer digits than %.17g's 17 where they do
+    assert [float(shortest[x]) for x in (0.1, 1e300, 5e-324)] == [0.1, 1e300, 5e-324]
+    assert significand(shortest[0.1]) == "1" and significand(shortest[1e300]) == "1"
+    assert significand(shortest[1 / 3]) == "3" * 16
+    assert significand(shortest[0.30000000000000004]) == "30000000000000004"
 
 
 def test_streamed_and_written_csvs_read_back_bit_for_bit(tmp_path):
@@ -67,7 +85,7 @@ def test_streamed_and_written_csvs_read_back_bit_for_bit(tmp_path):
     sink.close("ok")
     write_csv(tmp_path / "written.csv", columns, data)
     text = (tmp_path / "streamed.csv").read_text()
-    assert text == (tmp_path / "written.csv").read_text() == ",".join(columns) + "\n" + savetxt(data)
+    assert text == (tmp_path / "written.csv").read_text() == ",".join(columns) + "\n" + format_rows(data)
     number = ~np.isnan(data)
     for back in (read_csv(tmp_path / "streamed.csv").to_numpy(),
                  np.loadtxt(tmp_path / "streamed.csv", delimiter=",", skiprows=1)):
