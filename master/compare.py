@@ -70,7 +70,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         raise ValueError(f"jobs = {jobs!r} is not allowed: must be >= 1")
     t0 = time.perf_counter()
     runs: list[dict] = []
-    tables: dict[tuple[str, str], tuple[Any, dict]] = {}
+    tables: dict[tuple[str, str], tuple[dict[str, np.ndarray], dict]] = {}  # (scenario, controller) -> (table, sidecar)
     drawing: FigureTasks | None = None
 
     def on_done(spec, outcome):
@@ -81,8 +81,9 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         if result is not None:
             paths = write_run(result, out_dir, plot=False, metrics=tracking_metrics(result))
             r.update(csv=str(paths["csv"]), json=str(paths["json"]), rows=len(result.data))
-            if len(result.data):  # the CSV's table, from memory: the CSV holds every float exactly
-                tables[(r["scenario"], r["controller"])] = (pd.DataFrame(result.data, columns=result.columns),
+            if len(result.data):  # the CSV's table, from memory (the CSV holds every float exactly): name -> column
+                columns = np.ascontiguousarray(result.data.T)
+                tables[(r["scenario"], r["controller"])] = (dict(zip(result.columns, columns)),
                                                             json.loads(paths["json"].read_text()))
         else:
             for stale in (out_dir / f"{stem}.csv", out_dir / f"{stem}.json"):
@@ -95,12 +96,10 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                 f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
                 + (f"  {r['message']}" if r["status"] != "ok" else ""))
 
-    # the cluster first: its workers start while the FMUs are checked (and built if stale) and pandas is imported
+    # the cluster first: its workers start while the FMUs are checked (and built if stale)
     with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
         build_all(fmu_dir, names={"CablePlant"} | {CONTROLLERS[name].fmu for name in controllers},
                   log=(lambda m: log(m)) if log else None)
-        import pandas as pd
-
         if figures:
             drawing = FigureTasks(c, scenarios, controllers, out_dir)
         execute(specs, c, fmu_dir, True, on_done)
@@ -122,8 +121,8 @@ def metrics_rows(tables) -> list[dict[str, Any]]:
         for c in CONTROLLERS_ORDER:
             if (s, c) not in tables:
                 continue
-            df, meta = tables[(s, c)]
-            for joint, m in run_metrics(df, meta["parameters"]["controller"]).items():
+            table, meta = tables[(s, c)]
+            for joint, m in run_metrics(table, meta["parameters"]["controller"]).items():
                 rows.append({"scenario": s, "controller": c, "joint": joint, **{k: m.get(k) for k in METRIC_COLUMNS}})
     return rows
 
@@ -202,7 +201,7 @@ TDE_LAWS = ("pid_fontsm", "pid_nftsm", "tde_smc")
 def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., Any]]]:
     """The paper's figures of scenario ``s``: ``(file name, controllers it draws, draw(runs) -> figure)``.
 
-    ``runs``: {controller: (df, meta)} of the runs of those controllers that gave a table, in
+    ``runs``: {controller: (table, meta)} of the runs of those controllers that gave a table, in
     :data:`CONTROLLERS_ORDER`; a figure is drawn when at least one of them did.
     """
     f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = FIGURES[s]
@@ -210,13 +209,13 @@ def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., A
     return [
         (f"fig{f_track:02d}_{s}_tracking.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
             runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
-            lambda df, meta, j: df[f"plant.q[{j}]"], ref=True, zoom=0.15)),
+            lambda table, meta, j: table[f"plant.q[{j}]"], ref=True, zoom=0.15)),
         (f"fig{f_err:02d}_{s}_tracking_error.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
             runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
-            lambda df, meta, j: df[f"reference.qd[{j}]"] - df[f"plant.q[{j}]"])),
+            lambda table, meta, j: table[f"reference.qd[{j}]"] - table[f"plant.q[{j}]"])),
         (f"fig{f_tau:02d}_{s}_control.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
             runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
-            lambda df, meta, j: df[f"controller.tau[{j}]"], zoom=0.25)),
+            lambda table, meta, j: table[f"controller.tau[{j}]"], zoom=0.25)),
         (f"fig{f_khat:02d}_{s}_k_hat.png", ADAPTIVE, lambda runs: _k_hat(
             runs, list(runs), f"Fig. {f_khat}: adaptive gain k_hat, {ref}")),
         (f"fig{f_tde:02d}_{s}_tde_error.png", TDE_LAWS, lambda runs: _per_joint(
@@ -258,7 +257,7 @@ class FigureTasks:
         self.todo = [(s, i, name, tuple(c for c in uses if c in controllers))
                      for s in FIGURES if s in scenarios for i, (name, uses, _) in enumerate(scenario_figures(s))]
         self.done: set[tuple[str, str]] = set()
-        self.tables: dict[tuple[str, str], Any] = {}  # (scenario, controller) -> the scattered (df, meta)
+        self.tables: dict[tuple[str, str], Any] = {}  # (scenario, controller) -> the scattered (table, meta)
         self.futures: dict[str, Any] = {}  # file name -> its task
 
     def finished(self, s: str, c: str, table) -> None:
@@ -284,22 +283,22 @@ class FigureTasks:
         return [self.out_dir / name for name in sorted(self.futures, key=order.index)]
 
 
-def _tde_error(df, meta, j):
+def _tde_error(table, meta, j):
     """The TDE error H - H_hat of joint j: H = tau - M_bar ddq by eq. (4), H_hat by eq. (15)."""
     m_bar = meta["parameters"]["controller"][f"M_bar[{j}]"]
-    return df[f"controller.tau[{j}]"] - m_bar * df[f"plant.ddq[{j}]"] - df[f"controller.H_hat[{j}]"]
+    return table[f"controller.tau[{j}]"] - m_bar * table[f"plant.ddq[{j}]"] - table[f"controller.H_hat[{j}]"]
 
 
 def _per_joint(runs, title, ylabel, series, ref=False, zoom=0.0):
-    """``series(df, meta, j)`` of every run, one row per joint, transient and steady phase side by side.
+    """``series(table, meta, j)`` of every run, one row per joint, transient and steady phase side by side.
 
-    ``runs``: {controller: (df, meta)}. With ``ref`` the reference qd is drawn too. With ``zoom`` > 0
+    ``runs``: {controller: (table, meta)}. With ``ref`` the reference qd is drawn too. With ``zoom`` > 0
     a third column shows the steady phase over +-``zoom`` s around the time where the lines part most
     (largest spread between the runs, both joints weighed alike), shaded in the steady-phase panel.
     """
-    df0 = next(iter(runs.values()))[0]
-    t = df0["time"].to_numpy()
-    ys = {j: {c: np.asarray(series(df, meta, j), dtype=float) for c, (df, meta) in runs.items()} for j in (1, 2)}
+    table0 = next(iter(runs.values()))[0]
+    t = np.asarray(table0["time"])
+    ys = {j: {c: np.asarray(series(table, meta, j), dtype=float) for c, (table, meta) in runs.items()} for j in (1, 2)}
     windows_zoom = []
     n = min(len(y) for y in ys[1].values())  # a diverged run is shorter
     steady = np.flatnonzero(t[:n] > STEADY_FROM)
@@ -313,9 +312,9 @@ def _per_joint(runs, title, ylabel, series, ref=False, zoom=0.0):
         extra=(f"zoom at t = {windows_zoom[0][0]:.2f}-{windows_zoom[0][1]:.2f} s",) if windows_zoom else (),
         row_height=2.6)
     for j, row in zip((1, 2), axes):
-        lines = [(t, df0[f"reference.qd[{j}]"].to_numpy(), {"label": "reference qd", **figures.REFERENCE})] \
+        lines = [(t, np.asarray(table0[f"reference.qd[{j}]"]), {"label": "reference qd", **figures.REFERENCE})] \
             if ref else []
-        lines += [(runs[c][0]["time"].to_numpy(), y, figures.line_kw(c)) for c, y in ys[j].items()]
+        lines += [(np.asarray(runs[c][0]["time"]), y, figures.line_kw(c)) for c, y in ys[j].items()]
         for t_c, y, kw in lines:
             figures.plot_windows(row, windows + windows_zoom, t_c, y, **kw)
         if windows_zoom:
@@ -329,11 +328,11 @@ def _k_hat(runs, adaptive, title):
     """k_hat of the adaptive laws, one column per law (their gains have different units), one row per joint."""
     fig, axes = figures.fixed_grid(2, len(adaptive), 10.0, 5.6, title, col_gap=1.1, sharex=True)
     for col, c in enumerate(adaptive):
-        df = runs[c][0]
+        table = runs[c][0]
         u = figures.output_unit(c, "k_hat")
         axes[0][col].set_title(CONTROLLERS[c].label, fontsize=9)
         for j, ax in zip((1, 2), axes[:, col]):
-            ax.plot(df["time"], df[f"controller.k_hat[{j}]"], **figures.line_kw(c))
+            ax.plot(table["time"], table[f"controller.k_hat[{j}]"], **figures.line_kw(c))
             ax.set_ylabel(f"joint {j}: k_hat [{u}]")
             ax.grid(True, alpha=0.3)
         axes[-1][col].set_xlabel("time t [s]")
@@ -349,31 +348,31 @@ VAN_SIGNALS = (  # (label, colour) of de = dqd - dq, u_bar (eq. 34) and |de|^(1 
 )
 
 
-def _van_signals(df, j):
-    return ((df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy(), df[f"controller.u_bar[{j}]"].to_numpy(),
-            df[f"controller.singular_term[{j}]"].to_numpy())
+def _van_signals(table, j):
+    return (np.asarray(table[f"reference.dqd[{j}]"] - table[f"plant.dq[{j}]"]),
+            np.asarray(table[f"controller.u_bar[{j}]"]), np.asarray(table[f"controller.singular_term[{j}]"]))
 
 
-def _van(df, title):
+def _van(table, title):
     """Van's de, u_bar and singular element over the whole run: a row per signal and joint."""
-    t = df["time"].to_numpy()
+    t = np.asarray(table["time"])
     labels = [f"joint {j}: {name}" for j in (1, 2) for name, _ in VAN_SIGNALS]
     fig, axes, windows = figures.phase_grid(labels, float(t[-1]), title, row_height=1.45)
     for j in (1, 2):
-        for k, (y, (_, colour)) in enumerate(zip(_van_signals(df, j), VAN_SIGNALS)):
+        for k, (y, (_, colour)) in enumerate(zip(_van_signals(table, j), VAN_SIGNALS)):
             figures.plot_windows(axes[3 * (j - 1) + k], windows, t, y, color=colour, lw=0.8)
     return fig
 
 
-def _van_zoom(df, title, half_width=0.04):
+def _van_zoom(table, title, half_width=0.04):
     """De, u_bar and the singular element around the largest steady-phase spike, one column per joint.
 
     Vertical lines mark the zero crossings of de (linear interpolation between samples).
     """
-    t = df["time"].to_numpy()
+    t = np.asarray(table["time"])
     fig, axes = figures.fixed_grid(3, 2, 10.0, 7.5, title, col_gap=1.2, bottom=0.6, left=1.1)
     for j in (1, 2):
-        de, ub, sg = signals = _van_signals(df, j)
+        de, ub, sg = signals = _van_signals(table, j)
         idx = np.flatnonzero(t > STEADY_FROM)
         if not idx.size:
             idx = np.arange(len(t))
@@ -452,9 +451,9 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
                      f"{'holds' if worst_ok else 'does NOT hold'}.\n")
         for c in ("pid1", "pid2"):
             if (s, c) in tables:
-                df = tables[(s, c)][0]
-                t = df["time"].to_numpy()
-                e = (df["reference.qd[1]"] - df["plant.q[1]"]).to_numpy()
+                table = tables[(s, c)][0]
+                t = np.asarray(table["time"])
+                e = np.asarray(table["reference.qd[1]"] - table["plant.q[1]"])
                 early = t < 2.0
                 sign_changes = int(np.count_nonzero(np.diff(np.sign(e[early])) != 0))
                 L.append(f"- {names[c]}, joint 1, t < 2 s: e changes sign {sign_changes} times, "
@@ -462,11 +461,11 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
                          f"{_get(rows, s, c, 1, 'max_abs_tau'):.4g} N.m.\n")
         # claim 3: Van's k_hat grows
         if (s, "pid_nftsm") in tables:
-            df = tables[(s, "pid_nftsm")][0]
+            table = tables[(s, "pid_nftsm")][0]
             L.append("\n**Claim: Van's adaptive gain never decreases and keeps growing (over-estimation).**\n")
             for j in (1, 2):
-                k = df[f"controller.k_hat[{j}]"].to_numpy()
-                t = df["time"].to_numpy()
+                k = np.asarray(table[f"controller.k_hat[{j}]"])
+                t = np.asarray(table["time"])
                 nondecr = bool(np.all(np.diff(k) >= 0))
                 half = t >= t[-1] / 2
                 slope = (k[-1] - k[half][0]) / (t[-1] - t[half][0]) if half.sum() > 1 else float("nan")
@@ -475,8 +474,8 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
                          f"{slope:.3g} rad/s².\n")
             L.append("\n**Claim: Van's singular element |de|^(1-c_bar_2) spikes when de crosses zero.**\n")
             for j in (1, 2):
-                de = (df[f"reference.dqd[{j}]"] - df[f"plant.dq[{j}]"]).to_numpy()
-                sg = df[f"controller.singular_term[{j}]"].to_numpy()
+                de = np.asarray(table[f"reference.dqd[{j}]"] - table[f"plant.dq[{j}]"])
+                sg = np.asarray(table[f"controller.singular_term[{j}]"])
                 crossings = np.flatnonzero(np.diff(np.sign(de)) != 0)
                 at_cross = np.maximum(sg[crossings], sg[crossings + 1]) if crossings.size else np.array([])
                 med = float(np.median(sg))
@@ -487,11 +486,11 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
                          f"{_get(rows, s, 'pid_nftsm', j, 'singular_gt_100')}.\n")
         # claim 5: proposed k_hat
         if (s, "pid_fontsm") in tables:
-            df, meta = tables[(s, "pid_fontsm")]
+            table, meta = tables[(s, "pid_fontsm")]
             L.append("\n**Claim: the proposed k_hat rises when |s2| is large and falls quickly when |s2| < Phi.**\n")
             for j in (1, 2):
-                k = df[f"controller.k_hat[{j}]"].to_numpy()
-                s2 = np.abs(df[f"controller.s2[{j}]"].to_numpy())
+                k = np.asarray(table[f"controller.k_hat[{j}]"])
+                s2 = np.abs(np.asarray(table[f"controller.s2[{j}]"]))
                 phi = meta["parameters"]["controller"][f"Phi[{j}]"]
                 dk = np.diff(k)
                 big, small = s2[:-1] >= phi, s2[:-1] < phi
