@@ -52,19 +52,10 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     """
     from .build import build_all
     from .study import execute, open_client
-    from .study_file import run_id
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    specs = []
-    for s in scenarios:
-        for c in sorted(controllers, key=RUN_ORDER.index):
-            cfg = RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
-                            coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
-            cfg.validate()
-            config = {"controller": c, "scenario": s, "stop_time": stop_time, "step": step, "coupling": coupling,
-                      "tde_delay_steps": tde_delay_steps, "divergence_limit": cfg.divergence_limit, "overrides": {}}
-            specs.append({**config, "run_id": run_id(config), "sample": 0, "varied": {}})
+    specs = run_specs(stop_time, step, tde_delay_steps, coupling, fmu_dir, controllers, scenarios)
     jobs = jobs or max(1, min(len(specs), os.cpu_count() or 1))
     if jobs < 1:
         raise ValueError(f"jobs = {jobs!r} is not allowed: must be >= 1")
@@ -81,10 +72,8 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         if result is not None:
             paths = write_run(result, out_dir, plot=False, metrics=tracking_metrics(result))
             r.update(csv=str(paths["csv"]), json=str(paths["json"]), rows=len(result.data))
-            if len(result.data):  # the CSV's table, from memory (the CSV holds every float exactly): name -> column
-                columns = np.ascontiguousarray(result.data.T)
-                tables[(r["scenario"], r["controller"])] = (dict(zip(result.columns, columns)),
-                                                            json.loads(paths["json"].read_text()))
+            if len(result.data):
+                tables[(r["scenario"], r["controller"])] = (run_table(result), json.loads(paths["json"].read_text()))
         else:
             for stale in (out_dir / f"{stem}.csv", out_dir / f"{stem}.json"):
                 stale.unlink(missing_ok=True)
@@ -112,6 +101,29 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                "figures": [str(p) for p in fig_paths], "report": str(report)}
     atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
     return summary
+
+
+def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int = 1, coupling: str = "gauss-seidel",
+              fmu_dir: str | Path = "fmus", controllers=CONTROLLERS_ORDER,
+              scenarios=SCENARIOS_ORDER) -> list[dict[str, Any]]:
+    """The run specs of a comparison (:mod:`master.study`'s form), scenario by scenario in :data:`RUN_ORDER`."""
+    from .study_file import run_id
+
+    specs = []
+    for s in scenarios:
+        for c in sorted(controllers, key=RUN_ORDER.index):
+            cfg = RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
+                            coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
+            cfg.validate()
+            config = {"controller": c, "scenario": s, "stop_time": stop_time, "step": step, "coupling": coupling,
+                      "tde_delay_steps": tde_delay_steps, "divergence_limit": cfg.divergence_limit, "overrides": {}}
+            specs.append({**config, "run_id": run_id(config), "sample": 0, "varied": {}})
+    return specs
+
+
+def run_table(result) -> dict[str, np.ndarray]:
+    """A run's recorded table as its CSV holds it (every float exactly): column name -> values."""
+    return dict(zip(result.columns, np.ascontiguousarray(result.data.T)))
 
 
 # -------------------------------------------------------------------- metrics
