@@ -34,9 +34,16 @@ def _table(shift: float) -> pd.DataFrame:
 
 
 @pytest.fixture(scope="module")
-def tables():
+def frames():
+    """The runs' tables as read from their CSVs (DataFrames), with the sidecar's parameters."""
     meta = {"parameters": {"controller": {"M_bar[1]": 0.5, "M_bar[2]": 0.2}}}
     return {(s, c): (_table(0.1 * k), meta) for s in FIGURES for k, c in enumerate(CONTROLLERS_ORDER)}
+
+
+@pytest.fixture(scope="module")
+def tables(frames):
+    """The same tables as compare keeps them: column name -> numpy array."""
+    return {key: ({name: df[name].to_numpy() for name in df.columns}, meta) for key, (df, meta) in frames.items()}
 
 
 def _check_layout(fig) -> None:
@@ -153,6 +160,14 @@ def test_comparison_figures(tables):
     for s, nums in FIGURES.items():
         for num in nums:
             assert sum(n.startswith(f"fig{num:02d}_{s}_") for n in names) == 1, num
+
+
+def test_comparison_figures_are_the_same_from_columns_and_from_dataframes(tables, frames):
+    from_columns = [(name, figures.png_bytes(fig)) for name, fig in comparison_figures(tables)]
+    from_frames = [(name, figures.png_bytes(fig)) for name, fig in comparison_figures(frames)]
+    assert [name for name, _ in from_columns] == [name for name, _ in from_frames]
+    for (name, png), (_, expected) in zip(from_columns, from_frames):
+        assert png == expected, name
 
 
 def test_output_units_come_from_the_law_specs():
