@@ -12,7 +12,7 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import ConfigError
+from .errors import ConfigError, DependencyError
 
 if TYPE_CHECKING:
     from .cosim import StopRequest
@@ -257,7 +257,7 @@ def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> 
     try:
         check_paths(args)
         return args.func(args)
-    except ConfigError as exc:
+    except (ConfigError, DependencyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -51,8 +51,10 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
     from .build import build_all
+    from .output import csv_writer
     from .study import execute, open_client
 
+    csv_writer()  # the runs' CSVs can be written: told before any run
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = run_specs(stop_time, step, tde_delay_steps, coupling, fmu_dir, controllers, scenarios)

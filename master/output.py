@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import DependencyError
+
 
 def format_rows(block: np.ndarray) -> str:
     """The CSV rows of a 2-D float block: each value as the shortest decimal text that reads back to the same
@@ -33,15 +35,29 @@ def format_rows(block: np.ndarray) -> str:
     rows, cols = block.shape
     if not rows:
         return ""
+    csv = csv_writer()
     import pyarrow as pa
-    import pyarrow.csv
 
     columns = np.ascontiguousarray(block.T, dtype=np.float64)
     arrays = [pa.Array.from_buffers(pa.float64(), rows, [None, pa.py_buffer(c)]) for c in columns]  # no copy
     batch = pa.RecordBatch.from_arrays(arrays, names=_column_names(cols))
     out = pa.BufferOutputStream()
-    pyarrow.csv.write_csv(batch, out, pyarrow.csv.WriteOptions(include_header=False))
+    csv.write_csv(batch, out, csv.WriteOptions(include_header=False))
     return out.getvalue().to_pybytes().decode("ascii")
+
+
+def csv_writer() -> Any:
+    """The module that formats the CSV's rows (``pyarrow.csv``), imported at the first call.
+
+    Raises :class:`master.errors.DependencyError` if it cannot be imported, which the commands check
+    before they run anything.
+    """
+    try:
+        import pyarrow.csv
+    except ImportError as exc:
+        raise DependencyError(f"pyarrow, which writes the results CSV, cannot be imported ({exc}); "
+                              "install it with: python -m pip install pyarrow") from None
+    return pyarrow.csv
 
 
 @functools.lru_cache(maxsize=4)
@@ -101,7 +117,9 @@ class OutputProcess:
         self._send(("layout", layout))
 
     def open_csv(self, path: Path, columns: list[str], planned_rows: int) -> None:
+        """Open the CSV and write its header; an error of the child's (no pyarrow, a bad path) is raised here."""
         self._send(("open", str(path), columns, planned_rows))
+        self._reply()
 
     def write_rows(self, block: np.ndarray) -> None:
         self._send(("rows", np.ascontiguousarray(block, dtype=np.float64).tobytes()))
@@ -154,7 +172,8 @@ class OutputProcess:
 def _output_child(jobs, replies, parent_ends, figure: bool) -> None:
     """The child of :class:`OutputProcess`: "layout", "open", "rows"..., "close", "draw", until the pipe closes.
 
-    After an error it skips the rows and sends the error at the next message that waits for a reply.
+    "open", "close" and "draw" are answered. After an error it skips the rows and sends the error in the
+    next answer; the CSV writer is imported at once, so that its absence is told at "open", before the loop.
     """
     for conn in parent_ends:  # the parent's ends: closed here, so that the parent's exit ends the pipe
         conn.close()
@@ -166,6 +185,10 @@ def _output_child(jobs, replies, parent_ends, figure: bool) -> None:
     rows: FigureRows | None = None
     width = 0
     error: BaseException | None = None
+    try:
+        csv_writer()
+    except DependencyError as exc:
+        error = exc
     while True:
         try:
             message = jobs.recv()
@@ -205,7 +228,7 @@ def _output_child(jobs, replies, parent_ends, figure: bool) -> None:
                     value = time.perf_counter() - t0
             except Exception as exc:
                 error = exc
-        if kind in ("close", "draw"):
+        if kind in ("open", "close", "draw"):
             reply = ("error", error) if error is not None else ("ok", value)
             try:
                 replies.send(reply)

@@ -37,7 +37,7 @@ from fmu_support.paramspec import flat_dict
 from .cosim import BLOCK_ROWS
 from .figures import plot_tracking_error, run_title
 from .metrics import STEADY_FROM, joint_metrics
-from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess, format_rows
+from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess, csv_writer, format_rows
 
 
 def file_mode() -> int:
@@ -166,6 +166,7 @@ class CsvSink:
         if self._output is not None:
             self._output.open_csv(self.path, columns, self._planned_rows)
         else:
+            csv_writer()  # a missing CSV writer fails here, before the loop
             self._f = open(self.path, "w", newline="")
             self._f.write(",".join(columns) + "\n")
 

@@ -348,6 +348,10 @@ def run_study(study: Study | str | Path, client=None, out: str | Path | None = N
         study = load_study(study, fmu_dir)
     elif fmu_dir:
         study.fmu_dir = fmu_dir
+    if study.save_series:
+        from .output import csv_writer
+
+        csv_writer()  # the runs' CSVs can be written: told before any run
     specs = study.runs()
     columns = columns_of(study)
     out_dir = Path(out) if out is not None else None

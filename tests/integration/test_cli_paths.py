@@ -100,3 +100,25 @@ def test_run_whose_options_do_not_parse_ends_at_once(tmp_path, args, code):
     assert "Traceback" not in proc.stderr
     assert ("usage: cable-cosim" in proc.stderr) if code else proc.stdout.startswith("usage: cable-cosim run")
     assert sorted(p.name for p in tmp_path.iterdir() if p.name != "cache") == []
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("args", [["run"], ["run", "--no-plot"], ["compare"]])
+def test_without_pyarrow_a_command_that_writes_csvs_says_so_in_one_line_before_it_runs(fmu_dir, tmp_path, args):
+    """pyarrow formats the results CSV. Where it cannot be imported, ``run`` and ``compare`` end with one
+    line and exit 2 before they simulate anything (an hour of simulated time would outlast the time limit),
+    and write no file."""
+    shadow = tmp_path / "shadow" / "pyarrow"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text('raise ImportError("pyarrow is broken here")\n')
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path / "shadow"), str(ROOT)]),
+               XDG_CACHE_HOME=str(tmp_path / "cache"))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "master.cli", *args, "--fmu-dir", str(fmu_dir), "--out", str(out),
+                           "--stop-time", "3600"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines == ["error: pyarrow, which writes the results CSV, cannot be imported (pyarrow is broken here); "
+                     "install it with: python -m pip install pyarrow"], proc.stderr
+    assert not [p for p in out.rglob("*") if p.is_file()] if out.exists() else True
