@@ -23,6 +23,9 @@ from .controllers import CONTROLLERS
 from .metrics import STEADY_FROM
 
 DPI = 120
+# zlib level of the PNGs: these line plots come out about 8 % larger than at Pillow's default of 6, in a tenth of
+# the encoding time (the same pixels)
+PNG_COMPRESSION = 1
 # controller -> (colour, line style, label); the proposed law is drawn on top of the others
 STYLE: dict[str, tuple[str, Any, str]] = {
     "pid_fontsm": ("#000000", "-", CONTROLLERS["pid_fontsm"].label),
@@ -157,12 +160,12 @@ def legend_below(fig, axes, ncol: int = 3) -> None:
                    fontsize=8, frameon=False)
 
 
-def save(fig, path: Path) -> Path:
+def save(fig, path: Path, dpi: float = DPI) -> Path:
     """Write the figure as PNG under a temporary name in the same folder, then rename it into place."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=DPI)
+        fig.savefig(tmp, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESSION})
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -175,7 +178,7 @@ def png_bytes(fig) -> bytes:
     import io
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
+    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESSION})
     return buf.getvalue()
 
 

@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -136,6 +135,7 @@ def write_report(df, study: Study, out_dir: Path) -> list[Path]:
 
 def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
     from .figures import new_figure
+    from .figures import save as save_png
 
     paths: list[Path] = []
     ok = df[df["status"] == "ok"]
@@ -143,11 +143,8 @@ def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
         return paths  # no steady phase (runs of 2 s or less) or no ok run: nothing to plot
 
     def save(fig, name):
-        p, tmp = out_dir / name, out_dir / f".{name}.tmp.png"
         fig.tight_layout()
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, p)
-        paths.append(p)
+        paths.append(save_png(fig, out_dir / name, dpi=100))
 
     fig = new_figure(figsize=(max(6.0, 1.1 * len(study.controllers) * len(study.scenarios)), 4.2))
     axes = fig.subplots(1, 2)
