@@ -121,4 +121,4 @@ def test_without_pyarrow_a_command_that_writes_csvs_says_so_in_one_line_before_i
     lines = proc.stderr.strip().splitlines()
     assert lines == ["error: pyarrow, which writes the results CSV, cannot be imported (pyarrow is broken here); "
                      "install it with: python -m pip install pyarrow"], proc.stderr
-    assert not [p for p in out.rglob("*") if p.is_file()] if out.exists() else True
+    assert not out.exists() or not [p for p in out.rglob("*") if p.is_file()]
