@@ -32,7 +32,7 @@ from benchmarks.machine import cpu_model, load  # noqa: E402
 from master import compare as cmp  # noqa: E402
 from master.build import build_all  # noqa: E402
 from master.controllers import CONTROLLERS  # noqa: E402
-from master.results import tracking_metrics, write_run  # noqa: E402
+from master.results import run_table, tracking_metrics, write_run  # noqa: E402
 from master.study import execute_run, fmu_payloads  # noqa: E402
 
 
@@ -88,7 +88,7 @@ def main() -> None:
             t1 = time.perf_counter()
             result = outcome["result"]
             paths = write_run(result, out, plot=False, metrics=tracking_metrics(result))
-            tables[(spec["scenario"], spec["controller"])] = (cmp.run_table(result),
+            tables[(spec["scenario"], spec["controller"])] = (run_table(result),
                                                               json.loads(paths["json"].read_text()))
             runs_s += t1 - t0
             loop_s += result.timing["loop_s"]

@@ -27,7 +27,7 @@ from . import figures
 from .controllers import CONTROLLERS
 from .cosim import RunConfig
 from .metrics import METRIC_COLUMNS, REACH_TOL, STEADY_FROM, run_metrics
-from .results import atomic_write, tracking_metrics, write_run
+from .results import atomic_write, run_table, tracking_metrics, write_run
 
 SCENARIOS_ORDER = ("sine", "triangle")
 CONTROLLERS_ORDER = ("pid_fontsm", "pid_nftsm", "pid1", "pid2", "tde_smc")
@@ -121,11 +121,6 @@ def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int 
                       "tde_delay_steps": tde_delay_steps, "divergence_limit": cfg.divergence_limit, "overrides": {}}
             specs.append({**config, "run_id": run_id(config), "sample": 0, "varied": {}})
     return specs
-
-
-def run_table(result) -> dict[str, np.ndarray]:
-    """A run's recorded table as its CSV holds it (every float exactly): column name -> values."""
-    return dict(zip(result.columns, np.ascontiguousarray(result.data.T)))
 
 
 # -------------------------------------------------------------------- metrics

@@ -68,6 +68,12 @@ def atomic_write(path: Path, write, binary: bool = False) -> None:
         raise
 
 
+def run_table(result) -> dict[str, np.ndarray]:
+    """A run's recorded table as its CSV holds it (every float exactly): column name -> values (views of
+    ``result.data``), the mapping :mod:`master.metrics` and the comparison figures read."""
+    return {name: result.data[:, j] for j, name in enumerate(result.columns)}
+
+
 def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
     def w(f):
         f.write(",".join(columns) + "\n")

@@ -60,7 +60,7 @@ from .controllers import CONTROLLERS
 from .cosim import RunConfig, RunResult
 from .metrics import METRIC_COLUMNS, run_metrics
 from .options import HelpFormatter
-from .results import atomic_write, strict_json, tracking_metrics, versions, write_run
+from .results import atomic_write, run_table, strict_json, tracking_metrics, versions, write_run
 from .study_file import Study, StudyError, load_study
 
 STATUSES = ("ok", "diverged", "failed")
@@ -117,8 +117,7 @@ def metrics_row(result: RunResult) -> dict[str, Any]:
     """The metrics of :func:`master.metrics.run_metrics` as ``name[joint]`` columns (None where undefined)."""
     if len(result.data) < 2:
         return dict.fromkeys(METRIC_NAMES)
-    table = {name: result.data[:, j] for j, name in enumerate(result.columns)}
-    per_joint = run_metrics(table, flat_dict(result.resolved.controller))
+    per_joint = run_metrics(run_table(result), flat_dict(result.resolved.controller))
     return {f"{m}[{i}]": per_joint[i].get(m) for m in METRIC_COLUMNS for i in (1, 2)}
 
 
