@@ -161,11 +161,12 @@ def legend_below(fig, axes, ncol: int = 3) -> None:
 
 
 def save(fig, path: Path, dpi: float = DPI) -> Path:
-    """Write the figure as PNG under a temporary name in the same folder, then rename it into place."""
+    """Write the figure as PNG (:func:`png_bytes`) under a temporary name in the same folder, then rename it
+    into place."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESSION})
+        tmp.write_bytes(png_bytes(fig, dpi))
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -173,12 +174,12 @@ def save(fig, path: Path, dpi: float = DPI) -> Path:
     return path
 
 
-def png_bytes(fig) -> bytes:
-    """The figure as PNG bytes, those :func:`save` writes."""
+def png_bytes(fig, dpi: float = DPI) -> bytes:
+    """The figure as PNG bytes at ``dpi``."""
     import io
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESSION})
+    fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESSION})
     return buf.getvalue()
 
 
