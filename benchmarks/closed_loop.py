@@ -23,10 +23,10 @@ import numpy as np
 import controller_fmu.kernels
 import plant_fmu.kernels
 from controller_fmu.base import INPUT_NAMES
-from master.build import build_all
-from master.controllers import get_controller
+from master.build.fmus import build_all
+from master.build.kernels import import_built
 from master.cosim import RunConfig, run
-from master.kernels import import_built
+from master.registry import get_controller
 from plant_fmu.dynamics import CablePlantModel
 from signal_fmu.tde_buffer import TdeBuffer
 

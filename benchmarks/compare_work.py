@@ -7,7 +7,7 @@ cores), in the order compare runs it:
 
 - the cluster start: a LocalCluster of N worker processes (default: one per core) until every worker
   has imported what a run needs;
-- the 10 runs (``master.study.execute_run``, one after another, reusing their FMU instances as a
+- the 10 runs (``master.studies.study.execute_run``, one after another, reusing their FMU instances as a
   worker does), with their loop times ``loop_s``;
 - the client's share of each run (``write_run``: CSV and sidecar, and the table kept for the figures);
 - the 14 figures (``master.compare.figure_png``), matplotlib's import counted once per worker.
@@ -29,16 +29,16 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
 from benchmarks.machine import cpu_model, load  # noqa: E402
-from master import compare as cmp  # noqa: E402
-from master.build import build_all  # noqa: E402
-from master.controllers import CONTROLLERS  # noqa: E402
-from master.results import run_table, tracking_metrics, write_run  # noqa: E402
-from master.study import execute_run, fmu_payloads  # noqa: E402
+from master.build.fmus import build_all  # noqa: E402
+from master.registry import CONTROLLERS  # noqa: E402
+from master.results.files import run_table, tracking_metrics, write_run  # noqa: E402
+from master.studies import compare as cmp  # noqa: E402
+from master.studies.study import execute_run, fmu_payloads  # noqa: E402
 
 
 def _import_run_modules() -> None:
     import master.cosim  # noqa: F401
-    import master.study  # noqa: F401
+    import master.studies.study  # noqa: F401
 
 
 def cluster_start(workers: int) -> float:
@@ -55,8 +55,8 @@ def cluster_start(workers: int) -> float:
 
 def matplotlib_import() -> float:
     """Wall time [s] of importing matplotlib as a figure task does, in a fresh process that has the rest."""
-    code = "import time; from master import figures, study; t = time.perf_counter(); figures.import_matplotlib(); " \
-           "print(time.perf_counter() - t)"
+    code = ("import time; from master.results import figures; from master.studies import study; "
+            "t = time.perf_counter(); figures.import_matplotlib(); print(time.perf_counter() - t)")
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     best = min(float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
@@ -93,7 +93,7 @@ def main() -> None:
             runs_s += t1 - t0
             loop_s += result.timing["loop_s"]
             client_s += time.perf_counter() - t1
-    from master import figures
+    from master.results import figures
     figures.import_matplotlib()
     figures_s, n_figures = 0.0, 0
     for s in cmp.FIGURES:

@@ -30,11 +30,11 @@ from fmpy import read_model_description
 from pythonfmu.builder import FmuBuilder
 
 from controller_fmu.base import INPUT_NAMES
-from master import native
-from master.build import build_all
-from master.controllers import get_controller
+from master.build import native
+from master.build.fmus import build_all
 from master.cosim import PLANT_OUTPUTS, ResolvedConfig, RunConfig, run
 from master.fmi import FmuInstance
+from master.registry import get_controller
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
 from benchmarks.machine import cpu_model, load  # noqa: E402

@@ -13,7 +13,7 @@ import tempfile
 
 import numpy as np
 
-from master.build import build_all
+from master.build.fmus import build_all
 from master.cosim import RunConfig, run
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 def _subset(n: int, stop_time: float, fmu_dir: str) -> list[dict]:
-    from master.study_file import load_study, run_id
+    from master.studies.spec import load_study, run_id
 
     study = load_study(Path(__file__).resolve().parents[1] / "studies" / "robustness.toml", fmu_dir)
     specs = study.runs()
@@ -36,7 +36,7 @@ def _subset(n: int, stop_time: float, fmu_dir: str) -> list[dict]:
 def _throughput(specs: list[dict], workers: int, fmu_dir: str) -> tuple[float, list[dict]]:
     from dask.distributed import Client, LocalCluster
 
-    from master.study import execute
+    from master.studies.study import execute
 
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
@@ -76,7 +76,7 @@ def _instance_costs(fmu_dir: str, n: int = 20) -> tuple[float, float]:
 
 
 def main() -> None:
-    from master.build import build_all
+    from master.build.fmus import build_all
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)

@@ -23,8 +23,8 @@ from plant_fmu.params import PlantParams
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 from signal_fmu.tde_buffer import TdeBuffer
 
-from .controllers import ControllerEntry, get_controller
 from .errors import ConfigError
+from .registry import ControllerEntry, get_controller
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
@@ -254,7 +254,7 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     (part of ``loop_s``). ``stop``: checked once per step (between FMU calls); when set,
     the run ends with status "interrupted" after the rows completed so far.
     """
-    from .build import verify_fmu
+    from .build.fmus import verify_fmu
     from .coupling import STEPS, ClosedLoop, Divergence
     from .fmi import FmuError, FmuInstance
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from fmu_support.paramspec import flatten
-from master.build import BUILD_STAMP, FMUS, build_all, verify_fmu
-from master.controllers import CONTROLLERS
+from master.build.fmus import BUILD_STAMP, FMUS, build_all, verify_fmu
+from master.registry import CONTROLLERS
 from plant_fmu.params import PlantParams
 
 pytestmark = pytest.mark.fmu
@@ -144,7 +144,7 @@ def test_every_fmu_declares_fmu_state_and_the_default_experiment(fmu_dir, name):
 
 
 def test_run_rebuilds_a_corrupt_fmu_and_says_so_in_one_line(copy_dir, tmp_path, capsys):
-    from master.cli import main
+    from master.cli.main import main
 
     path = copy_dir / "PidFontsm.fmu"
     member = "modelDescription.xml"

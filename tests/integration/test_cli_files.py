@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from master.results import read_csv
+from master.results.files import read_csv
 
 pytestmark = pytest.mark.fmu
 

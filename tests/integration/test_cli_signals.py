@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master.results import read_csv
+from master.results.files import read_csv
 
 pytestmark = pytest.mark.fmu
 

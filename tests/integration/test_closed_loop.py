@@ -14,7 +14,7 @@ from controller_fmu import kernels
 from controller_fmu.base import INPUT_NAMES
 from controller_fmu.pid_fontsm import PidFontsmLaw
 from master.cosim import RunConfig, run
-from master.results import read_csv, tracking_metrics, write_run
+from master.results.files import read_csv, tracking_metrics, write_run
 from plant_fmu.dynamics import CablePlantModel
 from plant_fmu.params import PlantParams
 from tests.kernels import compiled_kernels

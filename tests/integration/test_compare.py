@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from master.cli import main
-from master.compare import CONTROLLERS_ORDER, FIGURES, SCENARIOS_ORDER
-from master.metrics import METRIC_COLUMNS
+from master.cli.main import main
+from master.results.metrics import METRIC_COLUMNS
+from master.studies.compare import CONTROLLERS_ORDER, FIGURES, SCENARIOS_ORDER
 
 pytestmark = pytest.mark.fmu
 STOP = 2.5  # s: long enough for a steady phase (t > 2 s)

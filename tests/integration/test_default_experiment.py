@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from master.build import FMUS
+from master.build.fmus import FMUS
 
 pytestmark = pytest.mark.fmu
 

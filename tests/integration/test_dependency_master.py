@@ -13,7 +13,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from master.cosim import RunConfig, run
 from master.coupling import DependencyMaster, dependency_order
-from master.portable import COMPONENTS, connections, loop_spec, recorded_signals
+from master.export.portable import COMPONENTS, connections, loop_spec, recorded_signals
 
 pytestmark = pytest.mark.fmu
 H, T = 1e-3, 2.0

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from master.build import FMUS
+from master.build.fmus import FMUS
 from tests.integration.fmu_driver import Fmu
 
 pytestmark = pytest.mark.fmu

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from fmpy import simulate_fmu
 
-from master.build import build_all
+from master.build.fmus import build_all
 
 ROOT = Path(__file__).resolve().parents[2]
 TOL = 1e-12

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from master.build import FMUS
+from master.build.fmus import FMUS
 from tests.integration.fmu_driver import ClosedLoop, Fmu
 
 pytestmark = pytest.mark.fmu

@@ -11,7 +11,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from master.build import FMUS, fmu_stamp, is_stale, source_hash
+from master.build.fmus import FMUS, fmu_stamp, is_stale, source_hash
 from master.fmi import FmuError, FmuInstance
 
 pytestmark = pytest.mark.fmu
@@ -104,7 +104,7 @@ def test_controller_fmu_rejects_a_step_that_is_not_its_sample_period(fmu_dir):
 
 
 def test_info_lists_variables_with_units(fmu_dir, capsys):
-    from master.cli import main
+    from master.cli.main import main
     assert main(["info", str(fmu_dir / "PidFontsm.fmu")]) == 0
     out = capsys.readouterr().out
     assert "K_p[1]" in out and "tau[2]" in out and "N.m" in out and "60" in out

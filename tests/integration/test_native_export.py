@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master import native
+from master.build import native
 from master.cosim import RunConfig, run
 
 pytestmark = pytest.mark.fmu
@@ -602,7 +602,7 @@ def test_fmu_state_survives_serialization_into_a_fresh_instance_in_another_proce
 
 # --------------------------------------------------------------- native host
 def _env() -> dict[str, str]:
-    from master.portable import native_env
+    from master.export.portable import native_env
 
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), **native_env()}
     assert "LD_PRELOAD" in env, "no shared libpython found for a native host"

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from master.compare import metrics_rows, write_metrics, write_report
-from master.results import read_csv
+from master.results.files import read_csv
+from master.studies.compare import metrics_rows, write_metrics, write_report
 
 pytestmark = pytest.mark.fmu
 
@@ -38,7 +38,7 @@ if case in ("cli", "cli-figure"):
                         + (["--no-plot"] if case == "cli" else []))
 elif case == "api":
     from master.cosim import RunConfig, run
-    from master.results import write_run
+    from master.results.files import write_run
     result = run(RunConfig(stop_time=0.5, fmu_dir=fmu_dir, progress=False))
     write_run(result, out, plot=False)
     report["rc"] = 0 if result.ok else 1
@@ -47,11 +47,11 @@ else:
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
         if case == "compare":
-            from master.compare import compare
+            from master.studies.compare import compare
             report["summary"] = compare(out_dir=out, stop_time=2.1, fmu_dir=fmu_dir, figures=False, log=None,
                                         client=client)
         else:
-            from master.study import run_study
+            from master.studies.study import run_study
             study = Path(out) / "study.toml"
             study.write_text('controllers = ["pid_fontsm", "pid1"]\nscenarios = ["sine"]\nstop_time = 0.05\n'
                              'step = 1e-3\nsave_series = true\n[grid]\ntde_delay_steps = [1, 2]\n')

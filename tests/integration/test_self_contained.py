@@ -119,7 +119,7 @@ def test_two_builds_from_different_sources_run_side_by_side_in_one_process(fmu_d
     patch(other / "plant_fmu" / "params.py", 'param(9.8, "gravitational acceleration"',
           'param(1.62, "gravitational acceleration"')
     env = {**os.environ, "PYTHONPATH": str(other)}
-    build = subprocess.run([sys.executable, "-c", "import sys; from master.build import build_all; "
+    build = subprocess.run([sys.executable, "-c", "import sys; from master.build.fmus import build_all; "
                             "build_all(sys.argv[1], names={'CablePlant'}, log=None)", str(tmp_path / "fmus")],
                            env=env, capture_output=True, text=True, cwd=other)
     assert build.returncode == 0, build.stderr[-2000:]

@@ -15,11 +15,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from master.cli import main
-from master.metrics import run_metrics
-from master.results import read_csv
-from master.study import METRIC_NAMES, run_study
-from master.study_file import load_study
+from master.cli.main import main
+from master.results.files import read_csv
+from master.results.metrics import run_metrics
+from master.studies.spec import load_study
+from master.studies.study import METRIC_NAMES, run_study
 
 pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[2]

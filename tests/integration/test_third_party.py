@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from master.cosim import RunConfig
-from master.portable import (
+from master.export.portable import (
     COMPONENTS,
     SSD_NS,
     connections,
@@ -36,7 +36,7 @@ from master.portable import (
     port_name,
     ssp_parameters,
 )
-from master.results import read_csv
+from master.results.files import read_csv
 
 pytestmark = pytest.mark.fmu
 H = 1e-3
@@ -65,7 +65,7 @@ def _set_args(overrides):
 
 def our_jacobi_run(fmu_dir, tmp, overrides, controller="pid_fontsm", scenario="sine", tde_delay_steps=1):
     """``cable-cosim run --coupling jacobi`` through the command line; returns (columns, data) of its CSV."""
-    from master.cli import main
+    from master.cli.main import main
 
     out = Path(tmp) / f"ours_{controller}_{scenario}_{tde_delay_steps}_{len(overrides)}"
     argv = ["run", "--controller", controller, "--scenario", scenario, "--stop-time", repr(T), "--step", repr(H),
@@ -107,7 +107,7 @@ def assert_agree(engine, diffs):
 @pytest.fixture(scope="module")
 def mixed_ssp(fmu_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("ssp") / "loop.ssp"
-    from master.cli import main
+    from master.cli.main import main
     argv = ["export-ssp", "--controller", "pid_fontsm", "--scenario", "sine", "--stop-time", repr(T), "--step",
             repr(H), "--fmu-dir", str(fmu_dir), "--out", str(out)] + _set_args(MIXED)
     assert main(argv) == 0
@@ -235,7 +235,7 @@ def test_libcosim_runs_the_ssp_like_our_jacobi_master(mixed_ssp, mixed_ours):
 
 def test_libcosim_with_an_overridden_plant_initial_state(fmu_dir, tmp_path):
     """libcosim reads outputs in initialization mode: the plant's must follow its initial-state parameters."""
-    from master.cli import main
+    from master.cli.main import main
 
     overrides = {"plant.q_0[1]": 0.1, "plant.dq_0[2]": 0.5}
     ssp = tmp_path / "loop.ssp"
@@ -299,7 +299,7 @@ def test_container_fmu_of_the_loop_runs_in_fmpy_like_our_jacobi_master(fmu_dir, 
     from fmpy import simulate_fmu
     from fmpy.validation import validate_fmu
 
-    from master.cli import main
+    from master.cli.main import main
 
     out = tmp_path / "loop.fmu"
     argv = ["export-container", "--stop-time", repr(T), "--step", repr(H), "--fmu-dir", str(fmu_dir),
@@ -564,7 +564,7 @@ CLOCKS = {
 def test_reference_fmu_outputs_the_masters_reference_bit_for_bit(fmu_dir, scenario, clock):
     """Whatever the importer's time bookkeeping, the Reference FMU's values are those of the master's grid."""
     from fmu_support.paramspec import replace_flat
-    from master.portable import SCENARIO_CODES
+    from master.export.portable import SCENARIO_CODES
     from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 
     overrides = {"sine": {"amplitude_2[1]": 0.5}, "triangle": {"period[2]": 4.0, "phase[1]": 0.1}}[scenario]

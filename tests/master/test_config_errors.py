@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from master.cli import main
+from master.cli.main import main
 from master.cosim import ConfigError, RunConfig
 
 

@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from master import figures
-from master.compare import CONTROLLERS_ORDER, FIGURES, comparison_figures
 from master.cosim import RunConfig, RunResult
+from master.results import figures
+from master.studies.compare import CONTROLLERS_ORDER, FIGURES, comparison_figures
 
 H = 1e-3
 T_END = 3.0  # s: a transient and a steady phase
@@ -183,8 +183,8 @@ def test_figure_table_reads_a_long_run_in_bounded_memory_and_keeps_every_peak(tm
 
     import numpy as np
 
-    from master.output import FIGURE_COLUMNS
-    from master.results import figure_table, write_csv
+    from master.results.files import figure_table, write_csv
+    from master.results.output import FIGURE_COLUMNS
 
     @dataclasses.dataclass
     class Table:

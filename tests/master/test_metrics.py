@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from master.metrics import joint_metrics
+from master.results.metrics import joint_metrics
 
 
 def table(n=4001, h=1e-3):

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from master.compare import CONTROLLERS_ORDER, FIGURES, FigureTasks, scenario_figures
-from master.output import FIGURE_COLUMNS, FigureRows, OutputProcess
-from master.results import CsvSink, figure_table, write_csv
+from master.results.files import CsvSink, figure_table, write_csv
+from master.results.output import FIGURE_COLUMNS, FigureRows, OutputProcess
+from master.studies.compare import CONTROLLERS_ORDER, FIGURES, FigureTasks, scenario_figures
 
 COLUMNS = ["time", "reference.qd[1]", "reference.qd[2]", "plant.q[1]", "plant.dq[1]", "plant.q[2]",
            "controller.tau[1]", "controller.tau[2]", "controller.k_hat[1]"]
@@ -54,8 +54,8 @@ def test_the_output_process_writes_the_csv_of_the_sink_and_its_figure(tmp_path):
 def test_the_figure_laid_out_ahead_is_the_figure_of_the_rows(tmp_path, rows):
     """Told the planned run (4 s), the process lays the figure out during the loop: a run that ends as
     planned fills it, one that stops early gets it made anew; both PNGs are those made from the rows."""
-    from master import figures
-    from master.output import Columns
+    from master.results import figures
+    from master.results.output import Columns
 
     data = table(rows)
     with OutputProcess(figure=True) as output:

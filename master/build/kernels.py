@@ -4,9 +4,9 @@
 and bytes of the extension module ``_compiled`` built from one package's ``kernels.py``
 (every function its ``EXPORTS`` names, with that signature, and ``source_hash()``):
 
-- the one installed next to ``kernels.py`` (a wheel built after ``python -m master.kernels
+- the one installed next to ``kernels.py`` (a wheel built after ``python -m master.build.kernels
   --in-place`` carries them) when it imports here and was compiled from that source; else
-- one compiled in a child process (``python -m master.kernels KERNELS OUT``) for the
+- one compiled in a child process (``python -m master.build.kernels KERNELS OUT``) for the
   generic CPU of the platform, so that an FMU runs on any machine of that platform,
   cached per (source, Python, numba, this file) in ``$CABLE_COSIM_NATIVE_CACHE`` or
   ``~/.cache/cable-cosim/native``, next to the FMI library (:mod:`master.native`); else
@@ -32,7 +32,7 @@ from pathlib import Path
 from types import ModuleType
 
 from fmu_support.compiled import ENV, EXTENSION, source_hash
-from master import native
+from master.build import native
 
 NO_NUMBA = ("cable-cosim: numba is not installed; the FMUs run their kernels in Python "
             "(pip install 'cable-cosim[fast]' for the compiled kernels)")
@@ -124,9 +124,9 @@ def _compiled(kernels: Path, cache: Path) -> Path | None:
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=".kernels-", dir=target.parent) as tmp:
-        proc = subprocess.run([sys.executable, "-m", "master.kernels", str(kernels), tmp],
+        proc = subprocess.run([sys.executable, "-m", "master.build.kernels", str(kernels), tmp],
                               capture_output=True, text=True, timeout=900,
-                              cwd=Path(__file__).resolve().parent.parent)
+                              cwd=Path(__file__).resolve().parents[2])
         built = Path(tmp) / file_name()
         if proc.returncode != 0 or not built.is_file():
             lines = (proc.stderr or proc.stdout).strip().splitlines()
@@ -169,7 +169,7 @@ def compile_kernels(kernels: Path, out_dir: Path) -> Path:
 def main(argv: list[str]) -> int:
     """``KERNELS OUT``: compile one module into OUT; ``--in-place``: every package's kernels.py next to it."""
     if argv == ["--in-place"]:
-        from master.build import KERNELS, PACKAGE_DIRS
+        from master.build.fmus import KERNELS, PACKAGE_DIRS
 
         for folder in PACKAGE_DIRS:
             if (folder / KERNELS).is_file():
@@ -180,7 +180,7 @@ def main(argv: list[str]) -> int:
                 print(f"wrote {folder / file_name()}")
         return 0
     if len(argv) != 2:
-        print("usage: python -m master.kernels KERNELS OUT | --in-place", file=sys.stderr)
+        print("usage: python -m master.build.kernels KERNELS OUT | --in-place", file=sys.stderr)
         return 2
     compile_kernels(Path(argv[0]), Path(argv[1]))
     return 0

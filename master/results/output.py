@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DependencyError
+from ..errors import DependencyError
 
 
 def format_rows(block: np.ndarray) -> str:

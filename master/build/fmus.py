@@ -56,7 +56,7 @@ import controller_fmu
 import fmu_support
 import plant_fmu
 import signal_fmu
-from master import kernels, native
+from master.build import kernels, native
 
 if TYPE_CHECKING:
     from pythonfmu import Fmi2Slave

@@ -39,8 +39,8 @@ from controller_fmu.base import INPUT_NAMES
 from fmu_support.paramspec import flatten
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 
-from .cosim import PLANT_OUTPUTS, TDE_OUTPUTS, ConfigError, ResolvedConfig, RunConfig
-from .options import HelpFormatter, add_run_options, config_from_args
+from ..cli.options import HelpFormatter, add_run_options, config_from_args
+from ..cosim import PLANT_OUTPUTS, TDE_OUTPUTS, ConfigError, ResolvedConfig, RunConfig
 
 SSD_NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -115,7 +115,7 @@ def loop_spec(config: RunConfig) -> LoopSpec:
 
 
 def _build(spec: LoopSpec, log) -> dict[str, Path]:
-    from .build import build_all
+    from ..build.fmus import build_all
 
     paths = build_all(spec.config.fmu_dir, names=set(spec.fmus.values()), log=log)
     return {comp: paths[mid] for comp, mid in spec.fmus.items()}

@@ -12,11 +12,11 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import ConfigError, DependencyError
+from ..errors import ConfigError, DependencyError
 
 if TYPE_CHECKING:
-    from .cosim import StopRequest
-    from .output import OutputProcess
+    from ..cosim import StopRequest
+    from ..results.output import OutputProcess
 
 
 class CliError(ConfigError):
@@ -93,18 +93,18 @@ def stop_on_signals(stop: StopRequest):
 
 
 def cmd_build(args) -> int:
-    from .build import build_all
+    from ..build.fmus import build_all
     build_all(args.out, force=args.force)
     return 0
 
 
 def cmd_run(args) -> int:
-    from .build import build_all
-    from .cosim import StopRequest, run
-    from .figures import config_title
+    from ..build.fmus import build_all
+    from ..cosim import StopRequest, run
+    from ..results.figures import config_title
+    from ..results.files import CsvSink, RunDir, run_stem, write_run
+    from ..results.output import OutputProcess
     from .options import config_from_args
-    from .output import OutputProcess
-    from .results import CsvSink, RunDir, run_stem, write_run
 
     progress = {"auto": None, "on": True, "off": False}[args.progress]
     cfg = config_from_args(args, divergence_limit=args.divergence_limit, progress=progress)
@@ -160,7 +160,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare
+    from ..studies.compare import compare
 
     summary = compare(out_dir=args.out, stop_time=args.stop_time, step=args.step,
                       tde_delay_steps=args.tde_delay_steps, coupling=args.coupling, fmu_dir=args.fmu_dir,
@@ -196,10 +196,10 @@ def cmd_info(args) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    from .cosim import COUPLINGS
+    from ..cosim import COUPLINGS
+    from ..export.portable import register_commands
+    from ..studies.study import add_study_command
     from .options import DEFAULTS, HelpFormatter, add_run_options
-    from .portable import register_commands
-    from .study import add_study_command
 
     fmt = HelpFormatter
     p = argparse.ArgumentParser(prog="cable-cosim", formatter_class=fmt, description=(
@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> 
 def fork_output(figure: bool) -> OutputProcess | None:
     """The output process of a run, forked now; None if no process can be had (the run then tries again
     and reports why in one line)."""
-    from .output import OutputProcess
+    from ..results.output import OutputProcess
 
     try:
         return OutputProcess(figure=figure)
@@ -308,9 +308,6 @@ def entry() -> None:
     finally:
         if output is not None:  # ended here whatever happened (it ignores the signals multiprocessing ends it by)
             output.close()
-    from .fmi import hard_exit
+    from ..fmi import hard_exit
     hard_exit(code)
 
-
-if __name__ == "__main__":
-    entry()

@@ -34,7 +34,7 @@ import numpy as np
 
 from fmu_support.paramspec import flat_dict
 
-from .cosim import BLOCK_ROWS
+from ..cosim import BLOCK_ROWS
 from .figures import plot_tracking_error, run_title
 from .metrics import STEADY_FROM, joint_metrics
 from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess, csv_writer, format_rows
@@ -123,7 +123,7 @@ def _stale(folder: Path) -> bool:
     """Whether the RunDir ``folder`` belongs to no live run: its lock is free and its process gone or it is old."""
     import fcntl
 
-    from .fmi import pid_alive
+    from ..fmi import pid_alive
     try:
         fd = os.open(folder / "lock", os.O_RDONLY)
     except OSError:

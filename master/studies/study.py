@@ -6,7 +6,7 @@ id, controller, scenario, varied values, status, message, wall time and the metr
 :mod:`master.metrics` per joint (``rms_e_steady[1]``, ...). Python API::
 
     from dask.distributed import Client
-    from master.study import run_study
+    from master.studies.study import run_study
     df = run_study("studies/robustness.toml", client=Client("tcp://head:8786"), out="results/rob")
 
 Without a client, a ``LocalCluster`` (one single-threaded worker process per core) runs the study;
@@ -56,12 +56,12 @@ from typing import Any
 
 from fmu_support.paramspec import flat_dict
 
-from .controllers import CONTROLLERS
-from .cosim import RunConfig, RunResult
-from .metrics import METRIC_COLUMNS, run_metrics
-from .options import HelpFormatter
-from .results import atomic_write, run_table, strict_json, tracking_metrics, versions, write_run
-from .study_file import Study, StudyError, load_study
+from ..cli.options import HelpFormatter
+from ..cosim import RunConfig, RunResult
+from ..registry import CONTROLLERS
+from ..results.files import atomic_write, run_table, strict_json, tracking_metrics, versions, write_run
+from ..results.metrics import METRIC_COLUMNS, run_metrics
+from .spec import Study, StudyError, load_study
 
 STATUSES = ("ok", "diverged", "failed")
 METRIC_NAMES = tuple(f"{m}[{i}]" for m in METRIC_COLUMNS for i in (1, 2))
@@ -90,7 +90,7 @@ def _worker_fmu(sha: str, blob: bytes) -> Path:
 
 def _worker_instance(sha: str, blob: bytes, name: str):
     """The FMU instance this worker keeps for (sha256, name); ``run`` resets and initializes it."""
-    from .fmi import FmuInstance
+    from ..fmi import FmuInstance
 
     inst = _WORKER_INSTANCES.get((sha, name))
     if inst is None:
@@ -124,7 +124,7 @@ def metrics_row(result: RunResult) -> dict[str, Any]:
 def execute_run(spec: dict[str, Any], plant: tuple[str, bytes], controller: tuple[str, bytes], fmu_dir: str,
                 keep_series: bool) -> dict[str, Any]:
     """One run in a worker: ``{"row", "result" (the RunResult if keep_series), "timing"}``; never raises."""
-    from .cosim import run
+    from ..cosim import run
 
     t0 = time.perf_counter()
     base = {"run_id": spec["run_id"], "controller": spec["controller"], "scenario": spec["scenario"],
@@ -339,16 +339,16 @@ def run_study(study: Study | str | Path, client=None, out: str | Path | None = N
     """
     import pandas as pd
 
-    from .build import build_all
-    from .results import read_csv
-    from .study_report import write_report
+    from ..build.fmus import build_all
+    from ..results.files import read_csv
+    from .report import write_report
 
     if not isinstance(study, Study):
         study = load_study(study, fmu_dir)
     elif fmu_dir:
         study.fmu_dir = fmu_dir
     if study.save_series:
-        from .output import csv_writer
+        from ..results.output import csv_writer
 
         csv_writer()  # the runs' CSVs can be written: told before any run
     specs = study.runs()

@@ -51,9 +51,9 @@ from fmu_support.paramspec import flat_dict
 from plant_fmu.params import PlantParams
 from signal_fmu.reference import SCENARIOS
 
-from .controllers import CONTROLLERS
-from .cosim import COUPLINGS, ConfigError, RunConfig
-from .options import _is_integer
+from ..cli.options import _is_integer
+from ..cosim import COUPLINGS, ConfigError, RunConfig
+from ..registry import CONTROLLERS
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .results import atomic_write
-from .study_file import Study, sobol_problem
+from ..results.files import atomic_write
+from .spec import Study, sobol_problem
 
 METRIC = "rms_e_steady"
 
@@ -134,8 +134,8 @@ def write_report(df, study: Study, out_dir: Path) -> list[Path]:
 
 
 def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
-    from .figures import new_figure
-    from .figures import save as save_png
+    from ..results.figures import new_figure
+    from ..results.figures import save as save_png
 
     paths: list[Path] = []
     ok = df[df["status"] == "ok"]

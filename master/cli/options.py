@@ -9,8 +9,8 @@ from fmu_support.paramspec import flatten
 from plant_fmu.params import PlantParams
 from signal_fmu.reference import SCENARIOS
 
-from .controllers import CONTROLLERS
-from .cosim import COUPLINGS, ConfigError, RunConfig
+from ..cosim import COUPLINGS, ConfigError, RunConfig
+from ..registry import CONTROLLERS
 
 DEFAULTS = RunConfig()
 

@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from . import figures
-from .controllers import CONTROLLERS
-from .cosim import RunConfig
-from .metrics import METRIC_COLUMNS, REACH_TOL, STEADY_FROM, run_metrics
-from .results import atomic_write, run_table, tracking_metrics, write_run
+from ..cosim import RunConfig
+from ..registry import CONTROLLERS
+from ..results import figures
+from ..results.files import atomic_write, run_table, tracking_metrics, write_run
+from ..results.metrics import METRIC_COLUMNS, REACH_TOL, STEADY_FROM, run_metrics
 
 SCENARIOS_ORDER = ("sine", "triangle")
 CONTROLLERS_ORDER = ("pid_fontsm", "pid_nftsm", "pid1", "pid2", "tde_smc")
@@ -50,8 +50,8 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     ``figures`` each figure is a task on the same cluster, submitted as soon as the runs it draws
     are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
-    from .build import build_all
-    from .output import csv_writer
+    from ..build.fmus import build_all
+    from ..results.output import csv_writer
     from .study import execute, open_client
 
     csv_writer()  # the runs' CSVs can be written: told before any run
@@ -109,7 +109,7 @@ def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int 
               fmu_dir: str | Path = "fmus", controllers=CONTROLLERS_ORDER,
               scenarios=SCENARIOS_ORDER) -> list[dict[str, Any]]:
     """The run specs of a comparison (:mod:`master.study`'s form), scenario by scenario in :data:`RUN_ORDER`."""
-    from .study_file import run_id
+    from .spec import run_id
 
     specs = []
     for s in scenarios:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .controllers import CONTROLLERS
+from ..registry import CONTROLLERS
 from .metrics import STEADY_FROM
 
 DPI = 120
