@@ -30,7 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
 from benchmarks.machine import cpu_model, load  # noqa: E402
 from master.build.fmus import build_all  # noqa: E402
-from master.registry import CONTROLLERS  # noqa: E402
+from master.registry import get_controller  # noqa: E402
 from master.results.files import run_table, tracking_metrics, write_run  # noqa: E402
 from master.studies import compare as cmp  # noqa: E402
 from master.studies.study import execute_run, fmu_payloads  # noqa: E402
@@ -77,13 +77,13 @@ def main() -> None:
     mpl = matplotlib_import()
 
     specs = cmp.run_specs(fmu_dir=args.fmu_dir)
-    payloads = fmu_payloads(args.fmu_dir, {"CablePlant"} | {CONTROLLERS[s["controller"]].fmu for s in specs})
+    payloads = fmu_payloads(args.fmu_dir, {"CablePlant"} | {get_controller(s["controller"]).fmu for s in specs})
     runs_s = loop_s = client_s = 0.0
     tables = {}
     with tempfile.TemporaryDirectory() as out:
         for spec in specs:
             t0 = time.perf_counter()
-            outcome = execute_run(spec, payloads["CablePlant"], payloads[CONTROLLERS[spec["controller"]].fmu],
+            outcome = execute_run(spec, payloads["CablePlant"], payloads[get_controller(spec["controller"]).fmu],
                                   args.fmu_dir, True)
             t1 = time.perf_counter()
             result = outcome["result"]
@@ -98,7 +98,7 @@ def main() -> None:
     figures_s, n_figures = 0.0, 0
     for s in cmp.FIGURES:
         for index, (_, uses, _) in enumerate(cmp.scenario_figures(s)):
-            runs = {c: tables[(s, c)] for c in cmp.CONTROLLERS_ORDER if c in uses and (s, c) in tables}
+            runs = {c: tables[(s, c)] for c in cmp.paper_controllers() if c in uses and (s, c) in tables}
             t0 = time.perf_counter()
             cmp.figure_png(s, index, runs)
             figures_s += time.perf_counter() - t0

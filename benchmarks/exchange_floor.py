@@ -34,12 +34,12 @@ from master.build import native
 from master.build.fmus import build_all
 from master.cosim import PLANT_OUTPUTS, ResolvedConfig, RunConfig, run
 from master.fmi import FmuInstance
-from master.registry import get_controller
+from master.registry import controllers, get_controller
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
 from benchmarks.machine import cpu_model, load  # noqa: E402
 
-CONTROLLERS = ("pid_fontsm", "pid_nftsm", "pid1", "tde_smc")
+DEFAULT_CONTROLLERS = ("pid_fontsm", "pid_nftsm", "pid1", "tde_smc")
 PLANT_INPUTS = ("tau[1]", "tau[2]")
 
 NOOP_SCRIPT = '''\
@@ -127,13 +127,13 @@ def loop_us(resolved: ResolvedConfig, plant_path: Path, ctrl_path: Path, repeat:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--controller", action="append", choices=CONTROLLERS + ("pid2",),
-                    help="repeatable; default: " + ", ".join(CONTROLLERS))
+    ap.add_argument("--controller", action="append", choices=tuple(controllers()),
+                    help="repeatable; default: " + ", ".join(DEFAULT_CONTROLLERS))
     ap.add_argument("--scenario", default="sine")
     ap.add_argument("--stop-time", type=float, default=20.0)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    names = args.controller or list(CONTROLLERS)
+    names = args.controller or list(DEFAULT_CONTROLLERS)
 
     print(f"machine: {os.cpu_count()} cores, {cpu_model()}")
     print(f"load average at start: {load()}")

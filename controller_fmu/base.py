@@ -10,14 +10,24 @@ A law is a sampled-data system with sample period ``h``. At each sample t_k:
   ``evaluate``; it raises :class:`RuntimeError` if no ``evaluate`` preceded it.
 
 The outputs are thus an algebraic function of (state, inputs), as the FMUs'
-ModelStructure declares. A law's per-sample arithmetic is its fast form in
-:mod:`.kernels`, over the law's parameter, state and pending-state vectors.
+ModelStructure declares. A law implements ``reset``, ``outputs`` (the outputs of
+inputs given as :func:`input_tuple`) and, if it has memory, ``advance`` (the step
+``commit`` takes); ``evaluate`` and ``commit`` keep the call order. The built-in
+laws' per-sample arithmetic is their fast form in :mod:`.kernels`, over the law's
+parameter, state and pending-state vectors.
+
+A module that defines a law registers it for the master with a module attribute
+``CONTROLLERS``, a tuple of :class:`ControllerSpec` (a law run with two parameter
+presets is registered twice); a controller from another package registers the same
+tuple through the entry point group ``cable_cosim.controllers``.
 """
 from __future__ import annotations
 
 import copy
+import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -109,9 +119,56 @@ class ControlLaw(ABC):
         """Return to the state at t = 0 (empty memory)."""
 
     @abstractmethod
+    def outputs(self, x: Sequence[float]) -> Sequence[float]:
+        """Outputs (in output_names() order) for inputs x at this sample, the state unchanged.
+
+        ``x`` holds the inputs in INPUT_NAMES order as the fast form takes them: a list of
+        floats for the Python form, a tuple (:func:`input_tuple`) for the compiled one.
+        """
+
+    def advance(self) -> None:
+        """Advance the state by one sample with the inputs of the last ``outputs`` call (no memory: nothing)."""
+        return None
+
     def evaluate(self, x: Sequence[float]) -> list[float]:
         """Outputs (in output_names() order) for inputs x (in INPUT_NAMES order)."""
+        out = self.outputs(x if self.fast is kernels else input_tuple(x))
+        self._evaluated = True
+        return list(out)
 
-    @abstractmethod
     def commit(self) -> None:
         """Advance the state by one sample using the last evaluated inputs."""
+        if not getattr(self, "_evaluated", False):
+            raise RuntimeError(f"{type(self).__name__}.commit() called before evaluate() for this sample")
+        self.advance()
+        self._evaluated = False
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerSpec:
+    """A controller the master can run: a law, its parameter preset and its FMU.
+
+    Registered by the law's module (``CONTROLLERS = (ControllerSpec(...),)``) or by a plugin
+    package through the entry point group ``cable_cosim.controllers``.
+    """
+
+    #: the --controller value, e.g. "pid1": lower case, digits and underscores
+    name: str
+    #: the FMI-free law
+    law: type[ControlLaw]
+    #: for figures, tables and reports, e.g. "PID 1"
+    label: str
+    #: the model identifier of its FMU (fmus/<fmu>.fmu); controllers that share an FMU share its wrapper
+    fmu: str
+    #: the FMU's PythonFMU wrapper script, a ``*_fmu.py`` file of the law's package
+    wrapper: Path
+    #: the parameter set it runs with before any override (None: ``law.Params()``, the FMU's defaults)
+    params: Any = None
+    #: its place in tables and legends (the paper's controllers come first, in Table 1's order)
+    order: int = 1000
+    #: (colour, matplotlib line style) in every figure; None: the next free style of the palette
+    style: tuple[str, Any] | None = None
+
+    def default_params(self) -> Any:
+        """The parameter set this controller runs with before any --set override."""
+        return self.params if self.params is not None else self.law.Params()

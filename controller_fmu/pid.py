@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from pathlib import Path
 from types import ModuleType
 
 from fmu_support.paramspec import param, validate_fields
 
 from . import kernels
-from .base import ControlLaw, input_tuple
+from .base import ControlLaw, ControllerSpec
 
 Pair = tuple[float, float]
 
@@ -72,14 +73,14 @@ class PidLaw(ControlLaw):
         self._q = self.vector(kernels.pid_state())  # pending: int e up to t_k
         self._evaluated = False
 
-    def evaluate(self, x: Sequence[float]) -> list[float]:
-        xs = x if self.fast is kernels else input_tuple(x)
-        out = self.fast.pid_evaluate(self._p, self._s, self._q, xs)
-        self._evaluated = True
-        return list(out)
+    def outputs(self, x: Sequence[float]) -> Sequence[float]:
+        return self.fast.pid_evaluate(self._p, self._s, self._q, x)
 
-    def commit(self) -> None:
-        if not self._evaluated:
-            raise RuntimeError("commit() called before evaluate()")
+    def advance(self) -> None:
         self._s, self._q = self._q, self._s
-        self._evaluated = False
+
+
+CONTROLLERS = (
+    ControllerSpec("pid1", PidLaw, "PID 1", "Pid", Path(__file__).with_name("pid_fmu.py"), PRESETS["pid1"], order=3),
+    ControllerSpec("pid2", PidLaw, "PID 2", "Pid", Path(__file__).with_name("pid_fmu.py"), PRESETS["pid2"], order=4),
+)

@@ -39,12 +39,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from fmu_support.paramspec import param, require, validate_fields
 
 from . import kernels
-from .base import ControlLaw, input_tuple
+from .base import ControlLaw, ControllerSpec
 from .fractional import DEFAULT_MEMORY_LENGTH, gl_samples, gl_set_samples, gl_storage
 
 Pair = tuple[float, float]
@@ -150,19 +151,19 @@ class PidFontsmLaw(ControlLaw):
         """Number of committed samples (k of the next sample)."""
         return int(self._s[kernels.FONTSM_K])
 
-    def evaluate(self, x: Sequence[float]) -> list[float]:
-        xs = x if self.fast is kernels else input_tuple(x)
-        out = self.fast.pid_fontsm_evaluate(self._p, self._s, self._q, self._past, xs)
-        self._evaluated = True
-        return list(out)
+    def outputs(self, x: Sequence[float]) -> Sequence[float]:
+        return self.fast.pid_fontsm_evaluate(self._p, self._s, self._q, self._past, x)
 
-    def commit(self) -> None:
-        if not self._evaluated:
-            raise RuntimeError("PidFontsm.commit() called before evaluate() for this sample")
+    def advance(self) -> None:
         self._s, self._q = self._q, self._s
         # push the sample's sig(e)^c (s[0:4]) into the operators; the past parts are those of t_{k+1}
         if self.fast is kernels:
             self._pos = kernels.gl_push_numpy(self._ring, self._pos, self._s, self._past)
         else:
             self._pos = self.fast.gl_push(*self._ring, self._pos, self._s, self._past)
-        self._evaluated = False
+
+
+CONTROLLERS = (
+    ControllerSpec("pid_fontsm", PidFontsmLaw, "proposed TDE adaptive PID-FONTSM", "PidFontsm",
+                   Path(__file__).with_name("pid_fontsm_fmu.py"), order=1),
+)

@@ -41,12 +41,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from pathlib import Path
 from types import ModuleType
 
 from fmu_support.paramspec import param, require, validate_fields
 
 from . import kernels
-from .base import INPUTS, ControlLaw, input_tuple
+from .base import INPUTS, ControlLaw, ControllerSpec
 from .pid_fontsm import PidFontsmParams
 
 #: Table 1, row 2: "others remain the same as the ones of our control"
@@ -139,14 +140,14 @@ class PidNftsmLaw(ControlLaw):
         """Number of committed samples (k of the next sample)."""
         return int(self._s[kernels.NFTSM_K])
 
-    def evaluate(self, x: Sequence[float]) -> list[float]:
-        xs = x if self.fast is kernels else input_tuple(x)
-        out = self.fast.pid_nftsm_evaluate(self._p, self._s, self._q, xs)
-        self._evaluated = True
-        return list(out)
+    def outputs(self, x: Sequence[float]) -> Sequence[float]:
+        return self.fast.pid_nftsm_evaluate(self._p, self._s, self._q, x)
 
-    def commit(self) -> None:
-        if not self._evaluated:
-            raise RuntimeError("commit() called before evaluate()")
+    def advance(self) -> None:
         self._s, self._q = self._q, self._s
-        self._evaluated = False
+
+
+CONTROLLERS = (
+    ControllerSpec("pid_nftsm", PidNftsmLaw, "Van's TDE adaptive PID-NFTSM", "PidNftsm",
+                   Path(__file__).with_name("pid_nftsm_fmu.py"), order=2),
+)

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from pathlib import Path
 from types import ModuleType
 
 from fmu_support.paramspec import param, validate_fields
 
 from . import kernels
-from .base import INPUTS, ControlLaw, input_tuple
+from .base import INPUTS, ControlLaw, ControllerSpec
 from .pid_fontsm import PidFontsmParams
 
 Pair = tuple[float, float]
@@ -69,13 +70,11 @@ class TdeSmcLaw(ControlLaw):
         self._p = self.vector(kernels.tde_smc_parameters(p.lambda_1, p.K, p.phi, p.M_bar))
         self._evaluated = False
 
-    def evaluate(self, x: Sequence[float]) -> list[float]:
-        xs = x if self.fast is kernels else input_tuple(x)
-        out = self.fast.tde_smc_evaluate(self._p, xs)
-        self._evaluated = True
-        return list(out)
+    def outputs(self, x: Sequence[float]) -> Sequence[float]:
+        return self.fast.tde_smc_evaluate(self._p, x)
 
-    def commit(self) -> None:
-        if not self._evaluated:
-            raise RuntimeError("commit() called before evaluate()")
-        self._evaluated = False
+
+CONTROLLERS = (
+    ControllerSpec("tde_smc", TdeSmcLaw, "TDE-based SMC", "TdeSmc", Path(__file__).with_name("tde_smc_fmu.py"),
+                   order=5),
+)

@@ -18,13 +18,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from controller_fmu.base import ControllerSpec
 from fmu_support.paramspec import ParameterError, flat_dict, replace_flat
 from plant_fmu.params import PlantParams
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
 from signal_fmu.tde_buffer import TdeBuffer
 
 from .errors import ConfigError
-from .registry import ControllerEntry, get_controller
+from .registry import get_controller
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
@@ -103,7 +104,7 @@ class ResolvedConfig:
     """A validated RunConfig with its controller and its plant, controller and reference parameters."""
 
     config: RunConfig
-    entry: ControllerEntry
+    entry: ControllerSpec
     plant: PlantParams
     controller: Any
     reference: Any

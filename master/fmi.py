@@ -23,6 +23,8 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True, fmi2ValueReference
 
+from .cache import cache_dir
+
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
@@ -47,12 +49,6 @@ def hard_exit(code: int):
         os._exit(int(code))
 
 
-def cache_dir() -> Path:
-    """The per-user cache of unpacked FMUs: $XDG_CACHE_HOME/cable-cosim/fmu (default ~/.cache)."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "cable-cosim" / "fmu"
-
-
 def unpacked(fmu: Path | str) -> str:
     """The folder of the FMU unpacked, keyed by the sha256 of its bytes; unpacked on first use.
 
@@ -61,7 +57,7 @@ def unpacked(fmu: Path | str) -> str:
     processes that no longer run are removed here.
     """
     digest = hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
-    root = cache_dir()
+    root = cache_dir("fmu")
     root.mkdir(parents=True, exist_ok=True)
     for stale in root.glob(".tmp-*-*"):
         pid = stale.name.split("-")[1]

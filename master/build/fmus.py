@@ -1,44 +1,29 @@
-"""Build the project's FMUs with PythonFMU and complete their modelDescription.xml.
+"""Build the project's FMUs with PythonFMU (:func:`build_all`).
 
-PythonFMU 0.7.0 writes a modelDescription that ``fmpy validate`` rejects and
-that misleads importers: no ModelStructure/InitialUnknowns, no output
-dependencies (OMSimulator then reports a false algebraic loop) and no units.
-After PythonFMU has built an FMU we therefore rewrite its modelDescription:
+PythonFMU builds each FMU from its wrapper script (:mod:`master.build.layout`); the build then
+replaces its Linux binary by the project's FMI library (:mod:`master.build.native`), completes
+its modelDescription.xml (:mod:`master.build.model_description`), adds the bytecode of its
+Python files and a build stamp (:mod:`master.build.stamp`):
 
-- ``UnitDefinitions`` with SI base-unit exponents, and a ``unit`` on every Real;
-- ``ModelStructure/Outputs`` with the true direct dependencies: the plant's
-  outputs depend on no input (they are functions of the state), each
-  controller output depends on its own joint's inputs;
-- ``ModelStructure/InitialUnknowns`` for every output (initial="calculated");
-- start values written with ``repr`` (they round-trip to the float64 defaults);
-- ``DefaultExperiment`` (0 to 20 s, step 1 ms: ``cable-cosim run``'s defaults) and
-  ``canGetAndSetFMUstate``/``canSerializeFMUstate``;
 - the bytecode of every Python file under ``resources/`` for the building Python, as
   hash-checked ``.pyc`` files (PEP 552, :func:`bytecode`): the FMU's modules then load
   without being compiled, also on a host that writes no bytecode; another Python, or a
   source that differs, compiles the sources as always;
-- a build stamp in ``resources/cable_cosim_build.json``: the hash of the sources (stale
-  FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt,
-  :func:`verify_fmu`).
+- the build stamp ``resources/cable_cosim_build.json``: the hash of the sources (stale
+  FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt).
 
-Each FMU is self-contained: it carries a copy of its own package and of
-``fmu_support`` under ``resources/``, renamed to a private, versioned name of its
-own (:func:`private_name`, e.g. ``cable_cosim_1a2b3c4d5e6f_CablePlant_plant_fmu``),
-with the imports of the copies and of the wrapper script rewritten to match.
-Whatever the host has imported, the FMU runs the code it carries, tracebacks point
-into its resources, and FMUs built from different sources run side by side in one
-process.
-
-Units and dependencies are those the wrapper's helper object records
-(``slave.block.units``, ``slave.block.dependencies``, see :mod:`fmu_support.slave`):
-the build instantiates the bundled wrapper class in this process to read them and the
-start values.
+Each FMU is self-contained: it carries a copy of its wrapper's package and of the packages
+those import (:func:`master.build.layout.carried`) under ``resources/``, renamed to a
+private, versioned name of its own (:func:`private_name`, e.g.
+``cable_cosim_1a2b3c4d5e6f_CablePlant_plant_fmu``), with the imports of the copies and of
+the wrapper script rewritten to match. Whatever the host has imported, the FMU runs the
+code it carries, tracebacks point into its resources, and FMUs built from different
+sources run side by side in one process. The build instantiates the bundled wrapper class
+in this process to read its units, dependencies and start values.
 """
 from __future__ import annotations
 
 import ast
-import dataclasses
-import hashlib
 import importlib.util
 import json
 import os
@@ -46,175 +31,37 @@ import re
 import shutil
 import sys
 import tempfile
-import xml.etree.ElementTree as ET
 import zipfile
-import zlib
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import controller_fmu
-import fmu_support
-import plant_fmu
-import signal_fmu
-from master.build import kernels, native
+from ..errors import ConfigError
+from . import kernels, model_description, native
+from .layout import KERNELS, FmuSpec, carried, fmu_specs, packages
+from .stamp import BUILD_FORMAT, BUILD_STAMP, content_hash, is_stale, source_hash, verify_fmu
 
 if TYPE_CHECKING:
     from pythonfmu import Fmi2Slave
 
-PLANT_DIR = Path(plant_fmu.__file__).resolve().parent
-CONTROLLER_DIR = Path(controller_fmu.__file__).resolve().parent
-SIGNAL_DIR = Path(signal_fmu.__file__).resolve().parent
-SUPPORT_DIR = Path(fmu_support.__file__).resolve().parent
-PACKAGES = {"plant_fmu": PLANT_DIR, "controller_fmu": CONTROLLER_DIR, "signal_fmu": SIGNAL_DIR,
-            "fmu_support": SUPPORT_DIR}
-PACKAGE_DIRS = tuple(PACKAGES.values())
-BUILD_STAMP = "resources/cable_cosim_build.json"
-#: a package's fast form; the FMU also carries its compiled extension when numba can build it (master.kernels)
-KERNELS = "kernels.py"
-BUILD_FORMAT = 3
-#: every modelDescription's DefaultExperiment: cable-cosim run's defaults
-DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001"}
 
-
-@dataclasses.dataclass(frozen=True)
-class FmuSpec:
-    model_identifier: str
-    script: Path
-    variable_step: bool  # canHandleVariableCommunicationStepSize
-
-    @property
-    def filename(self) -> str:
-        return f"{self.model_identifier}.fmu"
-
-
-FMUS: dict[str, FmuSpec] = {
-    "CablePlant": FmuSpec("CablePlant", PLANT_DIR / "cable_plant_fmu.py", True),
-    "PidFontsm": FmuSpec("PidFontsm", CONTROLLER_DIR / "pid_fontsm_fmu.py", False),
-    "PidNftsm": FmuSpec("PidNftsm", CONTROLLER_DIR / "pid_nftsm_fmu.py", False),
-    "Pid": FmuSpec("Pid", CONTROLLER_DIR / "pid_fmu.py", False),
-    "TdeSmc": FmuSpec("TdeSmc", CONTROLLER_DIR / "tde_smc_fmu.py", False),
-    "Reference": FmuSpec("Reference", SIGNAL_DIR / "reference_fmu.py", True),
-    "TdeDelay": FmuSpec("TdeDelay", SIGNAL_DIR / "tde_delay_fmu.py", False),
-}
-
-# --------------------------------------------------------------------- units
-_BASE = {  # symbol -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
-    "kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "rad": {"rad": 1}, "A": {"A": 1}, "K": {"K": 1},
-    "N": {"kg": 1, "m": 1, "s": -2},
-}
-
-
-def base_unit(unit: str) -> dict[str, int]:
-    """Exponents of a unit written as 'N.m.s/rad', 'rad/s2', 'kg.m2', '1', '1/s', 'N.m/(rad.s)'."""
-    exps: dict[str, int] = {}
-    parts = unit.split("/")
-    for n, part in enumerate(parts):
-        sign = 1 if n == 0 else -1
-        if n > 0 and part.startswith("(") and part.endswith(")"):
-            part = part[1:-1]
-        for token in part.split("."):
-            if token == "1":
-                continue
-            m = re.fullmatch(r"([A-Za-z]+)(-?\d*)", token)
-            if not m or m.group(1) not in _BASE:
-                raise ValueError(f"unit {unit!r}: cannot interpret {token!r}")
-            power = int(m.group(2) or 1) * sign
-            for b, e in _BASE[m.group(1)].items():
-                exps[b] = exps.get(b, 0) + e * power
-    return {b: e for b, e in exps.items() if e}
-
-
-# ----------------------------------------------------------------- sources
-def source_hash() -> str:
-    """Hash of PythonFMU's version, every package an FMU carries, the FMI library and this build script."""
-    from importlib.metadata import version
-
-    h = hashlib.sha256()
-    h.update(native.source_digest().encode())
-    h.update(b"native" if native.library_bytes() is not None else b"stock")
-    h.update(f"format {BUILD_FORMAT}".encode())
-    h.update(version("pythonfmu").encode())
-    for d in PACKAGE_DIRS:
-        for f in sorted(d.glob("*.py")):
-            h.update(f.name.encode())
-            h.update(f.read_bytes())
-        if (d / KERNELS).is_file():
-            h.update(kernels.digest(d / KERNELS).encode())
-    h.update(Path(__file__).read_bytes())
-    return h.hexdigest()
-
-
-def _hashed(name: str) -> bool:
-    return (name == "modelDescription.xml" or name.startswith("resources/")) and name != BUILD_STAMP \
-        and not name.endswith("/")
-
-
-def content_hash(files: dict[str, bytes]) -> str:
-    """Hash of an FMU's modelDescription.xml and every file under resources/ but the build stamp."""
-    h = hashlib.sha256()
-    for name in sorted(n for n in files if _hashed(n)):
-        h.update(name.encode() + b"\0")
-        h.update(files[name])
-    return h.hexdigest()
-
-
-def verify_fmu(path: Path | str) -> str | None:
-    """One line naming what is wrong with a built FMU, or None when it is sound.
-
-    Checks the zip archive, the CRC of every member, the build stamp and the hash of the
-    bundled files it records, and that modelDescription.xml parses.
-    """
-    try:
-        with zipfile.ZipFile(path) as z:
-            bad = z.testzip()
-            if bad is not None:
-                return f"{path}: member {bad} is corrupt (CRC check failed)"
-            try:
-                stamp = json.loads(z.read(BUILD_STAMP))
-            except (KeyError, ValueError):
-                return f"{path}: no readable build stamp {BUILD_STAMP}"
-            if stamp.get("content_hash") != content_hash({n: z.read(n) for n in z.namelist() if _hashed(n)}):
-                return f"{path}: the bundled files differ from those recorded in its build stamp"
-            ET.fromstring(z.read("modelDescription.xml"))
-    except FileNotFoundError:
-        return f"{path}: no such file"
-    except ET.ParseError as exc:
-        return f"{path}: modelDescription.xml is not well-formed XML ({exc})"
-    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
-        return f"{path}: not a readable FMU archive ({exc})"
-    return None
-
-
-def fmu_stamp(path: Path) -> dict | None:
-    try:
-        with zipfile.ZipFile(path) as z:
-            return json.loads(z.read(BUILD_STAMP))
-    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
-        return None
-
-
-def is_stale(path: Path, digest: str | None = None) -> bool:
-    stamp = fmu_stamp(path)
-    return stamp is None or stamp.get("source_hash") != (digest or source_hash())
-
-
-# -------------------------------------------------------------- bundling
 def private_name(name: str, digest: str, model_identifier: str) -> str:
     """The private, versioned name under which one FMU carries a project package or its script."""
     return f"cable_cosim_{digest[:12]}_{model_identifier}_{name}"
 
 
-def rewrite_imports(source: str, digest: str, model_identifier: str) -> str:
-    """``source`` with its absolute imports of the project's packages renamed to their private names.
+def rewrite_imports(source: str, digest: str, model_identifier: str, carried: Iterable[str]) -> str:
+    """``source`` with its absolute imports of the ``carried`` packages renamed to their private names.
 
     Only ``from PACKAGE[.module] import ...`` is rewritten; ``import PACKAGE`` is refused.
     """
+    carried = set(carried)
     lines = source.splitlines(keepends=True)
     for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Import) and any(a.name.split(".")[0] in PACKAGES for a in node.names):
+        if isinstance(node, ast.Import) and any(a.name.split(".")[0] in carried for a in node.names):
             raise ValueError(f"line {node.lineno}: write 'from PACKAGE import NAME' for a project package")
         if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
-                and node.module.split(".")[0] in PACKAGES:
+                and node.module.split(".")[0] in carried:
             top = node.module.split(".")[0]
             i = node.lineno - 1
             private = private_name(top, digest, model_identifier)
@@ -230,23 +77,26 @@ def _bundle(spec: FmuSpec, digest: str, folder: Path) -> tuple[Path, list[Path]]
 
     Returns (script, package folders) for PythonFMU's builder.
     """
-    packages = []
-    for name in (spec.script.parent.name, "fmu_support"):
+    folders = packages()
+    names = carried(spec)
+    bundled = []
+    for name in names:
         dest = folder / "packages" / private_name(name, digest, spec.model_identifier)
         dest.mkdir(parents=True)
-        for f in sorted(PACKAGES[name].glob("*.py")):
-            text = rewrite_imports(f.read_text(), digest, spec.model_identifier)
+        for f in sorted(folders[name].glob("*.py")):
+            text = rewrite_imports(f.read_text(), digest, spec.model_identifier, names)
             if f.name == KERNELS and text != f.read_text():
                 raise ValueError(f"{f}: a kernels module imports nothing from the project (its source is hashed)")
             (dest / f.name).write_text(text)
-        compiled = kernels.extension(PACKAGES[name] / KERNELS) if (PACKAGES[name] / KERNELS).is_file() else None
+        source = folders[name] / KERNELS
+        compiled = kernels.extension(source) if source.is_file() else None
         if compiled is not None:
             (dest / compiled[0]).write_bytes(compiled[1])
-        packages.append(dest)
+        bundled.append(dest)
     script = folder / "script" / f"{private_name(spec.script.stem, digest, spec.model_identifier)}.py"
     script.parent.mkdir()
-    script.write_text(rewrite_imports(spec.script.read_text(), digest, spec.model_identifier))
-    return script, packages
+    script.write_text(rewrite_imports(spec.script.read_text(), digest, spec.model_identifier, names))
+    return script, bundled
 
 
 def _forget(spec: FmuSpec, digest: str, paths: list[str]) -> None:
@@ -264,62 +114,6 @@ def _slave(spec: FmuSpec, script: Path) -> Fmi2Slave:
     module = importlib.util.module_from_spec(mod_spec)
     mod_spec.loader.exec_module(module)
     return getattr(module, spec.model_identifier)(instance_name="build")
-
-
-def _complete_model_description(xml_bytes: bytes, slave: Fmi2Slave) -> bytes:
-    block = slave.block
-    root = ET.fromstring(xml_bytes)
-    svs = root.findall("ModelVariables/ScalarVariable")
-    index = {sv.attrib["name"]: i + 1 for i, sv in enumerate(svs)}
-    # capabilities and the default experiment
-    cs = root.find("CoSimulation")
-    assert cs is not None
-    cs.set("canGetAndSetFMUstate", "true")
-    cs.set("canSerializeFMUstate", "true")
-    for old in root.findall("DefaultExperiment"):
-        root.remove(old)
-    names = [c.tag for c in root]
-    root.insert(names.index("ModelVariables"), ET.Element("DefaultExperiment", DEFAULT_EXPERIMENT))
-    # units
-    units = sorted(set(block.units.values()))
-    ud = ET.Element("UnitDefinitions")
-    for u in units:
-        ue = ET.SubElement(ud, "Unit", name=u)
-        exps = base_unit(u)
-        ET.SubElement(ue, "BaseUnit", {k: str(v) for k, v in exps.items()})
-    children = list(root)
-    pos = [i for i, c in enumerate(children) if c.tag == "CoSimulation"][0] + 1
-    root.insert(pos, ud)
-    for sv in svs:
-        real = sv.find("Real")
-        name = sv.attrib["name"]
-        if real is not None and name in block.units:
-            real.set("unit", block.units[name])
-        if real is not None and "start" in real.attrib:
-            real.set("start", repr(float(slave.get_real([int(sv.attrib["valueReference"])])[0])))
-        if sv.get("causality") == "output":
-            sv.set("initial", "calculated")
-    # model structure
-    for old in root.findall("ModelStructure"):
-        root.remove(old)
-    ms = ET.SubElement(root, "ModelStructure")
-    outs = ET.SubElement(ms, "Outputs")
-    init = ET.SubElement(ms, "InitialUnknowns")
-    params = [index[sv.attrib["name"]] for sv in svs if sv.get("causality") == "parameter"]
-    for sv in svs:
-        if sv.get("causality") != "output":
-            continue
-        name = sv.attrib["name"]
-        deps = sorted(index[d] for d in block.dependencies[name])
-        attrs = {"index": str(index[name]), "dependencies": " ".join(map(str, deps))}
-        if deps:
-            attrs["dependenciesKind"] = " ".join("dependent" for _ in deps)
-        ET.SubElement(outs, "Unknown", attrs)
-        ideps = sorted(set(deps) | set(params))
-        ET.SubElement(init, "Unknown", {"index": str(index[name]), "dependencies": " ".join(map(str, ideps)),
-                                        "dependenciesKind": " ".join("dependent" for _ in ideps)})
-    ET.indent(root)
-    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
 def bytecode(members: list[tuple[zipfile.ZipInfo, bytes]], tmp: Path) -> list[tuple[zipfile.ZipInfo, bytes]]:
@@ -351,14 +145,14 @@ def bytecode(members: list[tuple[zipfile.ZipInfo, bytes]], tmp: Path) -> list[tu
 def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     """Build one FMU into out_dir atomically; returns its path.
 
-    The FMU's Linux binary is the project's FMI library (:mod:`master.native`) when a C
+    The FMU's Linux binary is the project's FMI library (:mod:`master.build.native`) when a C
     compiler is available, else PythonFMU's stock library.
     """
     from pythonfmu.builder import FmuBuilder
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    digest = digest or source_hash()
+    digest = digest or source_hash(spec)
     with tempfile.TemporaryDirectory(prefix="cable_cosim_build_") as tmp:
         script, packages = _bundle(spec, digest, Path(tmp))
         paths = [str(packages[0].parent), str(script.parent)]
@@ -379,7 +173,7 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
                 if library is not None and item.filename == native.linux_member(spec.model_identifier):
                     members[i] = item, library
                 if item.filename == "modelDescription.xml":
-                    members[i] = item, _complete_model_description(data, slave)
+                    members[i] = item, model_description.complete(data, slave)
             members += bytecode(members, Path(tmp) / "bytecode")
             stamp = {"model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
                      "python": sys.version.split()[0],
@@ -397,20 +191,47 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     return dest
 
 
-def build_all(out_dir: Path | str = "fmus", force: bool = False, names=None, log=print) -> dict[str, Path]:
-    """Build every FMU (or ``names``) that is missing or stale; returns name -> path."""
+def build_all(out_dir: Path | str = "fmus", force: bool = False, names: Iterable[str] | None = None,
+              log: Callable[[str], None] | None = print, progress: bool | None = None) -> dict[str, Path]:
+    """Build every FMU (or those of ``names``) that is missing, stale or corrupt; return name -> path.
+
+    Each FMU is checked once (its build stamp and :func:`verify_fmu`). Before building, ``log`` gets one line
+    naming the FMUs to build and about how long it takes; ``progress`` shows a bar over them on stderr (None:
+    when stderr is a terminal).
+    """
+    from tqdm import tqdm
+
     out_dir = Path(out_dir)
-    digest = source_hash()
-    result = {}
-    for name, spec in FMUS.items():
-        if names is not None and name not in names:
-            continue
+    specs = fmu_specs()
+    wanted = list(specs) if names is None else list(names)
+    for name in wanted:
+        if name not in specs:
+            raise ConfigError(f"FMU {name!r} is not allowed: choose from {', '.join(specs)}")
+    todo: list[tuple[FmuSpec, str, str | None]] = []
+    for name in wanted:
+        spec = specs[name]
         path = out_dir / spec.filename
+        digest = source_hash(spec)
         fresh = not force and path.exists() and not is_stale(path, digest)
         problem = verify_fmu(path) if fresh else None
         if not fresh or problem:
+            todo.append((spec, digest, problem))
+    if todo and log:
+        log(f"building {len(todo)} FMU{'s' if len(todo) > 1 else ''} into {out_dir}/ (once, {build_estimate(todo)})")
+    show = sys.stderr.isatty() if progress is None else progress
+    with tqdm(todo, disable=not show or len(todo) < 2, unit="FMU", file=sys.stderr, leave=False) as bar:
+        for spec, digest, problem in bar:
+            bar.set_postfix_str(spec.model_identifier, refresh=True)
             build_fmu(spec, out_dir, digest)
             if log:
-                log(f"rebuilt {problem}" if problem else f"built {path}")
-        result[name] = path
-    return result
+                log(f"rebuilt {problem}" if problem else f"built {out_dir / spec.filename}")
+    return {name: out_dir / specs[name].filename for name in wanted}
+
+
+def build_estimate(todo: list[tuple[FmuSpec, str, str | None]]) -> str:
+    """About how long building ``todo`` takes: a few seconds an FMU, and about 10 s for each package whose
+    kernels numba compiles for the first time."""
+    folders = packages()
+    first = {name for spec, _, _ in todo for name in carried(spec)
+             if (folders[name] / KERNELS).is_file() and not kernels.is_cached(folders[name] / KERNELS)}
+    return f"about {3 * len(todo) + 10 * len(first)} s"

@@ -8,8 +8,8 @@ and bytes of the extension module ``_compiled`` built from one package's ``kerne
   --in-place`` carries them) when it imports here and was compiled from that source; else
 - one compiled in a child process (``python -m master.build.kernels KERNELS OUT``) for the
   generic CPU of the platform, so that an FMU runs on any machine of that platform,
-  cached per (source, Python, numba, this file) in ``$CABLE_COSIM_NATIVE_CACHE`` or
-  ``~/.cache/cable-cosim/native``, next to the FMI library (:mod:`master.native`); else
+  cached per (source, Python, numba, this file) in the ``native`` cache, next to the FMI
+  library (:mod:`master.cache`, :mod:`master.build.native`); else
 - None when numba is not installed (one line says so: the FMUs run the Python form; the
   ``fast`` extra installs numba).
 
@@ -32,7 +32,9 @@ from pathlib import Path
 from types import ModuleType
 
 from fmu_support.compiled import ENV, EXTENSION, source_hash
-from master.build import native
+
+from ..cache import cache_dir
+from .native import warn_once
 
 NO_NUMBA = ("cable-cosim: numba is not installed; the FMUs run their kernels in Python "
             "(pip install 'cable-cosim[fast]' for the compiled kernels)")
@@ -63,7 +65,7 @@ def extension(kernels: Path | str) -> tuple[str, bytes] | None:
     if os.environ.get(ENV) == "python":
         return None
     kernels = Path(kernels).resolve()
-    path = shipped(kernels) or _compiled(kernels, native.cache_dir())
+    path = shipped(kernels) or _compiled(kernels, cache_dir("native"))
     return None if path is None else (file_name(), path.read_bytes())
 
 
@@ -112,14 +114,26 @@ def digest(kernels: Path | str) -> str:
     return "python" if numba is None else _key(kernels.read_bytes(), numba)
 
 
+def is_cached(kernels: Path | str) -> bool:
+    """Whether :func:`extension` of ``kernels`` has nothing to compile (shipped, cached, or not compiled at all)."""
+    kernels = Path(kernels).resolve()
+    numba = numba_version()
+    if os.environ.get(ENV) == "python" or numba is None or shipped(kernels) is not None:
+        return True
+    return _target(kernels, cache_dir("native"), numba).is_file()
+
+
+def _target(kernels: Path, cache: Path, numba: str) -> Path:
+    return cache / f"kernels-{kernels.parent.name}-{_key(kernels.read_bytes(), numba)}" / file_name()
+
+
 @functools.cache
 def _compiled(kernels: Path, cache: Path) -> Path | None:
     numba = numba_version()
     if numba is None:
-        native._warn(NO_NUMBA)
+        warn_once(NO_NUMBA)
         return None
-    source = kernels.read_bytes()
-    target = cache / f"kernels-{kernels.parent.name}-{_key(source, numba)}" / file_name()
+    target = _target(kernels, cache, numba)
     if target.is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -130,7 +144,7 @@ def _compiled(kernels: Path, cache: Path) -> Path | None:
         built = Path(tmp) / file_name()
         if proc.returncode != 0 or not built.is_file():
             lines = (proc.stderr or proc.stdout).strip().splitlines()
-            native._warn(f"cable-cosim: compiling {kernels} with numba failed ({lines[-1] if lines else 'no output'});"
+            warn_once(f"cable-cosim: compiling {kernels} with numba failed ({lines[-1] if lines else 'no output'});"
                          " the FMUs run their kernels in Python")
             return None
         os.replace(built, target)
@@ -169,11 +183,11 @@ def compile_kernels(kernels: Path, out_dir: Path) -> Path:
 def main(argv: list[str]) -> int:
     """``KERNELS OUT``: compile one module into OUT; ``--in-place``: every package's kernels.py next to it."""
     if argv == ["--in-place"]:
-        from master.build.fmus import KERNELS, PACKAGE_DIRS
+        from .layout import KERNELS, PROJECT_PACKAGES
 
-        for folder in PACKAGE_DIRS:
+        for folder in PROJECT_PACKAGES.values():
             if (folder / KERNELS).is_file():
-                built = _compiled((folder / KERNELS).resolve(), native.cache_dir())
+                built = _compiled((folder / KERNELS).resolve(), cache_dir("native"))
                 if built is None:
                     return 1
                 shutil.copyfile(built, folder / file_name())

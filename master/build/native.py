@@ -4,12 +4,11 @@
 ``libpythonfmu-export.so`` as the Linux binary of our FMUs (the README next to
 it says why and how it behaves). This module compiles it with the machine's C
 compiler against this interpreter's headers and fmpy's copy of the FMI 2.0
-headers, once per (source, Python, compiler): the result is cached in
-``$CABLE_COSIM_NATIVE_CACHE`` or ``$XDG_CACHE_HOME/cable-cosim/native``
-(default ``~/.cache/cable-cosim/native``), written under a temporary name and
+headers, once per (source, Python, compiler): the result is cached in the
+``native`` cache (:mod:`master.cache`), written under a temporary name and
 renamed into place, so concurrent builds are safe.
 
-For the build (``master/build.py``): an FMU's Linux binary is the archive member
+For the build (:mod:`master.build.fmus`): an FMU's Linux binary is the archive member
 :func:`linux_member` ``(model_identifier)``; :func:`library_bytes` gives the bytes
 to store there, or None when no compiler or no Python headers are available
 (then the stock binary stays, and one warning line is printed);
@@ -32,6 +31,8 @@ from pathlib import Path
 
 import fmu_support
 
+from ..cache import cache_dir
+
 SOURCE = Path(fmu_support.__file__).resolve().parent / "native" / "cable_cosim_fmi2.c"
 FLAGS = ["-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
 NO_COMPILER = ("cable-cosim: no C compiler found; the FMUs use PythonFMU's stock library, which may abort some "
@@ -40,7 +41,8 @@ NO_COMPILER = ("cable-cosim: no C compiler found; the FMUs use PythonFMU's stock
 _warned: set[str] = set()
 
 
-def _warn(text: str) -> None:
+def warn_once(text: str) -> None:
+    """Print ``text`` on stderr, once per process."""
     if text not in _warned:
         _warned.add(text)
         print(text, file=sys.stderr)
@@ -72,14 +74,6 @@ def fmi_include() -> Path | None:
     return inc if (inc / "fmi2Functions.h").is_file() else None
 
 
-def cache_dir() -> Path:
-    env = os.environ.get("CABLE_COSIM_NATIVE_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "cable-cosim" / "native"
-
-
 def source_digest() -> str:
     """sha256 of the library's C source (for build stamps); "missing" if the source is not installed."""
     return hashlib.sha256(SOURCE.read_bytes()).hexdigest() if SOURCE.is_file() else "missing"
@@ -106,12 +100,12 @@ def _key(cc: str, py_inc: Path, fmi_inc: Path) -> str:
 @functools.cache
 def _compiled(cache: Path) -> Path | None:
     if not SOURCE.is_file():
-        _warn(f"cable-cosim: {SOURCE} is not installed; the FMUs use PythonFMU's stock library, which may abort "
+        warn_once(f"cable-cosim: {SOURCE} is not installed; the FMUs use PythonFMU's stock library, which may abort "
               "some native hosts at exit (see fmu_support/native/README.md)")
         return None
     cc, py_inc, fmi_inc = compiler(), python_include(), fmi_include()
     if cc is None or py_inc is None or fmi_inc is None:
-        _warn(NO_COMPILER if cc is None else NO_COMPILER.replace(
+        warn_once(NO_COMPILER if cc is None else NO_COMPILER.replace(
             "no C compiler found", "no Python C headers found" if py_inc is None else "no FMI 2.0 headers found"))
         return None
     target = cache / f"cable_cosim_fmi2-{_key(cc, py_inc, fmi_inc)}.so"
@@ -125,7 +119,7 @@ def _compiled(cache: Path) -> Path | None:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         if proc.returncode != 0:
             first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip()[:200])
-            _warn(f"cable-cosim: compiling {SOURCE.name} failed ({first}); the FMUs use PythonFMU's stock library")
+            warn_once(f"cable-cosim: compiling {SOURCE.name} failed ({first}); the FMUs use PythonFMU's stock library")
             return None
         os.chmod(tmp, 0o755)
         os.replace(tmp, target)
@@ -137,7 +131,7 @@ def _compiled(cache: Path) -> Path | None:
 
 def export_library(cache: Path | str | None = None) -> Path | None:
     """Path of the compiled library (compiled on first use), or None with one warning line on stderr."""
-    return _compiled(Path(cache) if cache is not None else cache_dir())
+    return _compiled(Path(cache) if cache is not None else cache_dir("native"))
 
 
 def library_bytes(cache: Path | str | None = None) -> bytes | None:

@@ -10,7 +10,7 @@ from plant_fmu.params import PlantParams
 from signal_fmu.reference import SCENARIOS
 
 from ..cosim import COUPLINGS, ConfigError, RunConfig
-from ..registry import CONTROLLERS
+from ..registry import controllers, get_controller
 
 DEFAULTS = RunConfig()
 
@@ -30,7 +30,7 @@ def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True) -> N
 
     ``coupling=False`` leaves out --coupling, for commands whose coupling is fixed.
     """
-    parser.add_argument("--controller", default=DEFAULTS.controller, choices=sorted(CONTROLLERS),
+    parser.add_argument("--controller", default=DEFAULTS.controller, choices=list(controllers()),
                         help="control law (FMU) to run")
     parser.add_argument("--scenario", default=DEFAULTS.scenario, choices=sorted(SCENARIOS),
                         help="reference trajectory: sine = simulation one (sin(pi t/6) + sin(pi t/8)), "
@@ -92,8 +92,8 @@ def _is_integer(name: str, controller: str) -> bool:
     schemas: list[Any]
     if component == "plant":
         schemas = [PlantParams()]
-    elif component == "controller" and controller in CONTROLLERS:
-        schemas = [CONTROLLERS[controller].default_params()]
+    elif component == "controller" and controller in controllers():
+        schemas = [get_controller(controller).default_params()]
     elif component == "reference":
         schemas = [reference() for reference in SCENARIOS.values()]
     else:

@@ -1,7 +1,7 @@
 """Figures of a run and of the comparison: one style for all of them.
 
 Every figure has one axis per quantity, its unit in the axis label, the
-controllers told apart by colour and line style (:data:`STYLE`, Okabe-Ito
+controllers told apart by colour and line style (:func:`styles`, Okabe-Ito
 colours, safe for colour-blind readers), and the legend below the axes. A
 time history is split into the initial transient (t <= 2 s,
 :data:`master.metrics.STEADY_FROM`) and the steady phase, side by side, each
@@ -11,6 +11,7 @@ import); matplotlib is imported only when a figure is drawn.
 """
 from __future__ import annotations
 
+import functools
 import os
 import textwrap
 from collections.abc import Sequence
@@ -19,29 +20,41 @@ from typing import Any
 
 import numpy as np
 
-from ..registry import CONTROLLERS
+from ..registry import controllers, get_controller
 from .metrics import STEADY_FROM
 
 DPI = 120
 # zlib level of the PNGs: these line plots come out about 8 % larger than at Pillow's default of 6, in a tenth of
 # the encoding time (the same pixels)
 PNG_COMPRESSION = 1
-# controller -> (colour, line style, label); the proposed law is drawn on top of the others
-STYLE: dict[str, tuple[str, Any, str]] = {
-    "pid_fontsm": ("#000000", "-", CONTROLLERS["pid_fontsm"].label),
-    "pid_nftsm": ("#D55E00", (0, (5, 1.5)), CONTROLLERS["pid_nftsm"].label),
-    "pid1": ("#0072B2", (0, (6, 1.5, 1, 1.5)), CONTROLLERS["pid1"].label),
-    "pid2": ("#009E73", (0, (1.5, 1)), CONTROLLERS["pid2"].label),
-    "tde_smc": ("#56B4E9", (0, (8, 1.5, 1, 1.5, 1, 1.5)), CONTROLLERS["tde_smc"].label),
-}
+# the line styles of the controllers in table order (Okabe-Ito colours); a controller whose ControllerSpec gives
+# no style takes the next one
+PALETTE: tuple[tuple[str, Any], ...] = (
+    ("#000000", "-"), ("#D55E00", (0, (5, 1.5))), ("#0072B2", (0, (6, 1.5, 1, 1.5))), ("#009E73", (0, (1.5, 1))),
+    ("#56B4E9", (0, (8, 1.5, 1, 1.5, 1, 1.5))), ("#E69F00", (0, (3, 1, 1, 1))), ("#CC79A7", (0, (4, 2))),
+    ("#F0E442", (0, (1, 1, 4, 1))),
+)
+
+
+@functools.cache
+def styles() -> dict[str, tuple[str, Any, str]]:
+    """controller -> (colour, line style, label) for every registered controller."""
+    out: dict[str, tuple[str, Any, str]] = {}
+    free = iter(PALETTE * (1 + len(controllers()) // len(PALETTE)))
+    for name, spec in controllers().items():
+        colour, ls = spec.style if spec.style is not None else next(free)
+        out[name] = (colour, ls, spec.label)
+    return out
+
+
 REFERENCE = {"color": "#999999", "lw": 3.0, "alpha": 0.7, "zorder": 1}
 JOINT = {1: ("#0072B2", "-"), 2: ("#D55E00", (0, (5, 1.5)))}  # joint -> (colour, line style)
 
 
 def line_kw(controller: str) -> dict[str, Any]:
     """Keyword arguments of ``Axes.plot`` for a controller's line."""
-    colour, ls, label = STYLE[controller]
-    on_top = controller == "pid_fontsm"
+    colour, ls, label = styles()[controller]
+    on_top = controller == next(iter(controllers()))  # the first in table order: the paper's proposed law
     return {"color": colour, "ls": ls, "label": label, "lw": 1.1 if on_top else 1.0, "zorder": 5 if on_top else 3}
 
 
@@ -52,7 +65,7 @@ def unit(text: str) -> str:
 
 def output_unit(controller: str, name: str) -> str:
     """The unit of a controller output, from its law's ``OUTPUTS`` spec."""
-    for base, _, u in CONTROLLERS[controller].law.OUTPUTS:
+    for base, _, u in get_controller(controller).law.OUTPUTS:
         if base == name:
             return unit(u)
     raise KeyError(f"{controller} has no output {name!r}")

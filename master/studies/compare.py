@@ -24,15 +24,18 @@ from typing import Any
 import numpy as np
 
 from ..cosim import RunConfig
-from ..registry import CONTROLLERS
+from ..registry import controllers as registered
+from ..registry import get_controller
 from ..results import figures
 from ..results.files import atomic_write, run_table, tracking_metrics, write_run
 from ..results.metrics import METRIC_COLUMNS, REACH_TOL, STEADY_FROM, run_metrics
 
 SCENARIOS_ORDER = ("sine", "triangle")
-CONTROLLERS_ORDER = ("pid_fontsm", "pid_nftsm", "pid1", "pid2", "tde_smc")
-# the order the runs start in: the laws that most figures draw first, so that the figures start early
-RUN_ORDER = ("pid_nftsm", "pid_fontsm", "tde_smc", "pid1", "pid2")
+
+
+def paper_controllers() -> tuple[str, ...]:
+    """The paper's controllers, in table order: the built-in ones (a plugin's joins through ``controllers``)."""
+    return tuple(name for name, spec in registered().items() if spec.law.__module__.startswith("controller_fmu."))
 FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, van, van zoom)
     "sine": (3, 4, 5, 6, 7, 8, 9),
     "triangle": (10, 11, 12, 13, 14, 15, 16),
@@ -41,7 +44,7 @@ FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, 
 
 def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, step: float = 1e-3,
             tde_delay_steps: int = 1, coupling: str = "gauss-seidel", fmu_dir: str = "fmus",
-            controllers=CONTROLLERS_ORDER, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
+            controllers=None, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
             figures: bool = True, log=print, client=None) -> dict[str, Any]:
     """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the runs.
 
@@ -55,6 +58,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     from .study import execute, open_client
 
     csv_writer()  # the runs' CSVs can be written: told before any run
+    controllers = tuple(controllers or paper_controllers())
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = run_specs(stop_time, step, tde_delay_steps, coupling, fmu_dir, controllers, scenarios)
@@ -89,7 +93,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
 
     # the cluster first: its workers start while the FMUs are checked (and built if stale)
     with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
-        build_all(fmu_dir, names={"CablePlant"} | {CONTROLLERS[name].fmu for name in controllers},
+        build_all(fmu_dir, names={"CablePlant"} | {get_controller(name).fmu for name in controllers},
                   log=(lambda m: log(m)) if log else None)
         if figures:
             drawing = FigureTasks(c, scenarios, controllers, out_dir)
@@ -106,14 +110,16 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
 
 
 def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int = 1, coupling: str = "gauss-seidel",
-              fmu_dir: str | Path = "fmus", controllers=CONTROLLERS_ORDER,
+              fmu_dir: str | Path = "fmus", controllers=None,
               scenarios=SCENARIOS_ORDER) -> list[dict[str, Any]]:
-    """The run specs of a comparison (:mod:`master.study`'s form), scenario by scenario in :data:`RUN_ORDER`."""
+    """The run specs of a comparison (:mod:`master.studies.study`'s form), scenario by scenario; the controllers that
+    most figures draw start first (:func:`run_order`), so that the figures start early."""
     from .spec import run_id
 
     specs = []
+    controllers = tuple(controllers or paper_controllers())
     for s in scenarios:
-        for c in sorted(controllers, key=RUN_ORDER.index):
+        for c in run_order(controllers, s):
             cfg = RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
                             coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
             cfg.validate()
@@ -127,7 +133,7 @@ def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int 
 def metrics_rows(tables) -> list[dict[str, Any]]:
     rows = []
     for s in SCENARIOS_ORDER:
-        for c in CONTROLLERS_ORDER:
+        for c in registered():
             if (s, c) not in tables:
                 continue
             table, meta = tables[(s, c)]
@@ -203,31 +209,40 @@ def metric_definitions() -> str:
 
 
 # -------------------------------------------------------------------- figures
-ADAPTIVE = ("pid_fontsm", "pid_nftsm")
-TDE_LAWS = ("pid_fontsm", "pid_nftsm", "tde_smc")
+def with_output(name: str) -> tuple[str, ...]:
+    """The registered controllers whose law outputs ``name`` (``k_hat``: the adaptive laws, ``H_hat``: the TDE laws)."""
+    return tuple(c for c, spec in registered().items() if any(base == name for base, _, _ in spec.law.OUTPUTS))
+
+
+def run_order(controllers, s: str) -> list[str]:
+    """``controllers`` by the number of the figures of scenario ``s`` that draw them (most first), then table order."""
+    uses = [u for _, u, _ in scenario_figures(s)]
+    position = list(registered())
+    return sorted(controllers, key=lambda c: (-sum(c in u for u in uses), position.index(c)))
 
 
 def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., Any]]]:
     """The paper's figures of scenario ``s``: ``(file name, controllers it draws, draw(runs) -> figure)``.
 
     ``runs``: {controller: (table, meta)} of the runs of those controllers that gave a table, in
-    :data:`CONTROLLERS_ORDER`; a figure is drawn when at least one of them did.
+    table order; a figure is drawn when at least one of them did.
     """
     f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = FIGURES[s]
+    every = tuple(registered())
     ref = f"{'sinusoidal' if s == 'sine' else 'triangular wave'} reference"
     return [
-        (f"fig{f_track:02d}_{s}_tracking.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
+        (f"fig{f_track:02d}_{s}_tracking.png", every, lambda runs: _per_joint(
             runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
             lambda table, meta, j: table[f"plant.q[{j}]"], ref=True, zoom=0.15)),
-        (f"fig{f_err:02d}_{s}_tracking_error.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
+        (f"fig{f_err:02d}_{s}_tracking_error.png", every, lambda runs: _per_joint(
             runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
             lambda table, meta, j: table[f"reference.qd[{j}]"] - table[f"plant.q[{j}]"])),
-        (f"fig{f_tau:02d}_{s}_control.png", CONTROLLERS_ORDER, lambda runs: _per_joint(
+        (f"fig{f_tau:02d}_{s}_control.png", every, lambda runs: _per_joint(
             runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
             lambda table, meta, j: table[f"controller.tau[{j}]"], zoom=0.25)),
-        (f"fig{f_khat:02d}_{s}_k_hat.png", ADAPTIVE, lambda runs: _k_hat(
+        (f"fig{f_khat:02d}_{s}_k_hat.png", with_output("k_hat"), lambda runs: _k_hat(
             runs, list(runs), f"Fig. {f_khat}: adaptive gain k_hat, {ref}")),
-        (f"fig{f_tde:02d}_{s}_tde_error.png", TDE_LAWS, lambda runs: _per_joint(
+        (f"fig{f_tde:02d}_{s}_tde_error.png", with_output("H_hat"), lambda runs: _per_joint(
             runs, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error, zoom=0.1)),
         (f"fig{f_van:02d}_{s}_van_singular.png", ("pid_nftsm",), lambda runs: _van(
             runs["pid_nftsm"][0], f"Fig. {f_van}: Van's control, {ref}: de, u_bar and the singular element")),
@@ -241,7 +256,7 @@ def comparison_figures(tables):
     """Yield ``(file name, figure)`` for the paper's Figures 3-16, one figure at a time."""
     for s in FIGURES:
         for name, uses, draw in scenario_figures(s):
-            runs = {c: tables[(s, c)] for c in CONTROLLERS_ORDER if c in uses and (s, c) in tables}
+            runs = {c: tables[(s, c)] for c in registered() if c in uses and (s, c) in tables}
             if runs:
                 yield name, draw(runs)
 
@@ -339,7 +354,7 @@ def _k_hat(runs, adaptive, title):
     for col, c in enumerate(adaptive):
         table = runs[c][0]
         u = figures.output_unit(c, "k_hat")
-        axes[0][col].set_title(CONTROLLERS[c].label, fontsize=9)
+        axes[0][col].set_title(get_controller(c).label, fontsize=9)
         for j, ax in zip((1, 2), axes[:, col]):
             ax.plot(table["time"], table[f"controller.k_hat[{j}]"], **figures.line_kw(c))
             ax.set_ylabel(f"joint {j}: k_hat [{u}]")
@@ -419,16 +434,16 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
              f"Gauss-Seidel coupling, Table 1 parameters unchanged. Wall time of the whole comparison: "
              f"{wall:.1f} s with {jobs} parallel process(es). The metrics (`metrics.csv`, `metrics.md`) are defined "
              f"at the end of this report. Verdicts below are computed from the metrics.\n")
-    names = {c: CONTROLLERS[c].label for c in CONTROLLERS_ORDER}
+    names = {c: spec.label for c, spec in registered().items()}
     present = sorted({c for (_, c) in tables})
     for s in SCENARIOS_ORDER:
-        if not any((s, c) in tables for c in CONTROLLERS_ORDER):
+        if not any((s, c) in tables for c in registered()):
             continue
         L.append(f"\n## Simulation {'one (sine)' if s == 'sine' else 'two (triangle)'}\n")
         # claim 1
         L.append("**Claim: the proposed control gives the smallest steady-phase tracking error.**\n")
         for j in (1, 2):
-            vals = {c: _get(rows, s, c, j, "rms_e_steady") for c in CONTROLLERS_ORDER if (s, c) in tables}
+            vals = {c: _get(rows, s, c, j, "rms_e_steady") for c in registered() if (s, c) in tables}
             vals = {c: v for c, v in vals.items() if v is not None}
             if not vals:
                 L.append(f"- joint {j}: no steady phase in this run (t <= 2 s).\n")
@@ -441,8 +456,8 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
         L.append("\n**Claim: the PIDs converge fastest at the start but oscillate there, and are the worst in the "
                  "steady phase.**\n")
         for j in (1, 2):
-            reach = {c: _get(rows, s, c, j, "t_reach") for c in CONTROLLERS_ORDER if (s, c) in tables}
-            steady = {c: _get(rows, s, c, j, "rms_e_steady") for c in CONTROLLERS_ORDER if (s, c) in tables}
+            reach = {c: _get(rows, s, c, j, "t_reach") for c in registered() if (s, c) in tables}
+            steady = {c: _get(rows, s, c, j, "rms_e_steady") for c in registered() if (s, c) in tables}
             if not reach:
                 continue
             rtxt = ", ".join(f"{names[c]} {reach[c]:.3g} s" if reach[c] is not None else f"{names[c]} never"
@@ -515,7 +530,7 @@ def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, job
     L.append(markdown_table(rows))
     L.append("\n" + metric_definitions())
     if present:
-        L.append("\nControllers: " + "; ".join(f"`{c}` = {names[c]}" for c in CONTROLLERS_ORDER if c in present)
+        L.append("\nControllers: " + "; ".join(f"`{c}` = {names[c]}" for c in registered() if c in present)
                  + ".\n")
     p = out_dir / "REPORT.md"
     atomic_write(p, lambda f: f.write("".join(L)))

@@ -2,7 +2,7 @@
 
 A study file names the runs of a parameter study::
 
-    controllers = ["pid_fontsm", "tde_smc"]     # names of master.controllers.CONTROLLERS
+    controllers = ["pid_fontsm", "tde_smc"]     # registered controllers (master.registry)
     scenarios = ["sine", "triangle"]
     stop_time = 20.0                            # s
     step = 1e-3                                 # s
@@ -53,7 +53,8 @@ from signal_fmu.reference import SCENARIOS
 
 from ..cli.options import _is_integer
 from ..cosim import COUPLINGS, ConfigError, RunConfig
-from ..registry import CONTROLLERS
+from ..registry import controllers as registered_controllers
+from ..registry import get_controller
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -162,7 +163,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
             fail(key, f"{value!r} is not allowed: a name is listed twice")
         return list(value)
 
-    controllers = names_list("controllers", list(CONTROLLERS))
+    controllers = names_list("controllers", list(registered_controllers()))
     scenarios = names_list("scenarios", list(SCENARIOS))
 
     def number(key: str, default: float) -> float:
@@ -345,7 +346,7 @@ def sobol_problem(distributions: list[Distribution]) -> dict[str, Any]:
 
 
 def _defaults(controller: str, scenario: str) -> dict[str, dict[str, Any]]:
-    return {"plant": flat_dict(PlantParams()), "controller": flat_dict(CONTROLLERS[controller].default_params()),
+    return {"plant": flat_dict(PlantParams()), "controller": flat_dict(get_controller(controller).default_params()),
             "reference": flat_dict(SCENARIOS[scenario]())}
 
 

@@ -58,7 +58,7 @@ from fmu_support.paramspec import flat_dict
 
 from ..cli.options import HelpFormatter
 from ..cosim import RunConfig, RunResult
-from ..registry import CONTROLLERS
+from ..registry import get_controller
 from ..results.files import atomic_write, run_table, strict_json, tracking_metrics, versions, write_run
 from ..results.metrics import METRIC_COLUMNS, run_metrics
 from .spec import Study, StudyError, load_study
@@ -214,12 +214,12 @@ def execute(specs: list[dict[str, Any]], client, fmu_dir: str | Path, keep_serie
 
     if not specs:
         return
-    names = {"CablePlant"} | {CONTROLLERS[s["controller"]].fmu for s in specs}
+    names = {"CablePlant"} | {get_controller(s["controller"]).fmu for s in specs}
     payloads = {name: client.scatter(p, broadcast=True, hash=False)
                 for name, p in fmu_payloads(fmu_dir, names).items()}
     futures = {}
     for i, spec in enumerate(specs):  # the runs start in the order of specs (priorities 0, -1, ...)
-        fut = client.submit(execute_run, spec, payloads["CablePlant"], payloads[CONTROLLERS[spec["controller"]].fmu],
+        fut = client.submit(execute_run, spec, payloads["CablePlant"], payloads[get_controller(spec["controller"]).fmu],
                             str(fmu_dir), keep_series, key=f"run-{spec['run_id']}-{uuid.uuid4().hex[:8]}",
                             priority=-i)
         futures[fut] = spec
@@ -360,12 +360,12 @@ def run_study(study: Study | str | Path, client=None, out: str | Path | None = N
         out_dir.mkdir(parents=True, exist_ok=True)
         table = RunsCsv(out_dir / "runs.csv", columns, resume)
     todo = [s for s in specs if table is None or s["run_id"] not in table.done]
-    build_all(study.fmu_dir, names={"CablePlant"} | {CONTROLLERS[c].fmu for c in study.controllers},
+    build_all(study.fmu_dir, names={"CablePlant"} | {get_controller(c).fmu for c in study.controllers},
               log=log)
     meta: dict[str, Any] = {"study_file": study.path, "study": study.text, "runs": len(specs),
                             "runs_submitted": len(todo), "resumed": len(specs) - len(todo), "versions": versions(),
                             "fmus": {n: sha for n, (sha, _) in fmu_payloads(
-                                study.fmu_dir, {"CablePlant"} | {CONTROLLERS[c].fmu for c in study.controllers}
+                                study.fmu_dir, {"CablePlant"} | {get_controller(c).fmu for c in study.controllers}
                             ).items()}, "status": "running"}
 
     def write_meta():

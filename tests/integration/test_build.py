@@ -13,8 +13,10 @@ from pathlib import Path
 import pytest
 
 from fmu_support.paramspec import flatten
-from master.build.fmus import BUILD_STAMP, FMUS, build_all, verify_fmu
-from master.registry import CONTROLLERS
+from master.build.fmus import build_all
+from master.build.layout import fmu_specs
+from master.build.stamp import BUILD_STAMP, verify_fmu
+from master.registry import controllers
 from plant_fmu.params import PlantParams
 
 pytestmark = pytest.mark.fmu
@@ -42,7 +44,7 @@ def corrupt_in_place(path: Path, member: str) -> None:
 
 @pytest.fixture
 def copy_dir(fmu_dir, tmp_path):
-    for name in FMUS:
+    for name in fmu_specs():
         shutil.copy(fmu_dir / f"{name}.fmu", tmp_path / f"{name}.fmu")
     return tmp_path
 
@@ -59,7 +61,7 @@ def test_build_rebuilds_an_fmu_corrupted_inside_an_intact_zip_directory(copy_dir
     assert problem is not None and member in problem and "\n" not in problem, problem
     logged: list[str] = []
     build_all(copy_dir, log=logged.append)
-    assert logged == [f"rebuilt {problem}"]
+    assert logged == [f"building 1 FMU into {copy_dir}/ (once, about 3 s)", f"rebuilt {problem}"]
     assert verify_fmu(path) is None
 
 
@@ -90,7 +92,7 @@ def test_verify_names_a_missing_stamp_and_a_file_that_is_not_an_fmu(copy_dir):
     junk.write_bytes(b"not a zip")
     assert "not a readable FMU archive" in verify_fmu(junk)
     assert verify_fmu(copy_dir / "missing.fmu") == f"{copy_dir / 'missing.fmu'}: no such file"
-    assert all(verify_fmu(copy_dir / f"{name}.fmu") is None for name in FMUS)
+    assert all(verify_fmu(copy_dir / f"{name}.fmu") is None for name in fmu_specs())
 
 
 def _starts(root) -> dict[str, str]:
@@ -98,7 +100,7 @@ def _starts(root) -> dict[str, str]:
             if sv.find("Real") is not None and sv.find("Real").get("start") is not None}
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_every_python_file_of_an_fmu_carries_its_hash_checked_bytecode(fmu_dir, name):
     """The FMU's modules load without being compiled, also on a host that writes no bytecode: beside each
     source under resources/, the .pyc of the building Python, valid for that source's hash only (PEP 552)."""
@@ -114,7 +116,7 @@ def test_every_python_file_of_an_fmu_carries_its_hash_checked_bytecode(fmu_dir, 
 
 
 def test_start_values_round_trip_to_the_parameter_defaults(fmu_dir):
-    schemas = {"CablePlant": PlantParams(), **{e.fmu: e.law.Params() for e in CONTROLLERS.values()}}
+    schemas = {"CablePlant": PlantParams(), **{e.fmu: e.law.Params() for e in controllers().values()}}
     checked = 0
     for fmu, params in schemas.items():
         starts = _starts(model_description(fmu_dir / f"{fmu}.fmu"))
@@ -128,13 +130,13 @@ def test_start_values_round_trip_to_the_parameter_defaults(fmu_dir):
     assert plant["g"] == "9.8" and float(plant["tau_d_frequency"]) == math.pi / 2
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_every_start_value_is_the_shortest_repr_of_a_float(fmu_dir, name):
     for text in _starts(model_description(fmu_dir / f"{name}.fmu")).values():
         assert repr(float(text)) == text
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_every_fmu_declares_fmu_state_and_the_default_experiment(fmu_dir, name):
     root = model_description(fmu_dir / f"{name}.fmu")
     cs = root.find("CoSimulation")

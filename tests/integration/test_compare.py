@@ -11,7 +11,7 @@ import pytest
 
 from master.cli.main import main
 from master.results.metrics import METRIC_COLUMNS
-from master.studies.compare import CONTROLLERS_ORDER, FIGURES, SCENARIOS_ORDER
+from master.studies.compare import FIGURES, SCENARIOS_ORDER, paper_controllers
 
 pytestmark = pytest.mark.fmu
 STOP = 2.5  # s: long enough for a steady phase (t > 2 s)
@@ -27,7 +27,7 @@ def compare_dir(fmu_dir, tmp_path_factory):
 
 def test_every_file_is_written(compare_dir):
     for s in SCENARIOS_ORDER:
-        for c in CONTROLLERS_ORDER:
+        for c in paper_controllers():
             df = pd.read_csv(compare_dir / f"{s}_{c}.csv")
             assert len(df) == int(round(STOP / 1e-3)) + 1 and df.columns[0] == "time"
             assert json.loads((compare_dir / f"{s}_{c}.json").read_text())["status"] == "ok"
@@ -76,7 +76,7 @@ def _independent_metrics(df: pd.DataFrame, joint: int, m_bar: float | None) -> d
 
 def test_metrics_agree_with_a_recomputation_from_the_csvs(compare_dir):
     table = pd.read_csv(compare_dir / "metrics.csv")
-    assert len(table) == len(SCENARIOS_ORDER) * len(CONTROLLERS_ORDER) * 2
+    assert len(table) == len(SCENARIOS_ORDER) * len(paper_controllers()) * 2
     for _, row in table.iterrows():
         df = pd.read_csv(compare_dir / f"{row.scenario}_{row.controller}.csv")
         meta = json.loads((compare_dir / f"{row.scenario}_{row.controller}.json").read_text())

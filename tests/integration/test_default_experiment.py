@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from master.build.fmus import FMUS
+from master.build.layout import fmu_specs
 
 pytestmark = pytest.mark.fmu
 
@@ -25,7 +25,7 @@ os._exit(0)
 
 def test_simulate_fmu_with_its_defaults_runs_every_fmu_to_the_stop_time(fmu_dir):
     procs = {name: subprocess.Popen([sys.executable, "-c", SIMULATE, str(fmu_dir / f"{name}.fmu")],
-                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for name in FMUS}
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for name in fmu_specs()}
     rows, failed = {}, {}
     for name, p in procs.items():
         out, err = p.communicate(timeout=300)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from master.build.fmus import FMUS
+from master.build.layout import fmu_specs
 from tests.integration.fmu_driver import Fmu
 
 pytestmark = pytest.mark.fmu
@@ -20,7 +20,7 @@ def _input_value(k: int, j: int) -> float:
     return 0.05 * ((k * 7 + j * 3) % 11 - 5) + 0.01 * j
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_only_declared_dependencies_change_an_output(fmu_dir, name):
     fmu = Fmu(fmu_dir / f"{name}.fmu", name)
     try:

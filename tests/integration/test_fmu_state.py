@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from master.build.fmus import FMUS
+from master.build.layout import fmu_specs
 from tests.integration.fmu_driver import ClosedLoop, Fmu
 
 pytestmark = pytest.mark.fmu
@@ -28,7 +28,7 @@ def _run(fmu: Fmu, k0: int, n: int) -> list[list[float]]:
     return rows
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_get_step_set_step_continues_bit_for_bit(fmu_dir, name):
     fmu = Fmu(fmu_dir / f"{name}.fmu", name)
     try:
@@ -47,7 +47,7 @@ def test_get_step_set_step_continues_bit_for_bit(fmu_dir, name):
         fmu.free()
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_a_serialized_state_continues_bit_for_bit_in_a_fresh_instance(fmu_dir, name):
     fmu = Fmu(fmu_dir / f"{name}.fmu", name)
     unzip = fmu.unzip

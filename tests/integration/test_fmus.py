@@ -11,7 +11,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from master.build.fmus import FMUS, fmu_stamp, is_stale, source_hash
+from master.build.layout import fmu_specs
+from master.build.stamp import fmu_stamp, is_stale, source_hash
 from master.fmi import FmuError, FmuInstance
 
 pytestmark = pytest.mark.fmu
@@ -23,12 +24,12 @@ def model_description(path):
         return ET.fromstring(z.read("modelDescription.xml"))
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_fmpy_validate_finds_no_problem(fmu_dir, name):
     assert validate_fmu(str(fmu_dir / f"{name}.fmu")) == []
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_every_real_has_a_defined_unit_and_a_description(fmu_dir, name):
     root = model_description(fmu_dir / f"{name}.fmu")
     defined = {u.get("name") for u in root.find("UnitDefinitions")}
@@ -68,7 +69,7 @@ def test_controller_torque_depends_on_its_own_joint_inputs(fmu_dir):
 
 def test_fmu_scripts_have_distinct_module_names(fmu_dir):
     mods = []
-    for name in FMUS:
+    for name in fmu_specs():
         with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
             mods.append(z.read("resources/slavemodule.txt").decode().strip())
     assert len(set(mods)) == len(mods)
@@ -76,10 +77,12 @@ def test_fmu_scripts_have_distinct_module_names(fmu_dir):
 
 def test_build_stamp_detects_stale_fmus(fmu_dir, tmp_path):
     path = fmu_dir / "CablePlant.fmu"
-    assert fmu_stamp(path)["source_hash"] == source_hash()
-    assert not is_stale(path)
+    digest = source_hash(fmu_specs()["CablePlant"])
+    assert fmu_stamp(path)["source_hash"] == digest
+    assert digest != source_hash(fmu_specs()["Reference"])  # each FMU's stamp hashes what it carries
+    assert not is_stale(path, digest)
     assert is_stale(path, digest="0" * 64)
-    assert is_stale(tmp_path / "missing.fmu")
+    assert is_stale(tmp_path / "missing.fmu", digest)
 
 
 def test_plant_fmu_rejects_bad_parameters_itself(fmu_dir):
@@ -167,7 +170,7 @@ def test_mixed_and_partial_blocks_read_and_write_like_single_variables(fmu_dir):
         inst.close()
 
 
-@pytest.mark.parametrize("name", sorted(FMUS))
+@pytest.mark.parametrize("name", sorted(fmu_specs()))
 def test_every_fmu_can_be_instantiated_again_and_again_in_one_process(fmu_dir, name):
     """PythonFMU's loader runs the script again at every instantiation (see fmu_support): same outputs each time."""
     path = fmu_dir / f"{name}.fmu"

@@ -9,7 +9,7 @@ import pytest
 
 from master.cosim import RunConfig, RunResult
 from master.results import figures
-from master.studies.compare import CONTROLLERS_ORDER, FIGURES, comparison_figures
+from master.studies.compare import FIGURES, comparison_figures, paper_controllers
 
 H = 1e-3
 T_END = 3.0  # s: a transient and a steady phase
@@ -37,7 +37,7 @@ def _table(shift: float) -> pd.DataFrame:
 def frames():
     """The runs' tables as read from their CSVs (DataFrames), with the sidecar's parameters."""
     meta = {"parameters": {"controller": {"M_bar[1]": 0.5, "M_bar[2]": 0.2}}}
-    return {(s, c): (_table(0.1 * k), meta) for s in FIGURES for k, c in enumerate(CONTROLLERS_ORDER)}
+    return {(s, c): (_table(0.1 * k), meta) for s in FIGURES for k, c in enumerate(paper_controllers())}
 
 
 @pytest.fixture(scope="module")
@@ -70,11 +70,11 @@ def _check_layout(fig) -> None:
 
 
 def test_style_table_tells_every_controller_apart():
-    assert set(figures.STYLE) == set(CONTROLLERS_ORDER)
-    colours = [colour for colour, _, _ in figures.STYLE.values()]
-    styles = [repr(ls) for _, ls, _ in figures.STYLE.values()]
+    assert set(figures.styles()) == set(paper_controllers())
+    colours = [colour for colour, _, _ in figures.styles().values()]
+    styles = [repr(ls) for _, ls, _ in figures.styles().values()]
     assert len(set(colours)) == len(colours) and len(set(styles)) == len(styles)
-    assert len({label for _, _, label in figures.STYLE.values()}) == len(CONTROLLERS_ORDER)
+    assert len({label for _, _, label in figures.styles().values()}) == len(paper_controllers())
 
 
 def test_run_figure(tmp_path):
@@ -143,11 +143,11 @@ def test_comparison_figures(tables):
         if "tde_error" in name:  # the proposed law drawn on top
             for ax in fig.axes:
                 lines = {line.get_label(): line.get_zorder() for line in ax.get_lines()}
-                top = figures.STYLE["pid_fontsm"][2]
+                top = figures.styles()["pid_fontsm"][2]
                 assert lines[top] == max(lines.values())
         if "tracking_error" in name or "control" in name:  # five controllers, each in its own style
             styles = {(line.get_color(), repr(line.get_linestyle())) for line in fig.axes[0].get_lines()}
-            assert len(styles) == len(CONTROLLERS_ORDER)
+            assert len(styles) == len(paper_controllers())
         if name.endswith("_zoom.png"):  # de, u_bar and the singular element each on its own axis
             ylabels = [ax.get_ylabel() for ax in fig.axes[::2]]
             assert [label.split(" [")[0] for label in ylabels][:2] == ["de", "u_bar"]

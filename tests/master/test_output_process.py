@@ -12,7 +12,7 @@ from PIL import Image
 
 from master.results.files import CsvSink, figure_table, write_csv
 from master.results.output import FIGURE_COLUMNS, FigureRows, OutputProcess
-from master.studies.compare import CONTROLLERS_ORDER, FIGURES, FigureTasks, scenario_figures
+from master.studies.compare import FIGURES, FigureTasks, paper_controllers, scenario_figures
 
 COLUMNS = ["time", "reference.qd[1]", "reference.qd[2]", "plant.q[1]", "plant.dq[1]", "plant.q[2]",
            "controller.tau[1]", "controller.tau[2]", "controller.k_hat[1]"]
@@ -136,7 +136,7 @@ class Client:
 
 def test_each_comparison_figure_is_submitted_once_all_the_runs_it_draws_have_finished():
     client = Client()
-    tasks = FigureTasks(client, ("sine", "triangle"), CONTROLLERS_ORDER, Path("out"))
+    tasks = FigureTasks(client, ("sine", "triangle"), paper_controllers(), Path("out"))
     tasks.finished("sine", "pid_nftsm", ("sine", "pid_nftsm"))
     assert client.submitted == [("fig08_sine_van_singular.png", ["pid_nftsm"]),
                                 ("fig09_sine_van_singular_zoom.png", ["pid_nftsm"])]

@@ -1,0 +1,89 @@
+"""What the FMUs are built from: their wrapper scripts and the packages each one carries.
+
+The plant, the reference and the TDE buffer are the project's own FMUs; every controller
+of the registry (:mod:`master.registry`) adds the FMU its ControllerSpec names, built from
+its wrapper script. An FMU carries the wrapper's package and every package of the project
+or of a plugin that its modules import, transitively (a plugin law carries
+``controller_fmu`` and ``fmu_support``), so that it is self-contained.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import functools
+from pathlib import Path
+
+import controller_fmu
+import fmu_support
+import plant_fmu
+import signal_fmu
+
+from ..registry import controllers
+
+#: the project's packages an FMU can carry: name -> folder
+PROJECT_PACKAGES: dict[str, Path] = {p.__name__: Path(p.__file__).resolve().parent  # type: ignore[arg-type]
+                                     for p in (plant_fmu, controller_fmu, signal_fmu, fmu_support)}
+#: a package's fast form; the FMU also carries its compiled extension when numba can build it (master.build.kernels)
+KERNELS = "kernels.py"
+
+
+@dataclasses.dataclass(frozen=True)
+class FmuSpec:
+    """One FMU to build: its model identifier, its PythonFMU wrapper script, and whether its step may vary."""
+
+    model_identifier: str
+    script: Path
+    variable_step: bool  # canHandleVariableCommunicationStepSize
+
+    @property
+    def filename(self) -> str:
+        return f"{self.model_identifier}.fmu"
+
+    @property
+    def package(self) -> str:
+        """The wrapper's package (the folder name of its script)."""
+        return self.script.parent.name
+
+
+def fmu_specs() -> dict[str, FmuSpec]:
+    """Every FMU: the plant, one per controller FMU of the registry (in table order), the reference, the TDE buffer."""
+    specs = [FmuSpec("CablePlant", PROJECT_PACKAGES["plant_fmu"] / "cable_plant_fmu.py", True)]
+    for spec in controllers().values():
+        if all(s.model_identifier != spec.fmu for s in specs):
+            specs.append(FmuSpec(spec.fmu, Path(spec.wrapper).resolve(), False))
+    specs += [FmuSpec("Reference", PROJECT_PACKAGES["signal_fmu"] / "reference_fmu.py", True),
+              FmuSpec("TdeDelay", PROJECT_PACKAGES["signal_fmu"] / "tde_delay_fmu.py", False)]
+    return {s.model_identifier: s for s in specs}
+
+
+def packages() -> dict[str, Path]:
+    """Every package an FMU can carry, the project's and the plugins': name -> folder."""
+    out = dict(PROJECT_PACKAGES)
+    for spec in fmu_specs().values():
+        out.setdefault(spec.package, spec.script.parent)
+    return out
+
+
+def carried(spec: FmuSpec) -> list[str]:
+    """The packages ``spec``'s FMU carries: the wrapper's package first, then those its modules import (sorted)."""
+    known = packages()
+    found, todo = {spec.package}, [spec.package]
+    while todo:
+        for name in _imported(known[todo.pop()], frozenset(known)):
+            if name not in found:
+                found.add(name)
+                todo.append(name)
+    return [spec.package] + sorted(found - {spec.package})
+
+
+@functools.cache
+def _imported(folder: Path, known: frozenset[str]) -> frozenset[str]:
+    """The packages of ``known`` that the modules in ``folder`` import."""
+    names: set[str] = set()
+    for f in folder.glob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+            elif isinstance(node, ast.Import):
+                names.update(a.name.split(".")[0] for a in node.names)
+    return frozenset(names & known)
