@@ -25,7 +25,8 @@ import plant_fmu.kernels
 from controller_fmu.base import INPUT_NAMES
 from master.build.fmus import build_all
 from master.build.kernels import import_built
-from master.cosim import RunConfig, run
+from master.config import RunSpec
+from master.cosim import run
 from master.registry import get_controller
 from plant_fmu.dynamics import CablePlantModel
 from signal_fmu.tde_buffer import TdeBuffer
@@ -50,10 +51,8 @@ def main() -> None:
     entry = get_controller(args.controller)
     with tempfile.TemporaryDirectory() as tmp:
         build_all(tmp, names={"CablePlant", entry.fmu}, log=None)
-        cfg = RunConfig(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time,
-                        fmu_dir=tmp, progress=False)
-        params = cfg.validate()
-        runs = [run(params) for _ in range(args.repeat)]
+        cfg = RunSpec(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time)
+        runs = [run(cfg, tmp, progress=False) for _ in range(args.repeat)]
     for r in runs:
         assert r.ok, r.message
     res = runs[-1]
@@ -69,14 +68,14 @@ def main() -> None:
         law_fast = import_built(controller_fmu.kernels.__file__, tmp) or controller_fmu.kernels
 
     def time_plant(fast):
-        plant = CablePlantModel(params.plant, fast=fast)
+        plant = CablePlantModel(cfg.plant, fast=fast)
         t0 = time.perf_counter()
         for k in range(n):
             plant.step(k * h, h, tau[k][0], tau[k][1])
         return time.perf_counter() - t0
 
     def time_law(fast):
-        law = entry.law(params.controller, h, fast=fast)
+        law = entry.law(cfg.controller_params, h, fast=fast)
         rows = x_in[:n].tolist()
         t0 = time.perf_counter()
         for r in rows:
@@ -85,10 +84,10 @@ def main() -> None:
         return time.perf_counter() - t0
 
     def time_in_process():
-        plant = CablePlantModel(params.plant, fast=plant_fast)
-        law = entry.law(params.controller, h, fast=law_fast)
+        plant = CablePlantModel(cfg.plant, fast=plant_fast)
+        law = entry.law(cfg.controller_params, h, fast=law_fast)
         tde = TdeBuffer(cfg.tde_delay_steps, h)
-        ref = params.reference.evaluate(np.arange(n + 1) * h).tolist()
+        ref = cfg.reference.evaluate(np.arange(n + 1) * h).tolist()
         t0 = time.perf_counter()
         for k in range(n):
             s = plant.state
@@ -108,7 +107,7 @@ def main() -> None:
     us = lambda s: 1e6 * s / n  # noqa: E731
     sim = args.stop_time
     print(f"closed loop: {entry.label}, {args.scenario}, {sim:g} s at h = {h * 1e3:g} ms ({n} steps), "
-          f"plant n_substeps = {params.plant.n_substeps}")
+          f"plant n_substeps = {cfg.plant.n_substeps}")
     print(f"  {'through FMI (fmpy + PythonFMU), loop only':44s} {us(loop):7.1f} us/step   "
           f"real-time factor {sim / loop:6.1f}x")
     print(f"  {'  whole run incl. FMU load and setup':44s} {us(wall):7.1f} us/step   "

@@ -30,10 +30,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
 from benchmarks.machine import cpu_model, load  # noqa: E402
 from master.build.fmus import build_all  # noqa: E402
-from master.registry import get_controller  # noqa: E402
-from master.results.files import run_table, tracking_metrics, write_run  # noqa: E402
+from master.results.files import run_table, write_run  # noqa: E402
+from master.results.metrics import metrics_of  # noqa: E402
 from master.studies import compare as cmp  # noqa: E402
-from master.studies.study import execute_run, fmu_payloads  # noqa: E402
+from master.studies.engine import execute_run, fmu_payloads  # noqa: E402
 
 
 def _import_run_modules() -> None:
@@ -76,20 +76,18 @@ def main() -> None:
     boot = cluster_start(cores)
     mpl = matplotlib_import()
 
-    specs = cmp.run_specs(fmu_dir=args.fmu_dir)
-    payloads = fmu_payloads(args.fmu_dir, {"CablePlant"} | {get_controller(s["controller"]).fmu for s in specs})
+    planned = cmp.run_specs()
+    payloads = fmu_payloads(args.fmu_dir, {"CablePlant"} | {p.spec.controller_spec.fmu for p in planned})
     runs_s = loop_s = client_s = 0.0
     tables = {}
     with tempfile.TemporaryDirectory() as out:
-        for spec in specs:
+        for p in planned:
             t0 = time.perf_counter()
-            outcome = execute_run(spec, payloads["CablePlant"], payloads[get_controller(spec["controller"]).fmu],
-                                  args.fmu_dir, True)
+            outcome = execute_run(p, payloads["CablePlant"], payloads[p.spec.controller_spec.fmu], True)
             t1 = time.perf_counter()
             result = outcome["result"]
-            paths = write_run(result, out, plot=False, metrics=tracking_metrics(result))
-            tables[(spec["scenario"], spec["controller"])] = (run_table(result),
-                                                              json.loads(paths["json"].read_text()))
+            paths = write_run(result, out, plot=False, metrics=metrics_of(result))
+            tables[(p.spec.scenario, p.spec.controller)] = (run_table(result), json.loads(paths["json"].read_text()))
             runs_s += t1 - t0
             loop_s += result.timing["loop_s"]
             client_s += time.perf_counter() - t1
@@ -109,7 +107,7 @@ def main() -> None:
     least = boot + work / cores
     print(f"the parts of cable-cosim compare, each alone in one process ({cores} workers):")
     print(f"  cluster start (until every worker has imported a run's modules)   {boot:6.2f} s")
-    print(f"  {len(specs)} runs (execute_run), one after another                      {runs_s:6.2f} s "
+    print(f"  {len(planned)} runs (execute_run), one after another                      {runs_s:6.2f} s "
           f"(loop_s summed {loop_s:5.2f} s)")
     print(f"  the client's share of the runs (CSV, sidecar, tables)             {client_s:6.2f} s")
     print(f"  {n_figures} figures (figure_png)                                        {figures_s:6.2f} s")

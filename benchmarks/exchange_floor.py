@@ -32,7 +32,8 @@ from pythonfmu.builder import FmuBuilder
 from controller_fmu.base import INPUT_NAMES
 from master.build import native
 from master.build.fmus import build_all
-from master.cosim import PLANT_OUTPUTS, ResolvedConfig, RunConfig, run
+from master.config import RunSpec
+from master.cosim import PLANT_OUTPUTS, run
 from master.fmi import FmuInstance
 from master.registry import controllers, get_controller
 
@@ -95,7 +96,8 @@ def build_noop(folder: Path, name: str, model: str, inputs: tuple[str, ...], out
     fmu = Path(FmuBuilder.build_FMU(script, dest=folder, needsExecutionTool=False))
     library = native.library_bytes()
     if library is None:
-        raise SystemExit("cannot compile the project's FMI library (master/native.py): no floor with the same C layer")
+        raise SystemExit("cannot compile the project's FMI library (master/build/native.py): no floor with the same "
+                         "C layer")
     native.install_library(fmu, library)
     with zipfile.ZipFile(fmu) as z:
         assert z.read(native.linux_member(name)) == library
@@ -109,20 +111,20 @@ def interface(fmu: Path) -> tuple[list[str], list[str]]:
             [v.name for v in md.modelVariables if v.type == "Real" and v.causality == "output"])
 
 
-def loop_us(resolved: ResolvedConfig, plant_path: Path, ctrl_path: Path, repeat: int) -> float:
+def loop_us(spec: RunSpec, plant_path: Path, ctrl_path: Path, repeat: int) -> float:
     """Best loop time per step (us) of ``repeat`` runs of the master's loop over one instantiated pair."""
     plant, ctrl = FmuInstance(plant_path, "plant"), FmuInstance(ctrl_path, "controller")
     try:
         best = float("inf")
         for _ in range(repeat):
-            res = run(resolved, instances=(plant, ctrl))
+            res = run(spec, instances=(plant, ctrl))
             if not res.ok:
                 raise SystemExit(f"{plant_path.name} + {ctrl_path.name}: {res.status}: {res.message}")
             best = min(best, res.timing["loop_s"])
     finally:
         plant.close()
         ctrl.close()
-    return best / resolved.config.n_steps() * 1e6
+    return best / spec.n_steps() * 1e6
 
 
 def main() -> None:
@@ -144,21 +146,22 @@ def main() -> None:
         entries = {n: get_controller(n) for n in names}
         real = build_all(real_dir, names={"CablePlant", *(e.fmu for e in entries.values())}, log=None)
         noop_dir.mkdir()
-        noop_plant = build_noop(noop_dir, "NoopCablePlant", "CablePlant", PLANT_INPUTS, PLANT_OUTPUTS, {})
+        noop_plant = None
         for name, entry in entries.items():
-            cfg = RunConfig(controller=name, scenario=args.scenario, stop_time=args.stop_time, progress=False)
-            resolved = cfg.validate()
-            p_start, c_start = resolved.fmu_start_values()
-            assert not p_start, p_start  # default plant: the master sets no plant parameter
+            cfg = RunSpec(controller=name, scenario=args.scenario, stop_time=args.stop_time)
+            start = cfg.start_values()  # the no-op FMUs take the same parameters as the real ones
+            if noop_plant is None:
+                noop_plant = build_noop(noop_dir, "NoopCablePlant", "CablePlant", PLANT_INPUTS, PLANT_OUTPUTS,
+                                        start["plant"])
             noop_ctrl = noop_dir / f"Noop{entry.fmu}.fmu"
             if not noop_ctrl.exists():
                 noop_ctrl = build_noop(noop_dir, f"Noop{entry.fmu}", entry.fmu, tuple(INPUT_NAMES),
-                                       tuple(entry.law.output_names()), {"sample_period": cfg.step, **c_start})
+                                       tuple(entry.law.output_names()), start["controller"])
             for a, b in ((real["CablePlant"], noop_plant), (real[entry.fmu], noop_ctrl)):
                 if interface(a) != interface(b):
                     raise SystemExit(f"{b.name}: its Real inputs and outputs differ from {a.name}'s")
-            us = loop_us(resolved, real["CablePlant"], real[entry.fmu], args.repeat)
-            floor = loop_us(resolved, noop_plant, noop_ctrl, args.repeat)
+            us = loop_us(cfg, real["CablePlant"], real[entry.fmu], args.repeat)
+            floor = loop_us(cfg, noop_plant, noop_ctrl, args.repeat)
             rtf = 1e6 * cfg.step / us
             print(f"{name:<12}{us:>14.1f}{floor:>15.1f}{us / floor:>8.2f}{rtf:>13.1f}", flush=True)
     print(f"load average at end: {load()}")

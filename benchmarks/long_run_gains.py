@@ -14,7 +14,8 @@ import tempfile
 import numpy as np
 
 from master.build.fmus import build_all
-from master.cosim import RunConfig, run
+from master.config import RunSpec
+from master.cosim import run
 
 
 def main() -> None:
@@ -25,8 +26,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         build_all(tmp, names={"CablePlant", "PidFontsm", "PidNftsm"}, log=None)
         for ctrl in ("pid_fontsm", "pid_nftsm"):
-            res = run(RunConfig(controller=ctrl, scenario=args.scenario, stop_time=args.stop_time, fmu_dir=tmp,
-                                progress=False))
+            res = run(RunSpec(controller=ctrl, scenario=args.scenario, stop_time=args.stop_time), tmp,
+                      progress=False)
             print(f"{ctrl} on {args.scenario}, {args.stop_time:g} s: status {res.status}, wall {res.wall_time:.1f} s")
             t = res.column("time")
             marks = [m for m in (1, 5, 10, 20, 30, 40, 50, 60, 80, 100, 120) if m <= t[-1]]

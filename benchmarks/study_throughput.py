@@ -13,34 +13,31 @@ coupling loop without FMU set-up), and what an FMU instance costs per run: a fre
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
 from pathlib import Path
 
+from master.studies.engine import PlannedRun
 
-def _subset(n: int, stop_time: float, fmu_dir: str) -> list[dict]:
-    from master.studies.spec import load_study, run_id
+
+def _subset(n: int, stop_time: float, fmu_dir: str) -> list[PlannedRun]:
+    from master.studies.spec import load_study
 
     study = load_study(Path(__file__).resolve().parents[1] / "studies" / "robustness.toml", fmu_dir)
-    specs = study.runs()
-    stride = max(1, len(specs) // n)
-    out = []
-    for spec in specs[::stride][:n]:
-        config = {k: spec[k] for k in ("controller", "scenario", "step", "coupling", "tde_delay_steps",
-                                       "divergence_limit", "overrides")}
-        config["stop_time"] = stop_time
-        out.append({**spec, "stop_time": stop_time, "run_id": run_id(config)})
-    return out
+    planned = study.runs()
+    stride = max(1, len(planned) // n)
+    return [dataclasses.replace(p, spec=p.spec.replace(stop_time=stop_time)) for p in planned[::stride][:n]]
 
 
-def _throughput(specs: list[dict], workers: int, fmu_dir: str) -> tuple[float, list[dict]]:
+def _throughput(specs: list[PlannedRun], workers: int, fmu_dir: str) -> tuple[float, list[dict]]:
     from dask.distributed import Client, LocalCluster
 
-    from master.studies.study import execute
+    from master.studies.engine import execute
 
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
-        warm = [{**s, "stop_time": 0.01} for s in specs[:workers]]
+        warm = [dataclasses.replace(s, spec=s.spec.replace(stop_time=0.01)) for s in specs[:workers]]
         execute(warm, client, fmu_dir, False, lambda spec, out: None)
         done: list[dict] = []
         t0 = time.perf_counter()
@@ -86,7 +83,7 @@ def main() -> None:
     build_all(args.fmu_dir, log=None)
     specs = _subset(args.runs, args.stop_time, args.fmu_dir)
     print(f"{len(specs)} runs of robustness.toml, {args.stop_time:g} s each "
-          f"({', '.join(sorted({s['controller'] for s in specs}))})")
+          f"({', '.join(sorted({s.spec.controller for s in specs}))})")
     rates = {}
     for workers in (1, 2):
         wall, done = _throughput(specs, workers, args.fmu_dir)

@@ -49,7 +49,8 @@ STEM = "sine_pid_fontsm"
 MARGIN_PNG, MARGIN_NO_PLOT = 0.8, 0.4  # s over the loop: issue 8, target 2
 LONG_FACTOR = 10.5  # 200 s against 20 s
 # what `cable-cosim run` imports: the command line, then (after forking its output process) the master
-RUN_IMPORTS = "import master.cli, master.build, master.cosim, master.options, master.portable, master.study"
+RUN_IMPORTS = ("import master.cli, master.cli.run, master.build.fmus, master.cosim, master.results.files, "
+               "master.results.figures")
 
 
 def verdict(ok: bool) -> str:
@@ -97,7 +98,8 @@ def timed_run(cli: Cli, fmus: str, out: Path, repeat: int, *args: str) -> dict:
     for _ in range(repeat):
         shutil.rmtree(out, ignore_errors=True)
         wall, rss = cli("run", "--fmu-dir", fmus, "--out", str(out), "--progress", "off", *args)
-        timing = json.loads((out / f"{STEM}.json").read_text())["timing"]
+        (sidecar,) = out.glob(f"{STEM}*.json")  # the stem of a run with a non-default stop time has its hash
+        timing = json.loads(sidecar.read_text())["timing"]
         if not best or wall < best["wall"]:
             best = {"wall": wall, "rss": rss, "timing": timing}
     t = best["timing"]

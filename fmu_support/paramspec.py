@@ -153,8 +153,10 @@ def flat_dict(obj: Any) -> dict[str, float | int]:
 
 
 def replace_flat(obj: Any, values: Mapping[str, Any], owner: str) -> Any:
-    """A copy of ``obj`` with flat-named values replaced (validated on construction).
+    """A copy of ``obj`` with flat-named values replaced.
 
+    A value is a number or its text (``--set``); it is typed by its parameter (an int for an integer
+    parameter, else a float) and checked by the dataclass's own validation when the copy is made.
     Unknown names raise ParameterError listing the allowed names.
     """
     known = {p.name: p for p in flatten(obj)}
@@ -164,11 +166,32 @@ def replace_flat(obj: Any, values: Mapping[str, Any], owner: str) -> Any:
             raise ParameterError(
                 f"{owner} has no parameter named {name!r}; allowed names: {', '.join(known)}")
         p = known[name]
-        check_value(owner, name, value, p.check)
+        value = typed(p, value, owner)
         if p.index is None:
-            changes[p.field] = int(value) if p.is_integer else float(value)
+            changes[p.field] = value
         else:
             current = list(changes.get(p.field, getattr(obj, p.field)))
-            current[p.index] = float(value)
+            current[p.index] = value
             changes[p.field] = tuple(current)
     return dataclasses.replace(obj, **changes)
+
+
+def typed(p: FlatParam, value: Any, owner: str) -> Any:
+    """``value`` (a number or its text) as parameter ``p``'s type: int for an integer parameter, else float.
+
+    A value of the wrong kind (a word, a fraction for an integer, a bool) is returned as it is, and the
+    dataclass's validation refuses it; text that is no number raises ParameterError here.
+    """
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            return int(text) if p.is_integer else float(text)
+        except ValueError:
+            kind = "an integer" if p.is_integer else "a number"
+            raise ParameterError(f"{owner} parameter {p.name} = {value!r} is not allowed: must be {kind}, "
+                                 f"{p.allowed}") from None
+    if _is_real(value):
+        if p.is_integer:
+            return int(value) if float(value).is_integer() else value
+        return float(value)
+    return value

@@ -1,15 +1,13 @@
 """The co-simulation master: plant FMU + controller FMU + reference + TDE buffer.
 
-``RunConfig.validate()`` checks a configuration and resolves its parameter
-sets (:class:`ResolvedConfig`); ``run`` executes one resolved run and records
-every signal at the communication points t_k = k h in the order of
-``RunResult.columns``. The couplings (Gauss-Seidel, Jacobi) and their timing
-are described in :mod:`master.coupling`.
+``run`` executes one :class:`master.config.RunSpec` and records every signal at the
+communication points t_k = k h in the order of :func:`columns`. The couplings
+(Gauss-Seidel, Jacobi, dependency order) and their timing are described in
+:mod:`master.coupling`.
 """
 from __future__ import annotations
 
 import dataclasses
-import math
 import mmap
 import sys
 import time
@@ -18,105 +16,20 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controller_fmu.base import ControllerSpec
-from fmu_support.paramspec import ParameterError, flat_dict, replace_flat
-from plant_fmu.params import PlantParams
-from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
+from signal_fmu.reference import REFERENCE_OUTPUTS
 from signal_fmu.tde_buffer import TdeBuffer
 
-from .errors import ConfigError
-from .registry import get_controller
+from .config import RunSpec
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
-COUPLINGS = ("gauss-seidel", "jacobi", "dependency")
-COMPONENTS = ("plant", "controller", "reference")
 
 
-@dataclasses.dataclass
-class RunConfig:
-    """The settings of one run (the CLI's run options); ``validate`` checks and resolves them."""
-
-    controller: str = "pid_fontsm"
-    scenario: str = "sine"
-    stop_time: float = 20.0
-    step: float = 1e-3
-    tde_delay_steps: int = 1
-    coupling: str = "gauss-seidel"
-    overrides: dict[str, float | int] = dataclasses.field(default_factory=dict)  # "plant.m2": 1.5
-    fmu_dir: str = "fmus"
-    divergence_limit: float = 100.0  # rad; |q_i| beyond it stops the run
-    progress: bool | None = None  # None: on when stderr is a terminal and the run is long
-
-    # -------------------------------------------------------------- checks
-    def n_steps(self) -> int:
-        """n = stop_time / h: the rows t_0 .. t_n."""
-        return int(round(self.stop_time / self.step))
-
-    def validate(self) -> ResolvedConfig:
-        """Check every value; return the resolved parameter sets (raises ConfigError)."""
-        def finite_pos(name, v):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ConfigError(f"{name} = {v!r} is not allowed: must be a finite number > 0")
-        finite_pos("step", self.step)
-        finite_pos("stop-time", self.stop_time)
-        finite_pos("divergence-limit", self.divergence_limit)
-        n = self.stop_time / self.step
-        if abs(n - round(n)) > 1e-9 * max(1.0, n):
-            raise ConfigError(f"stop-time = {self.stop_time!r} is not allowed: must be a whole number of steps "
-                              f"(step = {self.step!r} s)")
-        if round(n) > 50_000_000:
-            raise ConfigError(f"stop-time = {self.stop_time!r} is not allowed: more than 5e7 steps")
-        if isinstance(self.tde_delay_steps, bool) or not isinstance(self.tde_delay_steps, int) \
-                or self.tde_delay_steps < 1:
-            raise ConfigError(f"tde-delay-steps = {self.tde_delay_steps!r} is not allowed: must be an integer >= 1")
-        if self.tde_delay_steps >= round(n):
-            raise ConfigError(f"tde-delay-steps = {self.tde_delay_steps!r} is not allowed: must be smaller than "
-                              f"the number of steps ({round(n)})")
-        if self.coupling not in COUPLINGS:
-            raise ConfigError(f"coupling = {self.coupling!r} is not allowed: choose one of {', '.join(COUPLINGS)}")
-        if self.scenario not in SCENARIOS:
-            raise ConfigError(f"scenario = {self.scenario!r} is not allowed: choose one of {', '.join(SCENARIOS)}")
-        try:
-            entry = get_controller(self.controller)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-        groups: dict[str, dict[str, Any]] = {c: {} for c in COMPONENTS}
-        for key, value in self.overrides.items():
-            comp, _, name = key.partition(".")
-            if comp not in groups or not name:
-                raise ConfigError(f"--set {key}: the name must be COMPONENT.VARIABLE with COMPONENT one of "
-                                  f"{', '.join(COMPONENTS)} (e.g. plant.m2, controller.K_p[1])")
-            groups[comp][name] = value
-        if "sample_period" in groups["controller"]:
-            raise ConfigError("--set controller.sample_period is not allowed: it is set from --step")
-        try:
-            plant = replace_flat(PlantParams(), groups["plant"], "plant")
-            controller = replace_flat(entry.default_params(), groups["controller"], "controller")
-            reference = replace_flat(SCENARIOS[self.scenario](), groups["reference"], "reference")
-        except ParameterError as exc:
-            raise ConfigError(str(exc)) from None
-        return ResolvedConfig(self, entry, plant, controller, reference)
-
-
-@dataclasses.dataclass
-class ResolvedConfig:
-    """A validated RunConfig with its controller and its plant, controller and reference parameters."""
-
-    config: RunConfig
-    entry: ControllerSpec
-    plant: PlantParams
-    controller: Any
-    reference: Any
-
-    def fmu_start_values(self) -> tuple[dict, dict]:
-        """Start values that differ from the FMUs' defaults (what the master sets)."""
-        pdef = flat_dict(PlantParams())
-        cdef = flat_dict(self.entry.law.Params())
-        plant = {k: v for k, v in flat_dict(self.plant).items() if pdef[k] != v}
-        ctrl = {k: v for k, v in flat_dict(self.controller).items() if cdef[k] != v}
-        ctrl["sample_period"] = self.config.step
-        return plant, ctrl
+def columns(spec: RunSpec) -> list[str]:
+    """The recorded columns of a run, in CSV order: ``time``, the reference's, the plant's, the TDE buffer's and
+    the controller's outputs, each ``component.variable``."""
+    return (["time"] + [f"reference.{c}" for c in REFERENCE_OUTPUTS] + [f"plant.{c}" for c in PLANT_OUTPUTS]
+            + [f"tde.{c}" for c in TDE_OUTPUTS] + [f"controller.{c}" for c in spec.controller_spec.law.output_names()])
 
 
 @dataclasses.dataclass
@@ -127,7 +40,7 @@ class RunResult:
     last block written to it; ``n_rows`` counts the completed rows either way.
     """
 
-    resolved: ResolvedConfig
+    spec: RunSpec
     columns: list[str]
     data: np.ndarray  # rows completed (with a sink: the last block), all columns
     status: str  # "ok" | "failed" | "diverged" | "interrupted"
@@ -167,9 +80,6 @@ class StopRequest:
 
     def set(self) -> None:
         self._set = True
-
-    def clear(self) -> None:
-        self._set = False
 
     def is_set(self) -> bool:
         return self._set
@@ -240,39 +150,33 @@ def _progress_bar(total: int, enabled: bool | None):
                 unit_scale=True, file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
 
 
-def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = None, *,
-        instances: tuple[Any, Any] | None = None, sink: Sink | None = None,
-        stop: StopRequest | Any | None = None) -> RunResult:
+def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Path] | None = None,
+        instances: tuple[Any, Any] | None = None, sink: Sink | None = None, stop: StopRequest | Any | None = None,
+        progress: bool | None = None) -> RunResult:
     """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status).
 
-    A RunConfig is validated first (ConfigError); a ResolvedConfig is used as it is.
-    ``instances``: an instantiated ``(plant, controller)`` pair of
+    The FMUs are ``fmu_paths`` (model identifier -> path, as :func:`master.build.fmus.build_all`
+    returns them, checked), or those of ``fmu_dir``, checked here (:func:`master.build.stamp.verify_fmu`;
+    a missing or corrupt FMU fails the run). ``instances``: an instantiated ``(plant, controller)`` pair of
     :class:`master.fmi.FmuInstance`, reset and initialized here and left to the
     caller (not freed); by default the FMUs are instantiated and freed here.
     ``sink``: receives the completed rows in blocks of ``BLOCK_ROWS`` as the run
     proceeds, then ``close(status)``; ``RunResult.data`` then holds only the
     last block, and ``timing`` gets ``sink_s``, the time spent in ``write``
     (part of ``loop_s``). ``stop``: checked once per step (between FMU calls); when set,
-    the run ends with status "interrupted" after the rows completed so far.
+    the run ends with status "interrupted" after the rows completed so far. ``progress``: a bar on
+    stderr (None: when stderr is a terminal, once the run has taken 2 s).
     """
-    from .build.fmus import verify_fmu
     from .coupling import STEPS, ClosedLoop, Divergence
     from .fmi import FmuError, FmuInstance
 
-    resolved = config if isinstance(config, ResolvedConfig) else config.validate()
-    config = resolved.config
-    entry = resolved.entry
-    fmu_dir = Path(config.fmu_dir)
-    plant_path = (fmu_paths or {}).get("CablePlant", fmu_dir / "CablePlant.fmu")
-    ctrl_path = (fmu_paths or {}).get(entry.fmu, fmu_dir / f"{entry.fmu}.fmu")
-
-    h = config.step
-    n = config.n_steps()
-    columns = (["time"] + [f"reference.{c}" for c in REFERENCE_OUTPUTS] + [f"plant.{c}" for c in PLANT_OUTPUTS]
-               + [f"tde.{c}" for c in TDE_OUTPUTS] + [f"controller.{c}" for c in entry.law.output_names()])
-    table = _Table(n + 1, columns, resolved.reference, h, streamed=sink is not None)
+    fmu = spec.controller_spec.fmu
+    h = spec.step
+    n = spec.n_steps()
+    names = columns(spec)
+    table = _Table(n + 1, names, spec.reference, h, streamed=sink is not None)
     data = table.data
-    step = STEPS[config.coupling]
+    step = STEPS[spec.coupling]
     stopped = (stop if stop is not None else StopRequest()).is_set
 
     status, message, fmu_log = "ok", "", ""
@@ -280,26 +184,29 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     written = last = 0  # rows given to the sink; the first row of the last block
     timing = {}
     plant = ctrl = None
-    progress = _progress_bar(n, config.progress)
+    bar = _progress_bar(n, progress)
     wall0 = time.perf_counter()
     try:
         if sink is not None:
-            sink.open(columns)
+            sink.open(names)
         if instances is None:
-            for path in (plant_path, ctrl_path):
-                if (problem := verify_fmu(path)) is not None:
-                    raise FmuError(problem)
-            plant = FmuInstance(plant_path, "plant")
-            ctrl = FmuInstance(ctrl_path, "controller")
+            if fmu_paths is None:
+                from .build.stamp import verify_fmu
+
+                fmu_paths = {name: Path(fmu_dir) / f"{name}.fmu" for name in ("CablePlant", fmu)}
+                for path in fmu_paths.values():
+                    if (problem := verify_fmu(path)) is not None:
+                        raise FmuError(problem)
+            plant = FmuInstance(fmu_paths["CablePlant"], "plant")
+            ctrl = FmuInstance(fmu_paths[fmu], "controller")
         else:
             plant, ctrl = instances
             plant.reset()
             ctrl.reset()
-        p_start, c_start = resolved.fmu_start_values()
-        plant.initialize(0.0, config.stop_time, p_start)
-        ctrl.initialize(0.0, config.stop_time, c_start)
-        loop = ClosedLoop(plant, ctrl, TdeBuffer(config.tde_delay_steps, h), data, columns, h,
-                          config.divergence_limit)
+        start = spec.start_values()
+        plant.initialize(0.0, spec.stop_time, start["plant"])
+        ctrl.initialize(0.0, spec.stop_time, start["controller"])
+        loop = ClosedLoop(plant, ctrl, TdeBuffer(spec.tde_delay_steps, h), data, names, h, spec.divergence_limit)
         timing["setup_s"] = time.perf_counter() - wall0
         loop0 = time.perf_counter()
         for k0 in range(0, n + 1, BLOCK_ROWS):
@@ -315,8 +222,8 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
                 timing["sink_s"] = timing.get("sink_s", 0.0) + time.perf_counter() - w0
                 table.release(k0)  # the rows before this block; this block is kept as the last one
                 last, written = k0, k1
-            progress.set_postfix_str(f"t = {(k1 - 1) * h:.3f} s", refresh=False)
-            progress.update(min(k1, n) - progress.n)
+            bar.set_postfix_str(f"t = {(k1 - 1) * h:.3f} s", refresh=False)
+            bar.update(min(k1, n) - bar.n)
         timing["loop_s"] = time.perf_counter() - loop0
         k_done = n
     except _Stopped:
@@ -331,7 +238,7 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user" + (f" at t = {k * h:.6g} s" if k >= 0 else "")
     finally:
-        progress.close()
+        bar.close()
         if instances is None:
             for inst in (ctrl, plant):
                 if inst is not None:
@@ -342,14 +249,14 @@ def run(config: RunConfig | ResolvedConfig, fmu_paths: dict[str, Path] | None = 
     wall = time.perf_counter() - wall0
     timing["wall_s"] = wall
     if sink is None:
-        return RunResult(resolved, columns, data[: k_done + 1].copy(), status, message, wall, timing,
+        return RunResult(spec, names, data[: k_done + 1].copy(), status, message, wall, timing,
                          fmu_log=fmu_log)
     if k_done + 1 > written:
         sink.write(data[written: k_done + 1])
         last = written
     block = data[last: k_done + 1].copy()
     sink.close(status)
-    return RunResult(resolved, columns, block, status, message, wall, timing, n_rows=k_done + 1, fmu_log=fmu_log)
+    return RunResult(spec, names, block, status, message, wall, timing, n_rows=k_done + 1, fmu_log=fmu_log)
 
 
 class _Stopped(Exception):

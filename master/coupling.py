@@ -18,7 +18,7 @@ Gauss-Seidel (the paper's sampled-data controller, no extra delay)::
 
 Jacobi, as a fixed-step FMI engine (libcosim, a container FMU) runs the FMU
 graph Reference -> controller <- TdeDelay, controller -> plant and TdeDelay
-(see master.portable): at every t_k all outputs are read first (the values
+(see master.export.loop): at every t_k all outputs are read first (the values
 after every FMU's step at t_{k-1}), then all inputs are set and every FMU steps::
 
     y_k = plant outputs at t_k;  r_k = reference at t_k (a function of time)

@@ -70,4 +70,6 @@ class TriangleReference:
 
 
 SCENARIOS = {"sine": SineReference, "triangle": TriangleReference}
+#: the Reference FMU's value of its ``scenario`` parameter per scenario (1-based, in SCENARIOS order)
+SCENARIO_CODES = {name: i + 1 for i, name in enumerate(SCENARIOS)}
 REFERENCE_OUTPUTS = ("qd[1]", "qd[2]", "dqd[1]", "dqd[2]", "ddqd[1]", "ddqd[2]")

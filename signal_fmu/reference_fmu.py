@@ -30,10 +30,8 @@ from pythonfmu import Fmi2Slave
 
 from fmu_support.paramspec import replace_flat
 from fmu_support.slave import BlockMethods, ContinuousBlock
-from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS, SineReference, TriangleReference
+from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIO_CODES, SCENARIOS, SineReference, TriangleReference
 
-#: FMI value of the ``scenario`` parameter per scenario name (1-based, in SCENARIOS order)
-SCENARIO_CODES = {name: i + 1 for i, name in enumerate(SCENARIOS)}
 OUTPUT_SPECS = (
     ("qd", "desired link position", "rad"),
     ("dqd", "desired link velocity", "rad/s"),

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..config import RunSpec
 from ..registry import controllers, get_controller
 from .metrics import STEADY_FROM
 
@@ -198,13 +199,12 @@ def png_bytes(fig, dpi: float = DPI) -> bytes:
 
 def run_title(result) -> str:
     """The run figure's title: controller, reference, step, and whatever differs from the defaults."""
-    return config_title(result.resolved, result.status, float(result.data[-1, 0]) if len(result.data) else 0.0)
+    return config_title(result.spec, result.status, float(result.data[-1, 0]) if len(result.data) else 0.0)
 
 
-def config_title(resolved, status: str = "ok", t_last: float = 0.0) -> str:
-    """The run figure's title for ``resolved`` (a ResolvedConfig), the run ended ``status`` at ``t_last`` [s]."""
-    cfg = resolved.config
-    parts = [f"{resolved.entry.label}, {cfg.scenario} reference, h = {cfg.step * 1e3:g} ms"]
+def config_title(cfg: RunSpec, status: str = "ok", t_last: float = 0.0) -> str:
+    """The run figure's title for the run ``cfg``, which ended ``status`` at ``t_last`` [s]."""
+    parts = [f"{cfg.controller_spec.label}, {cfg.scenario} reference, h = {cfg.step * 1e3:g} ms"]
     if cfg.tde_delay_steps != 1:
         parts.append(f"L = {cfg.tde_delay_steps} steps")
     if cfg.coupling != "gauss-seidel":

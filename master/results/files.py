@@ -16,9 +16,7 @@ set. Files get the mode ``0o666 & ~umask``.
 """
 from __future__ import annotations
 
-import dataclasses
 import functools
-import hashlib
 import json
 import os
 import platform
@@ -26,18 +24,19 @@ import shutil
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from fmu_support.paramspec import flat_dict
-
+from ..config import RunSpec
 from ..cosim import BLOCK_ROWS
+from .csv_file import csv_header, csv_writer, format_rows
 from .figures import plot_tracking_error, run_title
-from .metrics import STEADY_FROM, joint_metrics
-from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess, csv_writer, format_rows
+from .metrics import RunningMetrics, metrics_of
+from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess
 
 
 def file_mode() -> int:
@@ -75,8 +74,9 @@ def run_table(result) -> dict[str, np.ndarray]:
 
 
 def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
+    """Write a results CSV atomically: the header, then the rows block by block (:func:`format_rows`)."""
     def w(f):
-        f.write(",".join(columns) + "\n")
+        f.write(csv_header(columns))
         for k0 in range(0, len(data), BLOCK_ROWS):
             f.write(format_rows(data[k0:k0 + BLOCK_ROWS]))
     atomic_write(path, w)
@@ -144,37 +144,34 @@ def _stale(folder: Path) -> bool:
 
 
 class CsvSink:
-    """A :class:`master.cosim.Sink` that writes the rows to a CSV as they come, with the run summary's sums.
+    """A :class:`master.cosim.Sink` that writes the rows to a CSV as they come and computes the run's metrics.
 
-    With ``output`` (a :class:`master.output.OutputProcess`) the rows go to that process, which formats and
-    writes them and keeps the run figure's columns of the run's ``planned_rows`` rows; the loop
+    With ``output`` (a :class:`master.results.output.OutputProcess`) the rows go to that process, which formats
+    and writes them and keeps the run figure's columns of the run's ``planned_rows`` rows; the loop
     then only copies each block into a pipe. ``close`` returns once the CSV is complete and keeps
-    its duration in ``close_s`` [s]. ``metrics()`` gives :func:`tracking_metrics`'s values from
-    running sums over the blocks (equal to the whole-table values up to rounding in the last bits
-    of the RMS values).
+    its duration in ``close_s`` [s]. ``metrics()`` gives every metric of the rows written
+    (:class:`master.results.metrics.RunningMetrics`; ``controller_params`` gives M_bar).
     """
 
-    def __init__(self, path: Path | str, output: OutputProcess | None = None, planned_rows: int = 0) -> None:
+    def __init__(self, path: Path | str, output: OutputProcess | None = None, planned_rows: int = 0,
+                 controller_params: Mapping[str, Any] | None = None) -> None:
         self.path = Path(path)
         self._f: Any = None
         self._output = output
         self._planned_rows = planned_rows
+        self._params = dict(controller_params or {})
+        self._metrics: RunningMetrics | None = None
         self.rows = 0
         self.close_s = 0.0
 
     def open(self, columns: list[str]) -> None:
-        col = columns.index
-        self._t = col("time")
-        self._j = [(col(f"reference.qd[{i}]"), col(f"plant.q[{i}]"), col(f"controller.tau[{i}]")) for i in (1, 2)]
-        self._sums = np.zeros((2, 2))  # per joint: sum e^2 over the run, over t > STEADY_FROM
-        self._n_steady = 0
-        self._max = np.full((2, 2), -np.inf)  # per joint: max |e| for t > STEADY_FROM, max |tau|
+        self._metrics = RunningMetrics(columns, self._params)
         if self._output is not None:
             self._output.open_csv(self.path, columns, self._planned_rows)
         else:
             csv_writer()  # a missing CSV writer fails here, before the loop
             self._f = open(self.path, "w", newline="")
-            self._f.write(",".join(columns) + "\n")
+            self._f.write(csv_header(columns))
 
     def write(self, block: np.ndarray) -> None:
         if self._output is not None:
@@ -182,16 +179,8 @@ class CsvSink:
         else:
             self._f.write(format_rows(block))
         self.rows += len(block)
-        steady = block[:, self._t] > STEADY_FROM
-        self._n_steady += int(np.count_nonzero(steady))
-        for i, (jd, jq, jt) in enumerate(self._j):
-            e = block[:, jd] - block[:, jq]
-            es = e[steady]
-            self._sums[i, 0] += float(np.sum(e * e))
-            self._sums[i, 1] += float(np.sum(es * es))
-            if es.size:
-                self._max[i, 0] = max(self._max[i, 0], float(np.max(np.abs(es))))
-            self._max[i, 1] = max(self._max[i, 1], float(np.max(np.abs(block[:, jt]))))
+        assert self._metrics is not None
+        self._metrics.add(block)
 
     def close(self, status: str) -> None:
         t0 = time.perf_counter()
@@ -202,16 +191,7 @@ class CsvSink:
         self.close_s = time.perf_counter() - t0
 
     def metrics(self) -> dict[str, Any]:
-        if not self.rows:
-            return {}
-        out: dict[str, Any] = {}
-        for i in (1, 2):
-            steady = self._n_steady > 0
-            out[f"rms_e_steady[{i}]"] = float(np.sqrt(self._sums[i - 1, 1] / self._n_steady)) if steady else None
-            out[f"rms_e_all[{i}]"] = float(np.sqrt(self._sums[i - 1, 0] / self.rows))
-            out[f"max_abs_e_steady[{i}]"] = self._max[i - 1, 0] if steady else None
-            out[f"max_abs_tau[{i}]"] = self._max[i - 1, 1]
-        return out
+        return self._metrics.values() if self._metrics is not None and self.rows else {}
 
 
 def figure_table(result, path: Path, max_rows: int = FIGURE_ROWS) -> Columns:
@@ -223,14 +203,6 @@ def figure_table(result, path: Path, max_rows: int = FIGURE_ROWS) -> Columns:
     for chunk in pd.read_csv(path, usecols=columns, chunksize=max_rows):
         rows.add(chunk[columns].to_numpy())
     return rows.table()
-
-
-def read_csv(path: Path):
-    """Read a results CSV into a DataFrame, every float exactly as written."""
-    import pandas as pd
-    if int(pd.__version__.split(".")[0]) >= 3:  # pandas 3 parses round-trip by default
-        return pd.read_csv(path)
-    return pd.read_csv(path, float_precision="round_trip")
 
 
 @functools.lru_cache(maxsize=1)
@@ -249,33 +221,12 @@ def versions() -> dict[str, str]:
     return dict(_versions())
 
 
-def tracking_metrics(result) -> dict[str, Any]:
-    """The run summary: RMS of e = qd - q per joint over the steady phase and the whole run, torque peaks.
-
-    The definitions are those of :mod:`master.metrics`. A metric over an empty
-    stretch (e.g. the steady phase of a run shorter than 2 s) is None, so that
-    the JSON sidecar stays strict JSON.
-    """
-    if not len(result.data):
-        return {}
-    table = {name: result.data[:, j] for j, name in enumerate(result.columns)}
-    out: dict[str, Any] = {}
-    for i in (1, 2):
-        m = joint_metrics(table, i, None)
-        out[f"rms_e_steady[{i}]"] = m["rms_e_steady"]
-        out[f"rms_e_all[{i}]"] = m["rms_e"]
-        out[f"max_abs_e_steady[{i}]"] = m["max_abs_e_steady"]
-        out[f"max_abs_tau[{i}]"] = m["max_abs_tau"]
-    return out
-
-
 def sidecar(result, csv_name: str, metrics: dict[str, Any]) -> dict[str, Any]:
     """The JSON sidecar of a run: status, configuration, parameter values, versions, timing and ``metrics``.
 
     ``time_reached_s`` is the time of the last row in the CSV; ``config.overrides`` holds the --set values.
     """
-    rc = result.resolved
-    cfg = dataclasses.asdict(rc.config)
+    spec = result.spec
     sim_time = result.sim_time
     return {
         "status": result.status,
@@ -284,13 +235,10 @@ def sidecar(result, csv_name: str, metrics: dict[str, Any]) -> dict[str, Any]:
         "csv": csv_name,
         "rows": int(result.n_rows),
         "time_reached_s": sim_time,
-        "config": cfg,
-        "controller_fmu": f"{rc.entry.fmu}.fmu",
-        "parameters": {
-            "plant": flat_dict(rc.plant),
-            "controller": flat_dict(rc.controller),
-            "reference": {"scenario": rc.config.scenario, **flat_dict(rc.reference)},
-        },
+        "config": spec.to_dict(),
+        "run_id": spec.run_id,
+        "controller_fmu": f"{spec.controller_spec.fmu}.fmu",
+        "parameters": spec.parameters(),
         "versions": versions(),
         "timing": {**result.timing, "simulated_s": sim_time,
                    "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None},
@@ -312,13 +260,11 @@ def strict_json(obj: Any) -> Any:
 ENDINGS = ("interrupted", "failed", "diverged")  # a run that did not end "ok" writes <stem>_<status>.*
 
 
-def run_stem(config) -> str:
-    """``<scenario>_<controller>``, with ``_<8 hex digits>`` of the --set overrides if there are any."""
-    stem = f"{config.scenario}_{config.controller}"
-    if config.overrides:
-        text = json.dumps(sorted(config.overrides.items()))
-        stem += "_" + hashlib.sha256(text.encode()).hexdigest()[:8]
-    return stem
+def run_stem(spec: RunSpec) -> str:
+    """``<scenario>_<controller>``, with ``_<the run id's first 8 hex digits>`` when any setting differs from the
+    defaults (stop time, step, coupling, L, divergence limit, --set): two configurations never share a stem."""
+    stem = f"{spec.scenario}_{spec.controller}"
+    return stem if spec.is_default else f"{stem}_{spec.run_id[:8]}"
 
 
 def name_set(out_dir: Path, name: str) -> dict[str, Path]:
@@ -338,7 +284,7 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     otherwise the CSV is written from ``result.data``. ``output``: the
     :class:`master.output.OutputProcess` that wrote ``csv``; it draws the figure from the rows
     it kept while the sidecar is put together. ``metrics`` default to
-    :func:`tracking_metrics`. The sidecar's timing gets ``figure_s``, how long the
+    :func:`master.results.metrics.metrics_of`. The sidecar's timing gets ``figure_s``, how long the
     figure took after the loop [s] (and ``figure_draw_s``, the drawing in the
     output process). Files are made in ``work`` (default: a :class:`RunDir` of
     ``out_dir``) and renamed into ``out_dir``; the stale files of the name set
@@ -348,13 +294,13 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     if work is None:
         with RunDir(out_dir) as rd:
             return write_run(result, out_dir, plot, metrics, stem=stem, csv=csv, work=rd.path, output=output)
-    stem = stem or run_stem(result.resolved.config)
+    stem = stem or run_stem(result.spec)
     name = stem if result.ok else f"{stem}_{result.status}"
     made = name_set(Path(work), name)
     if csv is None:
         write_csv(made["csv"], result.columns, result.data)
         if metrics is None:
-            metrics = tracking_metrics(result)
+            metrics = metrics_of(result)
     else:
         os.replace(csv, made["csv"])
     assert metrics is not None

@@ -1,6 +1,7 @@
-"""Comparison metrics of section 4, computed from a run's recorded table (CSV).
+"""The metrics of a run (section 4's comparison), computed from its full-rate table, one block of rows at a time.
 
-All metrics are per joint i and take the recorded rows at t_k = k h:
+Every metric is per joint i, over the recorded rows t_k = k h, and named ``metric[i]``
+everywhere (sidecar, runs.csv, trials.csv, reports):
 
 - ``rms_e`` / ``rms_e_steady``: RMS of e = qd - q over the whole run / over t > 2 s;
 - ``max_abs_e_steady``: max |e| for t > 2 s;
@@ -14,61 +15,175 @@ All metrics are per joint i and take the recorded rows at t_k = k h:
   H_hat the controller's own estimate (TDE laws only);
 - Van's law: ``singular_max`` (max of |de|^(1 - c_bar_2)) and the number of
   steps where it exceeds 10 and 100 (``singular_gt_10``, ``singular_gt_100``).
+
+A metric over an empty stretch (the steady phase of a run shorter than 2 s) is None.
+:class:`RunningMetrics` accumulates them block by block, so that a streamed run needs no
+table in memory; over one block its values are those of the whole table's numpy reductions.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-STEADY_FROM = 2.0
-REACH_TOL = 0.01
+STEADY_FROM = 2.0  # s: the steady phase is t > STEADY_FROM
+REACH_TOL = 0.01  # rad
+JOINTS = (1, 2)
+K_HAT_UNIT = "rad/s² (proposed), rad/s (Van)"  # k_hat_1 of eq. (12), k_hat_2 of eq. (21)
 
-METRIC_COLUMNS = ("rms_e", "rms_e_steady", "max_abs_e_steady", "t_reach", "rms_tau", "max_abs_tau", "chattering",
-                  "k_hat_final", "k_hat_max", "tde_err_max", "tde_err_rms_steady", "singular_max",
-                  "singular_gt_10", "singular_gt_100")
+#: metric -> (unit, definition)
+METRICS: dict[str, tuple[str, str]] = {
+    "rms_e": ("rad", "RMS of the tracking error e = qd - q over the whole run"),
+    "rms_e_steady": ("rad", f"RMS of e over the steady phase t_k > {STEADY_FROM:g} s"),
+    "max_abs_e_steady": ("rad", f"max |e| over the steady phase t_k > {STEADY_FROM:g} s"),
+    "t_reach": ("s", f"the first t_k with |e_k| < {REACH_TOL:g} rad (empty: never)"),
+    "rms_tau": ("N·m", "RMS of the motor torque tau over the whole run"),
+    "max_abs_tau": ("N·m", "max |tau| over the whole run, initial transient included"),
+    "chattering": ("N·m", "RMS of the change of torque per step, tau_k - tau_(k-1): how much tau chatters"),
+    "k_hat_final": (K_HAT_UNIT, "the adaptive gain at the last row: k_hat_1 of eq. (12) for the proposed law, "
+                                "k_hat_2 of eq. (21) for Van's (adaptive laws only)"),
+    "k_hat_max": (K_HAT_UNIT, "the largest value of the adaptive gain over the run (adaptive laws only)"),
+    "tde_err_max": ("N·m", "max |H - H_hat| over the whole run: the TDE error, with the true H_k = tau_k - M_bar "
+                           "ddq_k of eq. (4) (ddq_k the plant's exact acceleration) and H_hat the controller's "
+                           "estimate of eq. (15) (TDE laws only)"),
+    "tde_err_rms_steady": ("N·m", f"RMS of H - H_hat over the steady phase t_k > {STEADY_FROM:g} s "
+                                  "(TDE laws only)"),
+    "singular_max": ("(rad/s)^(1-c̄₂)", "max of Van's singular element |de|^(1 - c_bar_2), de = dqd - dq "
+                                        "(Van's law only)"),
+    "singular_gt_10": ("steps", "number of rows where |de|^(1 - c_bar_2) > 10 (Van's law only)"),
+    "singular_gt_100": ("steps", "number of rows where |de|^(1 - c_bar_2) > 100 (Van's law only)"),
+}
+METRIC_COLUMNS = tuple(METRICS)
+#: every metric of a run as ``metric[joint]``, metric by metric
+METRIC_NAMES = tuple(f"{m}[{i}]" for m in METRIC_COLUMNS for i in JOINTS)
 
 
-def _rms(x: np.ndarray) -> float | None:
-    return float(np.sqrt(np.mean(x * x))) if x.size else None
+def metric_unit(name: str) -> str:
+    """The unit of a metric, with or without its joint index (``rms_e_steady[1]`` -> ``rad``)."""
+    return METRICS[name.partition("[")[0]][0]
+
+
+class _Joint:
+    """The running sums and extremes of one joint's metrics."""
+
+    def __init__(self, col: Mapping[str, int], i: int, m_bar: float | None) -> None:
+        self.qd, self.q, self.tau = col[f"reference.qd[{i}]"], col[f"plant.q[{i}]"], col[f"controller.tau[{i}]"]
+        self.k_hat = col.get(f"controller.k_hat[{i}]")
+        self.tde = (col[f"controller.H_hat[{i}]"], col[f"plant.ddq[{i}]"], m_bar) \
+            if f"controller.H_hat[{i}]" in col and m_bar is not None else None
+        self.singular = col.get(f"controller.singular_term[{i}]")
+        self.e2 = self.e2_steady = self.tau2 = self.dtau2 = self.tde2_steady = 0.0
+        self.e_steady_max = self.tau_max = self.tde_max = self.k_hat_max = self.singular_max = -math.inf
+        self.t_reach: float | None = None
+        self.last_tau: float | None = None
+        self.k_hat_final = math.nan
+        self.gt_10 = self.gt_100 = 0
+
+    def add(self, block: np.ndarray, t: np.ndarray, steady: np.ndarray) -> None:
+        e = block[:, self.qd] - block[:, self.q]
+        tau = block[:, self.tau]
+        es = e[steady]
+        self.e2 += float(np.sum(e * e))
+        self.e2_steady += float(np.sum(es * es))
+        if es.size:
+            self.e_steady_max = max(self.e_steady_max, float(np.max(np.abs(es))))
+        if self.t_reach is None:
+            reached = np.flatnonzero(np.abs(e) < REACH_TOL)
+            if reached.size:
+                self.t_reach = float(t[reached[0]])
+        self.tau2 += float(np.sum(tau * tau))
+        self.tau_max = max(self.tau_max, float(np.max(np.abs(tau))))
+        dtau = np.diff(tau) if self.last_tau is None else np.diff(tau, prepend=self.last_tau)
+        self.dtau2 += float(np.sum(dtau * dtau))
+        self.last_tau = float(tau[-1])
+        if self.k_hat is not None:
+            k_hat = block[:, self.k_hat]
+            self.k_hat_final = float(k_hat[-1])
+            self.k_hat_max = max(self.k_hat_max, float(np.max(k_hat)))
+        if self.tde is not None:
+            h_hat, ddq, m_bar = self.tde
+            err = tau - m_bar * block[:, ddq] - block[:, h_hat]
+            err_s = err[steady]
+            self.tde_max = max(self.tde_max, float(np.max(np.abs(err))))
+            self.tde2_steady += float(np.sum(err_s * err_s))
+        if self.singular is not None:
+            s = block[:, self.singular]
+            self.singular_max = max(self.singular_max, float(np.max(s)))
+            self.gt_10 += int(np.count_nonzero(s > 10.0))
+            self.gt_100 += int(np.count_nonzero(s > 100.0))
+
+    def values(self, rows: int, steady_rows: int) -> dict[str, Any]:
+        def rms(total: float, n: int) -> float | None:
+            return math.sqrt(total / n) if n else None
+
+        out: dict[str, Any] = {
+            "rms_e": rms(self.e2, rows), "rms_e_steady": rms(self.e2_steady, steady_rows),
+            "max_abs_e_steady": self.e_steady_max if steady_rows else None, "t_reach": self.t_reach,
+            "rms_tau": rms(self.tau2, rows), "max_abs_tau": self.tau_max, "chattering": rms(self.dtau2, rows - 1),
+        }
+        if self.k_hat is not None:
+            out.update(k_hat_final=self.k_hat_final, k_hat_max=self.k_hat_max)
+        if self.tde is not None:
+            out.update(tde_err_max=self.tde_max, tde_err_rms_steady=rms(self.tde2_steady, steady_rows))
+        if self.singular is not None:
+            out.update(singular_max=self.singular_max, singular_gt_10=self.gt_10, singular_gt_100=self.gt_100)
+        return out
+
+
+class RunningMetrics:
+    """The metrics of a run, fed block by block (:meth:`add`) with the rows of its table.
+
+    ``columns``: the table's column names; ``controller_params``: the controller's flat parameters
+    (``M_bar[i]`` gives the TDE error; without it there is none).
+    """
+
+    def __init__(self, columns: Sequence[str], controller_params: Mapping[str, Any]) -> None:
+        col = {name: j for j, name in enumerate(columns)}
+        self._t = col["time"]
+        self._joints = {i: _Joint(col, i, controller_params.get(f"M_bar[{i}]")) for i in JOINTS
+                        if f"controller.tau[{i}]" in col}
+        self.rows = self.steady_rows = 0
+
+    def add(self, block: np.ndarray) -> None:
+        """Add the next rows (float64, shape (m, len(columns)))."""
+        if not len(block):
+            return
+        t = block[:, self._t]
+        steady = t > STEADY_FROM
+        self.rows += len(block)
+        self.steady_rows += int(np.count_nonzero(steady))
+        for joint in self._joints.values():
+            joint.add(block, t, steady)
+
+    def per_joint(self) -> dict[int, dict[str, Any]]:
+        """{joint: {metric: value}} of the rows added (a metric a law does not have is absent)."""
+        return {i: joint.values(self.rows, self.steady_rows) if self.rows else {} for i, joint in self._joints.items()}
+
+    def values(self) -> dict[str, Any]:
+        """Every metric as ``metric[joint]`` (:data:`METRIC_NAMES`), None where undefined."""
+        per_joint = self.per_joint()
+        return {f"{m}[{i}]": per_joint.get(i, {}).get(m) for m in METRIC_COLUMNS for i in JOINTS}
+
+
+def metrics_of(result: Any) -> dict[str, Any]:
+    """Every metric of a :class:`master.cosim.RunResult` held in memory, as ``metric[joint]``."""
+    from fmu_support.paramspec import flat_dict
+
+    running = RunningMetrics(result.columns, flat_dict(result.spec.controller_params))
+    running.add(result.data)
+    return running.values()
+
+
+def run_metrics(table: Mapping[str, np.ndarray], controller_params: Mapping[str, Any]) -> dict[int, dict[str, Any]]:
+    """{joint: metrics} of a whole table (column name -> values; a DataFrame works)."""
+    names = list(table.keys())
+    running = RunningMetrics(names, controller_params)
+    running.add(np.column_stack([np.asarray(table[n], dtype=float) for n in names]))
+    return running.per_joint()
 
 
 def joint_metrics(table: Mapping[str, np.ndarray], joint: int, m_bar: float | None) -> dict[str, Any]:
-    """Metrics of one joint from a mapping column name -> array (a DataFrame works)."""
-    i = joint
-    t = np.asarray(table["time"], dtype=float)
-    steady = t > STEADY_FROM
-    e = np.asarray(table[f"reference.qd[{i}]"]) - np.asarray(table[f"plant.q[{i}]"])
-    tau = np.asarray(table[f"controller.tau[{i}]"])
-    reached = np.flatnonzero(np.abs(e) < REACH_TOL)
-    out: dict[str, Any] = {
-        "rms_e": _rms(e),
-        "rms_e_steady": _rms(e[steady]),
-        "max_abs_e_steady": float(np.max(np.abs(e[steady]))) if steady.any() else None,
-        "t_reach": float(t[reached[0]]) if reached.size else None,
-        "rms_tau": _rms(tau),
-        "max_abs_tau": float(np.max(np.abs(tau))),
-        "chattering": _rms(np.diff(tau)),
-    }
-    names = set(table.keys())
-    if f"controller.k_hat[{i}]" in names:
-        k_hat = np.asarray(table[f"controller.k_hat[{i}]"])
-        out["k_hat_final"] = float(k_hat[-1])
-        out["k_hat_max"] = float(np.max(k_hat))
-    if f"controller.H_hat[{i}]" in names and m_bar is not None:
-        h_true = tau - m_bar * np.asarray(table[f"plant.ddq[{i}]"])
-        err = h_true - np.asarray(table[f"controller.H_hat[{i}]"])
-        out["tde_err_max"] = float(np.max(np.abs(err)))
-        out["tde_err_rms_steady"] = _rms(err[steady])
-    if f"controller.singular_term[{i}]" in names:
-        s = np.asarray(table[f"controller.singular_term[{i}]"])
-        out["singular_max"] = float(np.max(s))
-        out["singular_gt_10"] = int(np.count_nonzero(s > 10.0))
-        out["singular_gt_100"] = int(np.count_nonzero(s > 100.0))
-    return out
-
-
-def run_metrics(table, controller_params: Mapping[str, float]) -> dict[int, dict[str, Any]]:
-    """{joint: metrics} for a run, given the controller's flat parameters (for M_bar)."""
-    return {i: joint_metrics(table, i, controller_params.get(f"M_bar[{i}]")) for i in (1, 2)}
+    """The metrics of one joint of a whole table."""
+    return run_metrics(table, {} if m_bar is None else {f"M_bar[{joint}]": m_bar})[joint]

@@ -1,16 +1,15 @@
 """The output process of ``cable-cosim run``: the CSV written, and the run figure drawn, beside the loop.
 
 :class:`OutputProcess` is a child process forked before the run; the loop hands it the rows
-block by block (:class:`master.results.CsvSink`), it formats them into the CSV
-(:func:`format_rows`, each float as the shortest decimal that reads back to it) and keeps the figure's
-columns in bounded memory (:class:`FigureRows`), and after the loop it draws the run figure,
-which it has laid out meanwhile (:class:`master.figures.TrackingFigure`). This module imports
-only numpy, so that the command line can fork the process before its other imports.
+block by block (:class:`master.results.files.CsvSink`), it formats them into the CSV
+(:func:`master.results.csv_file.format_rows`) and keeps the figure's columns in bounded memory
+(:class:`FigureRows`), and after the loop it draws the run figure, which it has laid out
+meanwhile (:class:`master.results.figures.TrackingFigure`). This module imports only numpy, so
+that the command line can fork the process before its other imports.
 """
 from __future__ import annotations
 
 import dataclasses
-import functools
 import queue
 import signal
 import sys
@@ -22,48 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DependencyError
-
-
-def format_rows(block: np.ndarray) -> str:
-    """The CSV rows of a 2-D float block: each value as the shortest decimal text that reads back to the same
-    double (the digits of Python's ``repr``), ``nan``, ``inf`` and ``-inf`` for the others.
-
-    pyarrow's CSV writer formats them (about 4 us a row of 35 values, against 14 us for ``%`` with ``%.17g``);
-    it is imported at the first call. The columns reach it as buffers (``pa.array`` of an ndarray would
-    import pandas).
-    """
-    rows, cols = block.shape
-    if not rows:
-        return ""
-    csv = csv_writer()
-    import pyarrow as pa
-
-    columns = np.ascontiguousarray(block.T, dtype=np.float64)
-    arrays = [pa.Array.from_buffers(pa.float64(), rows, [None, pa.py_buffer(c)]) for c in columns]  # no copy
-    batch = pa.RecordBatch.from_arrays(arrays, names=_column_names(cols))
-    out = pa.BufferOutputStream()
-    csv.write_csv(batch, out, csv.WriteOptions(include_header=False))
-    return out.getvalue().to_pybytes().decode("ascii")
-
-
-def csv_writer() -> Any:
-    """The module that formats the CSV's rows (``pyarrow.csv``), imported at the first call.
-
-    Raises :class:`master.errors.DependencyError` if it cannot be imported, which the commands check
-    before they run anything.
-    """
-    try:
-        import pyarrow.csv
-    except ImportError as exc:
-        raise DependencyError(f"pyarrow, which writes the results CSV, cannot be imported ({exc}); "
-                              "install it with: python -m pip install pyarrow") from None
-    return pyarrow.csv
-
-
-@functools.lru_cache(maxsize=4)
-def _column_names(cols: int) -> list[str]:
-    return [str(i) for i in range(cols)]
-
+from .csv_file import csv_header, csv_writer, format_rows
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
@@ -210,7 +168,7 @@ def _output_child(jobs, replies, parent_ends, figure: bool) -> None:
                     width = len(columns)
                     rows = FigureRows(columns, planned_rows) if draft is not None else None
                     f = open(path, "w", newline="")
-                    f.write(",".join(columns) + "\n")
+                    f.write(csv_header(columns))
                 elif kind == "rows":
                     block = np.frombuffer(message[1], dtype=np.float64).reshape(-1, width)
                     f.write(format_rows(block))

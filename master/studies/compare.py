@@ -17,18 +17,20 @@ import json
 import os
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..cosim import RunConfig
+from ..config import RunSpec
+from ..errors import ConfigError
 from ..registry import controllers as registered
 from ..registry import get_controller
 from ..results import figures
-from ..results.files import atomic_write, run_table, tracking_metrics, write_run
-from ..results.metrics import METRIC_COLUMNS, REACH_TOL, STEADY_FROM, run_metrics
+from ..results.files import atomic_write, run_table, write_run
+from ..results.metrics import METRIC_COLUMNS, METRICS, STEADY_FROM, metrics_of, run_metrics
+from .engine import PlannedRun
 
 SCENARIOS_ORDER = ("sine", "triangle")
 
@@ -45,7 +47,7 @@ FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, 
 def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, step: float = 1e-3,
             tde_delay_steps: int = 1, coupling: str = "gauss-seidel", fmu_dir: str = "fmus",
             controllers=None, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
-            figures: bool = True, log=print, client=None) -> dict[str, Any]:
+            figures: bool = True, log=print, client=None, force: bool = False) -> dict[str, Any]:
     """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the runs.
 
     ``jobs`` local worker processes run the 10 runs (or ``client``'s cluster); each run's CSV and
@@ -54,29 +56,31 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
     from ..build.fmus import build_all
-    from ..results.output import csv_writer
-    from .study import execute, open_client
+    from ..results.csv_file import csv_writer
+    from .engine import execute, open_client
 
     csv_writer()  # the runs' CSVs can be written: told before any run
     controllers = tuple(controllers or paper_controllers())
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    specs = run_specs(stop_time, step, tde_delay_steps, coupling, fmu_dir, controllers, scenarios)
-    jobs = jobs or max(1, min(len(specs), os.cpu_count() or 1))
-    if jobs < 1:
-        raise ValueError(f"jobs = {jobs!r} is not allowed: must be >= 1")
+    planned = run_specs(stop_time, step, tde_delay_steps, coupling, controllers, scenarios)
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ConfigError(f"jobs = {jobs!r} is not allowed: must be an integer >= 1")
+    jobs = jobs or max(1, min(len(planned), os.cpu_count() or 1))
+    configuration = {"runs": [p.spec.to_dict() for p in planned]}
+    claim_folder(out_dir, configuration, force)
     t0 = time.perf_counter()
     runs: list[dict] = []
     tables: dict[tuple[str, str], tuple[dict[str, np.ndarray], dict]] = {}  # (scenario, controller) -> (table, sidecar)
     drawing: FigureTasks | None = None
 
-    def on_done(spec, outcome):
+    def on_done(run: PlannedRun, outcome: dict[str, Any]) -> None:
         row, result = outcome["row"], outcome["result"]
-        stem = f"{spec['scenario']}_{spec['controller']}"
-        r = {"controller": spec["controller"], "scenario": spec["scenario"], "wall_s": row["wall_s"],
+        stem = f"{run.spec.scenario}_{run.spec.controller}"
+        r = {"controller": run.spec.controller, "scenario": run.spec.scenario, "wall_s": row["wall_s"],
              "csv": None, "json": None, "status": row["status"], "message": row["message"], "rows": 0}
         if result is not None:
-            paths = write_run(result, out_dir, plot=False, metrics=tracking_metrics(result))
+            paths = write_run(result, out_dir, plot=False, metrics=metrics_of(result), stem=stem)
             r.update(csv=str(paths["csv"]), json=str(paths["json"]), rows=len(result.data))
             if len(result.data):
                 tables[(r["scenario"], r["controller"])] = (run_table(result), json.loads(paths["json"].read_text()))
@@ -87,7 +91,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         if drawing is not None:
             drawing.finished(r["scenario"], r["controller"], tables.get((r["scenario"], r["controller"])))
         if log:
-            log(f"  [{len(runs):2d}/{len(specs)}] {r['scenario']:8s} {r['controller']:10s} {r['status']:8s} "
+            log(f"  [{len(runs):2d}/{len(planned)}] {r['scenario']:8s} {r['controller']:10s} {r['status']:8s} "
                 f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
                 + (f"  {r['message']}" if r["status"] != "ok" else ""))
 
@@ -97,36 +101,38 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                   log=(lambda m: log(m)) if log else None)
         if figures:
             drawing = FigureTasks(c, scenarios, controllers, out_dir)
-        execute(specs, c, fmu_dir, True, on_done)
+        execute(planned, c, fmu_dir, True, on_done)
         wall = time.perf_counter() - t0
         rows = metrics_rows(tables)
         write_metrics(rows, out_dir)
-        report = write_report(rows, tables, out_dir, stop_time, wall, jobs)
+        report = write_report(rows, tables, out_dir, planned[0].spec, wall, jobs)
         fig_paths = drawing.write() if drawing is not None else []
-    summary = {"runs": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall, "jobs": jobs,
-               "figures": [str(p) for p in fig_paths], "report": str(report)}
+    summary = {**configuration, "results": sorted(runs, key=lambda r: (r["scenario"], r["controller"])),
+               "wall_s": wall, "jobs": jobs, "figures": [str(p) for p in fig_paths], "report": str(report)}
     atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
     return summary
 
 
 def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int = 1, coupling: str = "gauss-seidel",
-              fmu_dir: str | Path = "fmus", controllers=None,
-              scenarios=SCENARIOS_ORDER) -> list[dict[str, Any]]:
-    """The run specs of a comparison (:mod:`master.studies.study`'s form), scenario by scenario; the controllers that
-    most figures draw start first (:func:`run_order`), so that the figures start early."""
-    from .spec import run_id
+              controllers: Iterable[str] | None = None, scenarios: Iterable[str] = SCENARIOS_ORDER) -> list[PlannedRun]:
+    """The runs of a comparison, scenario by scenario; the controllers that most figures draw start first
+    (:func:`run_order`), so that the figures start early."""
+    chosen = tuple(controllers or paper_controllers())
+    return [PlannedRun(RunSpec(controller=c, scenario=s, stop_time=stop_time, step=step,
+                               tde_delay_steps=tde_delay_steps, coupling=coupling))
+            for s in scenarios for c in run_order(chosen, s)]
 
-    specs = []
-    controllers = tuple(controllers or paper_controllers())
-    for s in scenarios:
-        for c in run_order(controllers, s):
-            cfg = RunConfig(controller=c, scenario=s, stop_time=stop_time, step=step, tde_delay_steps=tde_delay_steps,
-                            coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
-            cfg.validate()
-            config = {"controller": c, "scenario": s, "stop_time": stop_time, "step": step, "coupling": coupling,
-                      "tde_delay_steps": tde_delay_steps, "divergence_limit": cfg.divergence_limit, "overrides": {}}
-            specs.append({**config, "run_id": run_id(config), "sample": 0, "varied": {}})
-    return specs
+
+def claim_folder(out_dir: Path, configuration: dict[str, Any], force: bool) -> None:
+    """Refuse an ``out_dir`` that holds another comparison's results (its compare.json) unless ``force``."""
+    previous = out_dir / "compare.json"
+    try:
+        held = json.loads(previous.read_text()).get("runs")
+    except (OSError, ValueError, AttributeError):
+        held = None if not previous.exists() else "unreadable"
+    if held is not None and held != configuration["runs"] and not force:
+        raise ConfigError(f"--out {out_dir} holds the results of another comparison (its compare.json): choose "
+                          "another folder, or pass --force to replace them")
 
 
 # -------------------------------------------------------------------- metrics
@@ -162,37 +168,11 @@ def write_metrics(rows, out_dir: Path) -> None:
     atomic_write(out_dir / "metrics.md", lambda f: f.write(markdown_table(rows)))
 
 
-K_HAT_UNIT = (f"{figures.output_unit('pid_fontsm', 'k_hat')} (proposed), "
-              f"{figures.output_unit('pid_nftsm', 'k_hat')} (Van)")
-# metric -> (unit, definition); the definitions of master.metrics, per joint, over the rows t_k = k h
-METRIC_DEFINITIONS: dict[str, tuple[str, str]] = {
-    "rms_e": ("rad", "RMS of the tracking error e = qd - q over the whole run"),
-    "rms_e_steady": ("rad", f"RMS of e over the steady phase t_k > {STEADY_FROM:g} s"),
-    "max_abs_e_steady": ("rad", f"max |e| over the steady phase t_k > {STEADY_FROM:g} s"),
-    "t_reach": ("s", f"the first t_k with |e_k| < {REACH_TOL:g} rad (empty: never)"),
-    "rms_tau": ("N·m", "RMS of the motor torque tau over the whole run"),
-    "max_abs_tau": ("N·m", "max |tau| over the whole run, initial transient included"),
-    "chattering": ("N·m", "RMS of the change of torque per step, tau_k - tau_(k-1): how much tau chatters"),
-    "k_hat_final": (K_HAT_UNIT, "the adaptive gain at the last row: k_hat_1 of eq. (12) for the proposed law, "
-                                "k_hat_2 of eq. (21) for Van's (adaptive laws only)"),
-    "k_hat_max": (K_HAT_UNIT, "the largest value of the adaptive gain over the run (adaptive laws only)"),
-    "tde_err_max": ("N·m", "max |H - H_hat| over the whole run: the TDE error, with the true H_k = tau_k - M_bar "
-                           "ddq_k of eq. (4) (ddq_k the plant's exact acceleration) and H_hat the controller's "
-                           "estimate of eq. (15) (TDE laws only)"),
-    "tde_err_rms_steady": ("N·m", f"RMS of H - H_hat over the steady phase t_k > {STEADY_FROM:g} s "
-                                  "(TDE laws only)"),
-    "singular_max": ("(rad/s)^(1-c̄₂)", "max of Van's singular element |de|^(1 - c_bar_2), de = dqd - dq "
-                                        "(Van's law only)"),
-    "singular_gt_10": ("steps", "number of rows where |de|^(1 - c_bar_2) > 10 (Van's law only)"),
-    "singular_gt_100": ("steps", "number of rows where |de|^(1 - c_bar_2) > 100 (Van's law only)"),
-}
-
-
 def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_reach", "rms_tau", "max_abs_tau",
                                "chattering", "k_hat_final", "k_hat_max", "tde_err_max", "tde_err_rms_steady",
                                "singular_max", "singular_gt_10", "singular_gt_100")) -> str:
     """The metrics as a Markdown table, each metric's unit in its column header."""
-    units = {c: "rad/s² or rad/s" if c.startswith("k_hat") else METRIC_DEFINITIONS[c][0] for c in cols}
+    units = {c: "rad/s² or rad/s" if c.startswith("k_hat") else METRICS[c][0] for c in cols}
     head = ["scenario", "controller", "joint", *(f"{c} [{units[c]}]" for c in cols)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
@@ -203,7 +183,7 @@ def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_r
 
 def metric_definitions() -> str:
     """The definitions of the metrics table, as a Markdown list."""
-    lines = [f"- `{name}` [{u}]: {text}." for name, (u, text) in METRIC_DEFINITIONS.items()]
+    lines = [f"- `{name}` [{u}]: {text}." for name, (u, text) in METRICS.items()]
     return ("Per joint, over the recorded rows t_k = k h (t_0 = 0 included); an empty cell: not defined for "
             "that controller.\n\n" + "\n".join(lines) + "\n")
 
@@ -427,11 +407,17 @@ def _get(rows, s, c, j, key):
     return None
 
 
-def write_report(rows, tables, out_dir: Path, stop_time: float, wall: float, jobs: int) -> Path:
+COUPLING_NAMES = {"gauss-seidel": "Gauss-Seidel", "jacobi": "Jacobi", "dependency": "dependency-ordered"}
+
+
+def write_report(rows, tables, out_dir: Path, spec: RunSpec, wall: float, jobs: int) -> Path:
+    """``REPORT.md``: the paper's claims of section 4.2, one by one, against the runs of ``spec``'s settings."""
     L = []
+    n_l = spec.tde_delay_steps
     L.append("# The paper's comparison (section 4), reproduced through the FMUs\n")
-    L.append(f"Generated by `cable-cosim compare`: {stop_time:g} s per run, h = 1 ms, L = 1 step, "
-             f"Gauss-Seidel coupling, Table 1 parameters unchanged. Wall time of the whole comparison: "
+    L.append(f"Generated by `cable-cosim compare`: {spec.stop_time:g} s per run, h = {spec.step * 1e3:g} ms, "
+             f"L = {n_l} step{'s' if n_l > 1 else ''}, {COUPLING_NAMES[spec.coupling]} coupling, Table 1 parameters "
+             f"unchanged. Wall time of the whole comparison: "
              f"{wall:.1f} s with {jobs} parallel process(es). The metrics (`metrics.csv`, `metrics.md`) are defined "
              f"at the end of this report. Verdicts below are computed from the metrics.\n")
     names = {c: spec.label for c, spec in registered().items()}

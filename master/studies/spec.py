@@ -30,15 +30,15 @@ Names are the FMI names of ``--set`` (``plant.*``, ``controller.*``, ``reference
 ``tde_delay_steps``. The runs are controllers x scenarios x grid points x samples; the same
 draws (common random numbers) serve every controller, scenario and grid point, and raising
 ``samples`` keeps the earlier draws (so ``--resume`` reuses their runs). Every run's
-configuration is validated (``RunConfig.validate``) before anything is submitted; an error is
-one line naming the file, the section and the key (:class:`StudyError`).
+configuration is validated (a :class:`master.config.RunSpec` is made) before anything is submitted;
+an error is one line naming the file, the section and the key (:class:`StudyError`). A
+``controller.*`` name whose unit differs between the listed controllers (``K_p[1]`` is unitless in
+the proposed law and N.m/rad in the PIDs) is refused: list such controllers in separate studies.
 """
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import itertools
-import json
 import math
 import sys
 from collections.abc import Callable
@@ -47,14 +47,12 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from fmu_support.paramspec import flat_dict
-from plant_fmu.params import PlantParams
 from signal_fmu.reference import SCENARIOS
 
-from ..cli.options import _is_integer
-from ..cosim import COUPLINGS, ConfigError, RunConfig
+from ..config import COUPLINGS, FMU_DIR, RunSpec, find_parameter
+from ..errors import ConfigError
 from ..registry import controllers as registered_controllers
-from ..registry import get_controller
+from .engine import PlannedRun
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -115,7 +113,7 @@ class Study:
     sampling: str  # "none" (no [monte_carlo]), "random" or "sobol"
     fixed: dict[str, float | int]
     draws: np.ndarray  # (n_samples, n_distributions) factors or values, before `relative` is applied
-    specs: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    planned: list[PlannedRun] = dataclasses.field(default_factory=list)
     # (controller, scenario, grid point) -> the run_id of each sample, in design order (runs may repeat)
     sample_ids: dict[tuple, list[str]] = dataclasses.field(default_factory=dict)
 
@@ -124,8 +122,9 @@ class Study:
         """The names that vary between runs, grid first, in file order."""
         return list(self.grid) + [d.name for d in self.distributions if d.name not in self.grid]
 
-    def runs(self) -> list[dict[str, Any]]:
-        return self.specs
+    def runs(self) -> list[PlannedRun]:
+        """Every distinct run of the study, in design order."""
+        return self.planned
 
 
 def load_study(path: Path | str, fmu_dir: str | None = None) -> Study:
@@ -150,7 +149,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
     for key in data:
         if key not in TOP_KEYS:
             fail(key, f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
-    defaults = RunConfig()
+    defaults = RunSpec()
 
     def names_list(key: str, allowed) -> list[str]:
         value = data.get(key)
@@ -182,7 +181,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
     save_series = data.get("save_series", False)
     if not isinstance(save_series, bool):
         fail("save_series", f"{save_series!r} is not allowed: must be true or false")
-    fmu_dir = fmu_dir or data.get("fmu_dir", defaults.fmu_dir)
+    fmu_dir = fmu_dir or data.get("fmu_dir", FMU_DIR)
     if not isinstance(fmu_dir, str):
         fail("fmu_dir", f"{fmu_dir!r} is not allowed: must be a folder name")
 
@@ -211,6 +210,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
                 fail(f"[grid] {key}", f"{v!r} is not allowed: every value must be a finite number")
         if len(set(values)) != len(values):
             fail(f"[grid] {key}", f"{values!r} is not allowed: a value is listed twice")
+        _same_unit(f"[grid] {key}", key, controllers, fail)
         grid[key] = [_typed(key, v, controllers) for v in values]
 
     fixed_raw = _flatten(section("fixed"), is_leaf=lambda v: not isinstance(v, dict))
@@ -223,6 +223,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
             fail(f"[fixed] {key}", f"{v!r} is not allowed: must be a finite number")
         if key in grid:
             fail(f"[fixed] {key}", "is also in [grid]")
+        _same_unit(f"[fixed] {key}", key, controllers, fail)
         fixed[key] = _typed(key, v, controllers)
 
     mc = section("monte_carlo")
@@ -245,7 +246,10 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
             check_name("monte_carlo", key)
             if key in grid or key in fixed:
                 fail(where, "is also in [grid] or [fixed]")
-            distributions.append(_distribution(key, spec, where, fail, controllers))
+            _distribution_spec = _distribution(key, spec, where, fail, controllers)
+            if not _distribution_spec.relative:
+                _same_unit(where, key, controllers, fail)
+            distributions.append(_distribution_spec)
         if not distributions:
             fail("[monte_carlo]", "names no parameter: add e.g. plant.m2 = { uniform = [0.8, 1.2], relative = true }")
         if sampling == "sobol" and len(distributions) < 2:
@@ -254,7 +258,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
 
     study = Study(name, text, controllers, scenarios, stop_time, step, coupling, delay, divergence_limit,
                   save_series, fmu_dir, grid, distributions, samples, seed, sampling, fixed, draws)
-    study.specs = _expand(study, fail)
+    study.planned = _expand(study, fail)
     return study
 
 
@@ -279,7 +283,19 @@ def _typed(key: str, v: float | int, controllers: list[str]) -> float | int:
 
 
 def _integer(key: str, controllers: list[str]) -> bool:
-    return key == DELAY or any(_is_integer(key, c) for c in controllers)
+    """Whether ``key`` is tde_delay_steps or an integer parameter of any listed controller's run."""
+    return key == DELAY or any(p is not None and p.is_integer
+                               for c in controllers for s in SCENARIOS for p in [find_parameter(key, c, s)])
+
+
+def _same_unit(where: str, key: str, controllers: list[str], fail: Fail) -> None:
+    """Refuse a controller parameter whose unit differs between the listed controllers (it means another thing)."""
+    if not key.startswith("controller."):
+        return
+    units = {c: p.unit for c in controllers if (p := find_parameter(key, c, "sine")) is not None}
+    if len(set(units.values())) > 1:
+        listed = ", ".join(f"{u} in {c}" for c, u in units.items())
+        fail(where, f"means different things for the listed controllers ({listed}): list them in separate studies")
 
 
 Fail = Callable[[str, str], NoReturn]
@@ -345,24 +361,14 @@ def sobol_problem(distributions: list[Distribution]) -> dict[str, Any]:
             "bounds": [[0.0, 1.0]] * len(distributions)}
 
 
-def _defaults(controller: str, scenario: str) -> dict[str, dict[str, Any]]:
-    return {"plant": flat_dict(PlantParams()), "controller": flat_dict(get_controller(controller).default_params()),
-            "reference": flat_dict(SCENARIOS[scenario]())}
-
-
-def run_id(config: dict[str, Any]) -> str:
-    """The run's id: 16 hex digits of the sha256 of its complete configuration (canonical JSON)."""
-    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def _expand(study: Study, fail: Fail) -> list[dict[str, Any]]:
-    """Every run as a plain dict (config fields, overrides, varied values, run_id), each validated."""
-    specs: list[dict[str, Any]] = []
+def _expand(study: Study, fail: Fail) -> list[PlannedRun]:
+    """Every distinct run of the study as a PlannedRun (its RunSpec made, so validated, here)."""
+    planned: list[PlannedRun] = []
     seen: set[str] = set()
     grid_points = list(itertools.product(*study.grid.values())) if study.grid else [()]
     n_samples = len(study.draws)
     for controller, scenario in itertools.product(study.controllers, study.scenarios):
-        defaults = _defaults(controller, scenario)
+        defaults = RunSpec(controller=controller, scenario=scenario).parameters()
         for point in grid_points:
             for s in range(n_samples):
                 values: dict[str, float | int] = dict(zip(study.grid, point))
@@ -381,29 +387,24 @@ def _expand(study: Study, fail: Fail) -> list[dict[str, Any]]:
                         values[d.name] = x
                 delay = int(values.pop(DELAY, study.tde_delay_steps))
                 overrides = {**study.fixed, **values}
-                cfg = RunConfig(controller=controller, scenario=scenario, stop_time=study.stop_time, step=study.step,
-                                tde_delay_steps=delay, coupling=study.coupling, overrides=overrides,
-                                fmu_dir=study.fmu_dir, divergence_limit=study.divergence_limit, progress=False)
                 try:
-                    cfg.validate()
+                    spec = RunSpec(controller=controller, scenario=scenario, stop_time=study.stop_time,
+                                   step=study.step, tde_delay_steps=delay, coupling=study.coupling,
+                                   overrides=overrides, divergence_limit=study.divergence_limit)
                 except ConfigError as exc:
                     where = _culprit(str(exc), study)
                     fail(where, f"{controller} {scenario}{f' sample {s}' if study.distributions else ''}: {exc}")
-                config = {"controller": controller, "scenario": scenario, "stop_time": study.stop_time,
-                          "step": study.step, "coupling": study.coupling, "tde_delay_steps": delay,
-                          "divergence_limit": study.divergence_limit, "overrides": overrides}
-                rid = run_id(config)
-                study.sample_ids.setdefault((controller, scenario, point), []).append(rid)
-                if rid in seen:
+                study.sample_ids.setdefault((controller, scenario, point), []).append(spec.run_id)
+                if spec.run_id in seen:
                     continue
-                seen.add(rid)
-                varied = {k: (delay if k == DELAY else overrides[k]) for k in study.varied}
-                specs.append({**config, "run_id": rid, "sample": s, "varied": varied})
-    return specs
+                seen.add(spec.run_id)
+                varied = {k: (delay if k == DELAY else spec.overrides[k]) for k in study.varied}
+                planned.append(PlannedRun(spec, s, varied))
+    return planned
 
 
 def _culprit(message: str, study: Study) -> str:
-    """The section and key a RunConfig error message is about, if it names one."""
+    """The section and key a RunSpec error message is about, if it names one."""
     for key in [*study.grid, *(d.name for d in study.distributions), *study.fixed]:
         comp, _, var = key.partition(".")
         if (f"{comp} parameter {var} " in message or f"{comp} has no parameter named {var!r}" in message

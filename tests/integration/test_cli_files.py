@@ -10,12 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from master.results.files import read_csv
+from master.results.csv_file import read_csv
+from tests.integration.stems import stem
 
 pytestmark = pytest.mark.fmu
 
 ROOT = Path(__file__).resolve().parents[2]
-STEM = "sine_pid_fontsm"
+STEM = stem(stop_time=0.05)  # the runs below are 0.05 s long
 
 
 def cli(*args: str, umask: int = 0o022) -> subprocess.CompletedProcess:
@@ -59,13 +60,22 @@ def test_overrides_get_their_own_stem_and_name_sets_it(fmu_dir, tmp_path):
     assert run(fmu_dir, tmp_path, "--no-plot", "--set", "plant.m2=1.25").returncode == 0
     assert run(fmu_dir, tmp_path, "--no-plot", "--name", "mine").returncode == 0
     stems = sorted(p.stem for p in tmp_path.glob("*.csv"))
-    assert len(stems) == 4 and "mine" in stems and STEM in stems
-    hashed = [s for s in stems if s.startswith(f"{STEM}_")]
-    assert len(hashed) == 2 and all(len(s) == len(STEM) + 9 and int(s[-8:], 16) >= 0 for s in hashed)
-    overrides = sorted(json.dumps(json.loads((tmp_path / f"{s}.json").read_text())["config"]["overrides"],
-                                  sort_keys=True) for s in hashed)
-    assert overrides == ['{"controller.K_p[1]": 50.0, "plant.m2": 1.5}', '{"plant.m2": 1.25}']
+    both = stem(stop_time=0.05, overrides={"controller.K_p[1]": 50.0, "plant.m2": 1.5})
+    assert stems == sorted([STEM, both, stem(stop_time=0.05, overrides={"plant.m2": 1.25}), "mine"])
+    overrides = json.loads((tmp_path / f"{both}.json").read_text())["config"]["overrides"]
+    assert overrides == {"plant.m2": 1.5, "controller.K_p[1]": 50.0}
     assert json.loads((tmp_path / "mine.json").read_text())["csv"] == "mine.csv"
+
+
+def test_every_setting_that_differs_from_the_defaults_gets_its_own_stem(fmu_dir, tmp_path):
+    for args in ([], ["--coupling", "jacobi"], ["--tde-delay-steps", "2"], ["--step", "0.0005"]):
+        assert run(fmu_dir, tmp_path, "--no-plot", *args).returncode == 0
+    expected = [STEM, stem(stop_time=0.05, coupling="jacobi"), stem(stop_time=0.05, tde_delay_steps=2),
+                stem(stop_time=0.05, step=0.0005)]
+    assert sorted(p.stem for p in tmp_path.glob("*.csv")) == sorted(expected) and len(set(expected)) == 4
+    proc = cli("run", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path), "--no-plot", "--progress", "off",
+               "--stop-time", "20", "--step", "0.001")  # the defaults spelt out: the plain stem
+    assert proc.returncode == 0 and (tmp_path / "sine_pid_fontsm.csv").is_file()
 
 
 def test_every_run_removes_the_stale_files_of_its_name_set(fmu_dir, tmp_path):

@@ -18,12 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master.results.files import read_csv
+from master.results.csv_file import read_csv
+from tests.integration.stems import stem
 
 pytestmark = pytest.mark.fmu
 
 ROOT = Path(__file__).resolve().parents[2]
-STEM = "sine_pid_fontsm"
+STEM = stem()  # the 20 s runs; other stop times: stem(stop_time=...)
 
 
 def start(fmu_dir: Path, out: Path, cache: Path, *args: str) -> subprocess.Popen:
@@ -100,14 +101,15 @@ def test_two_signals_2_ms_apart_lose_nothing(fmu_dir, tmp_path, cache):
 def test_signals_while_the_results_are_written_leave_them_complete(fmu_dir, tmp_path, cache):
     out = tmp_path / "out"
     proc = start(fmu_dir, out, cache, "--stop-time", "4")
-    wait_for(proc, out / ".cable-cosim-tmp" / str(proc.pid) / f"{STEM}.csv")  # the loop has ended
+    name = stem(stop_time=4.0)
+    wait_for(proc, out / ".cable-cosim-tmp" / str(proc.pid) / f"{name}.csv")  # the loop has ended
     proc.send_signal(signal.SIGINT)
     time.sleep(0.002)
     proc.send_signal(signal.SIGTERM)
     rc, _, err = finish(proc)
     assert rc == 130
     assert "SIGINT received while the results were written: they are complete" in err
-    meta = check_partial(out, STEM, "ok")
+    meta = check_partial(out, name, "ok")
     assert meta["rows"] == 4001
 
 
@@ -124,7 +126,8 @@ def test_a_killed_run_leaves_nothing_the_next_run_does_not_clean(fmu_dir, tmp_pa
     next_run = start(fmu_dir, out, cache, "--stop-time", "0.1", "--no-plot")
     rc, _, _ = finish(next_run)
     assert rc == 0
-    assert sorted(p.name for p in out.iterdir()) == [f"{STEM}.csv", f"{STEM}.json"]
+    name = stem(stop_time=0.1)
+    assert sorted(p.name for p in out.iterdir()) == [f"{name}.csv", f"{name}.json"]
     entries = [p.name for p in (cache / "cable-cosim" / "fmu").iterdir() if p.is_dir()]
     assert len(entries) == 2 and all(len(e) == 64 for e in entries)  # sha256 of the two FMUs used
     assert not stale_unpack.exists()

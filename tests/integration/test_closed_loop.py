@@ -13,8 +13,11 @@ import pytest
 from controller_fmu import kernels
 from controller_fmu.base import INPUT_NAMES
 from controller_fmu.pid_fontsm import PidFontsmLaw
-from master.cosim import RunConfig, run
-from master.results.files import read_csv, tracking_metrics, write_run
+from master.config import RunSpec
+from master.cosim import run
+from master.results.csv_file import read_csv
+from master.results.files import write_run
+from master.results.metrics import metrics_of
 from plant_fmu.dynamics import CablePlantModel
 from plant_fmu.params import PlantParams
 from tests.kernels import compiled_kernels
@@ -25,12 +28,12 @@ H = 1e-3
 
 @pytest.fixture(scope="module")
 def gs_run(fmu_dir):
-    return run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False))
+    return run(RunSpec(stop_time=2.0), str(fmu_dir), progress=False)
 
 
 @pytest.fixture(scope="module")
 def jacobi_run(fmu_dir):
-    return run(RunConfig(stop_time=0.5, coupling="jacobi", fmu_dir=str(fmu_dir), progress=False))
+    return run(RunSpec(stop_time=0.5, coupling="jacobi"), str(fmu_dir), progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +59,12 @@ def inputs_rows(res):
     return np.column_stack([res.column(c) for c in names])
 
 
-def test_a_resolved_config_runs_as_it_is(fmu_dir, monkeypatch):
-    resolved = RunConfig(stop_time=0.01, fmu_dir=str(fmu_dir), progress=False).validate()
-    monkeypatch.setattr(RunConfig, "validate", lambda self: pytest.fail("validated again"))
-    res = run(resolved)
+def test_a_run_spec_is_validated_once_when_made(fmu_dir, monkeypatch):
+    spec = RunSpec(stop_time=0.01)
+    monkeypatch.setattr(RunSpec, "__post_init__", lambda self: pytest.fail("validated again"))
+    res = run(spec, fmu_dir, progress=False)
     assert res.ok, res.message
-    assert res.resolved is resolved and len(res.data) == 11
+    assert res.spec is spec and len(res.data) == 11
 
 
 def test_full_closed_loop_runs_and_tracks(gs_run):
@@ -143,7 +146,7 @@ def test_jacobi_controller_output_is_one_step_late(jacobi_run, fmu_kernels):
 
 @pytest.mark.parametrize("n", [1, 3])
 def test_tde_signals_delivered_to_the_controller(fmu_dir, n):
-    res = run(RunConfig(stop_time=0.05, tde_delay_steps=n, fmu_dir=str(fmu_dir), progress=False))
+    res = run(RunSpec(stop_time=0.05, tde_delay_steps=n), str(fmu_dir), progress=False)
     assert res.ok, res.message
     tau = res.column("controller.tau[2]")
     dq = res.column("plant.dq[2]")
@@ -170,14 +173,14 @@ def test_csv_round_trip_and_sidecar(gs_run, tmp_path):
     assert meta["config"]["controller"] == "pid_fontsm" and meta["config"]["step"] == H
     assert meta["parameters"]["controller"]["K_p[1]"] == 60.0
     assert meta["parameters"]["plant"]["k_p[1]"] == 2.0e4
-    assert meta["metrics"] == pytest.approx(tracking_metrics(gs_run))
+    assert meta["metrics"] == pytest.approx(metrics_of(gs_run))
     assert paths["png"].stat().st_size > 10_000
 
 
 def test_set_overrides_reach_the_fmus(fmu_dir):
-    base = run(RunConfig(stop_time=0.02, fmu_dir=str(fmu_dir), progress=False))
-    mod = run(RunConfig(stop_time=0.02, fmu_dir=str(fmu_dir), progress=False,
-                        overrides={"plant.q_0[1]": 0.1, "controller.K_p[1]": 30.0, "plant.n_substeps": 2}))
+    base = run(RunSpec(stop_time=0.02), str(fmu_dir), progress=False)
+    mod = run(RunSpec(stop_time=0.02, overrides={"plant.q_0[1]": 0.1, "controller.K_p[1]": 30.0,
+                                                 "plant.n_substeps": 2}), str(fmu_dir), progress=False)
     assert mod.ok, mod.message
     assert mod.column("plant.q[1]")[0] == 0.1
     assert base.column("plant.q[1]")[0] != 0.1
@@ -189,8 +192,9 @@ def test_set_overrides_reach_the_fmus(fmu_dir):
 
 def test_divergence_stops_cleanly_and_keeps_the_rows(fmu_dir, tmp_path):
     # M_bar far above the inertia makes TDE unstable (|I - M^-1 M_bar| > 1, appendix A7)
-    res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False, divergence_limit=10.0,
-                        overrides={"controller.M_bar[1]": 50.0, "controller.M_bar[2]": 50.0}))
+    res = run(RunSpec(stop_time=2.0, divergence_limit=10.0,
+                      overrides={"controller.M_bar[1]": 50.0, "controller.M_bar[2]": 50.0}),
+              str(fmu_dir), progress=False)
     assert res.status in ("diverged", "failed"), res.status
     assert "t = " in res.message
     assert 1 < len(res.data) < 2001
@@ -203,8 +207,9 @@ def test_divergence_stops_cleanly_and_keeps_the_rows(fmu_dir, tmp_path):
 def test_an_fmu_error_mid_run_stops_cleanly_with_the_fmu_message(fmu_dir, tmp_path):
     # no master-side limit: the plant FMU itself refuses the step where its state runs away (fmi2Error),
     # and the run ends as diverged with the FMU's one-line reason; the full log goes to the sidecar
-    res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False, divergence_limit=1e308,
-                        overrides={"controller.M_bar[1]": 50.0, "controller.M_bar[2]": 50.0}))
+    res = run(RunSpec(stop_time=2.0, divergence_limit=1e308,
+                      overrides={"controller.M_bar[1]": 50.0, "controller.M_bar[2]": 50.0}),
+              str(fmu_dir), progress=False)
     assert res.status == "diverged" and "\n" not in res.message and "PlantDiverged" in res.fmu_log
     assert "plant state is not finite" in res.message and "doStep(t = " in res.message
     k_fail = int(round(float(res.message.split("at t = ")[1].split(" s")[0]) / H))
@@ -235,7 +240,7 @@ class BlockSink:
 
 def test_a_sink_gets_every_row_in_blocks_bit_for_bit(gs_run, fmu_dir):
     sink = BlockSink()
-    res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False), sink=sink)
+    res = run(RunSpec(stop_time=2.0), str(fmu_dir), progress=False, sink=sink)
     assert res.ok and res.n_rows == 2001 == gs_run.n_rows
     assert [len(b) for b in sink.blocks] == [1000, 1000, 1]
     np.testing.assert_array_equal(np.vstack(sink.blocks), gs_run.data)
@@ -247,7 +252,7 @@ def test_a_stop_request_ends_the_run_at_the_next_step(fmu_dir):
     import threading
     stop = threading.Event()
     sink = BlockSink(stop)
-    res = run(RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False), sink=sink, stop=stop)
+    res = run(RunSpec(stop_time=2.0), str(fmu_dir), progress=False, sink=sink, stop=stop)
     assert res.status == "interrupted" and "t = 1 s (step 1000 of 2000)" in res.message
     assert res.n_rows == 1001 and [len(b) for b in sink.blocks] == [1000, 1]
     assert np.isfinite(np.vstack(sink.blocks)).all() and sink.events[-1] == ("close", "interrupted")
@@ -256,10 +261,10 @@ def test_a_stop_request_ends_the_run_at_the_next_step(fmu_dir):
 def test_instances_given_to_run_are_reset_reused_and_left_alive(gs_run, fmu_dir):
     from master.fmi import FmuInstance
     plant = FmuInstance(fmu_dir / "CablePlant.fmu", "plant")
-    ctrl = FmuInstance(fmu_dir / f"{gs_run.resolved.entry.fmu}.fmu", "controller")
+    ctrl = FmuInstance(fmu_dir / f"{gs_run.spec.controller_spec.fmu}.fmu", "controller")
     try:
-        cfg = RunConfig(stop_time=2.0, fmu_dir=str(fmu_dir), progress=False)
-        other = run(dataclasses.replace(cfg, overrides={"plant.q_0[1]": 0.1}), instances=(plant, ctrl))
+        cfg = RunSpec(stop_time=2.0)
+        other = run(cfg.replace(overrides={"plant.q_0[1]": 0.1}), instances=(plant, ctrl))
         again = run(cfg, instances=(plant, ctrl))
         assert other.ok and again.ok and plant._alive and ctrl._alive
         assert other.column("plant.q[1]")[0] == 0.1

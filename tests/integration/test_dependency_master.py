@@ -1,7 +1,7 @@
 """A dependency-ordered master (OMSimulator's weakly coupled order) over the four FMUs of the exported loop.
 
 :class:`master.coupling.DependencyMaster` runs Reference, CablePlant, TdeDelay and the
-controller FMU on the connections of :func:`master.portable.connections`, in the order
+controller FMU on the connections of :func:`master.export.loop.connections`, in the order
 their ModelStructure declares. It must reproduce our Gauss-Seidel run bit for bit.
 """
 from __future__ import annotations
@@ -11,17 +11,18 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from master.cosim import RunConfig, run
+from master.config import RunSpec
+from master.cosim import run
 from master.coupling import DependencyMaster, dependency_order
-from master.export.portable import COMPONENTS, connections, loop_spec, recorded_signals
+from master.export.loop import COMPONENTS, LoopSpec, connections, recorded_signals
 
 pytestmark = pytest.mark.fmu
 H, T = 1e-3, 2.0
 
 
-def dependency_run(fmu_dir, tmp_path, config: RunConfig) -> tuple[list[str], np.ndarray]:
+def dependency_run(fmu_dir, tmp_path, config: RunSpec) -> tuple[list[str], np.ndarray]:
     """The recorded signals, row k at t_k, of the four-FMU graph stepped by DependencyMaster."""
-    spec = loop_spec(config)
+    spec = LoopSpec(config, fmu_dir)
     fmus = {}
     for comp in COMPONENTS:
         path = str(fmu_dir / f"{spec.fmus[comp]}.fmu")
@@ -62,9 +63,8 @@ def dependency_run(fmu_dir, tmp_path, config: RunConfig) -> tuple[list[str], np.
 
 @pytest.mark.parametrize("controller,scenario", [("pid_fontsm", "sine"), ("tde_smc", "triangle")])
 def test_dependency_ordered_master_reproduces_our_gauss_seidel_run(fmu_dir, tmp_path, controller, scenario):
-    config = RunConfig(controller=controller, scenario=scenario, stop_time=T, step=H, coupling="gauss-seidel",
-                       fmu_dir=str(fmu_dir), progress=False)
-    ours = run(config)
+    config = RunSpec(controller=controller, scenario=scenario, stop_time=T, step=H, coupling="gauss-seidel")
+    ours = run(config, fmu_dir, progress=False)
     assert ours.ok, ours.message
     columns, theirs = dependency_run(fmu_dir, tmp_path, config)
     diffs = {}

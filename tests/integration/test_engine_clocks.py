@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from master.cosim import RunConfig, run
+from master.config import RunSpec
+from master.cosim import run
 from tests.integration.fmu_driver import ClosedLoop
 
 pytestmark = pytest.mark.fmu
@@ -39,7 +40,7 @@ def engine_run(fmu_dir, stop: float):
 @pytest.mark.parametrize("stop", [2.0, 20.0])
 def test_a_clamped_t_plus_h_clock_reproduces_the_master(fmu_dir, stop):
     rows, steps = engine_run(fmu_dir, stop)
-    ref = run(RunConfig(stop_time=stop, fmu_dir=str(fmu_dir)))
+    ref = run(RunSpec(stop_time=stop), str(fmu_dir))
     assert ref.ok, ref.message
     n = ref.data.shape[0] - 1
     assert any(s != H for s in steps)  # the clock really is t += h

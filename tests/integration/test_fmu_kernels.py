@@ -18,6 +18,7 @@ import pytest
 from fmpy import simulate_fmu
 
 from master.build.fmus import build_all
+from tests.integration.stems import stem
 
 ROOT = Path(__file__).resolve().parents[2]
 TOL = 1e-12
@@ -79,9 +80,10 @@ def test_fmus_built_without_numba_give_the_same_closed_loop(fmu_dir, tmp_path):
         assert p.returncode == 0, p.stderr
         lines = (p.stdout + p.stderr).splitlines()
         assert not [ln for ln in lines if ln.startswith(("built ", "rebuilt "))]  # the folder's FMUs ran as built
-        with open(out / "sine_pid_fontsm.csv") as f:
+        csv = out / f"{stem(stop_time=2.0)}.csv"
+        with open(csv) as f:
             columns = f.readline().strip().split(",")
-        tables[label] = np.loadtxt(out / "sine_pid_fontsm.csv", delimiter=",", skiprows=1)
+        tables[label] = np.loadtxt(csv, delimiter=",", skiprows=1)
     a, b = tables["compiled"], tables["python"]
     assert a.shape == b.shape == (2001, len(columns))
     states = ("plant.q[", "plant.dq[", "plant.theta[", "plant.dtheta[")

@@ -2,17 +2,16 @@
 import numpy as np
 import pytest
 
-from master.cosim import RunConfig, run
+from master.config import RunSpec
+from master.cosim import run
 
 pytestmark = [pytest.mark.slow, pytest.mark.fmu]
 
 
 @pytest.mark.parametrize("scenario", ["sine", "triangle"])
 def test_van_gain_keeps_growing_while_the_proposed_gain_stays_bounded(fmu_dir, scenario):
-    van = run(RunConfig(controller="pid_nftsm", scenario=scenario, stop_time=40.0, fmu_dir=str(fmu_dir),
-                        progress=False))
-    ours = run(RunConfig(controller="pid_fontsm", scenario=scenario, stop_time=40.0, fmu_dir=str(fmu_dir),
-                         progress=False))
+    van = run(RunSpec(controller="pid_nftsm", scenario=scenario, stop_time=40.0), str(fmu_dir), progress=False)
+    ours = run(RunSpec(controller="pid_fontsm", scenario=scenario, stop_time=40.0), str(fmu_dir), progress=False)
     assert van.ok and ours.ok
     t = van.column("time")
     for j in (1, 2):

@@ -33,7 +33,8 @@ import numpy as np
 import pytest
 
 from master.build import native
-from master.cosim import RunConfig, run
+from master.config import RunSpec
+from master.cosim import run
 
 pytestmark = pytest.mark.fmu
 HERE = Path(__file__).resolve().parent
@@ -142,9 +143,9 @@ def _stock_and_ours(fmu_dir, native_dir, name):
                                                  ("pid_nftsm", "gauss-seidel"), ("pid1", "gauss-seidel"),
                                                  ("tde_smc", "gauss-seidel")])
 def test_closed_loop_is_bit_identical_to_the_stock_library(fmu_dir, native_dir, controller, coupling):
-    cfg = RunConfig(controller=controller, stop_time=2.0, coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
-    stock = run(cfg)
-    fmu = cfg.validate().entry.fmu
+    cfg = RunSpec(controller=controller, stop_time=2.0, coupling=coupling)
+    stock = run(cfg, fmu_dir, progress=False)
+    fmu = cfg.controller_spec.fmu
     ours = run(cfg, fmu_paths={"CablePlant": native_dir / "CablePlant.fmu", fmu: native_dir / f"{fmu}.fmu"})
     assert stock.ok and ours.ok, (stock.message, ours.message)
     assert stock.data.shape == ours.data.shape == (2001, len(stock.columns))
@@ -182,7 +183,7 @@ def _step_signal_fmu(path, instance, inputs, outputs, n, h=1e-3):
 
 def test_reference_and_tde_delay_are_bit_identical_to_the_stock_library(fmu_dir, native_dir):
     n = 2000
-    loop = run(RunConfig(controller="pid_fontsm", stop_time=2.0, fmu_dir=str(fmu_dir), progress=False))
+    loop = run(RunSpec(controller="pid_fontsm", stop_time=2.0), str(fmu_dir), progress=False)
     assert loop.ok
     inputs = {f"{b}[{i}]": loop.column(f"{src}.{b}[{i}]") for b, src in (("tau", "controller"), ("dq", "plant"))
               for i in (1, 2)}
@@ -602,7 +603,7 @@ def test_fmu_state_survives_serialization_into_a_fresh_instance_in_another_proce
 
 # --------------------------------------------------------------- native host
 def _env() -> dict[str, str]:
-    from master.export.portable import native_env
+    from master.export.host import native_env
 
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), **native_env()}
     assert "LD_PRELOAD" in env, "no shared libpython found for a native host"

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from master.results.files import read_csv
+from master.config import RunSpec
+from master.results.csv_file import read_csv
 from master.studies.compare import metrics_rows, write_metrics, write_report
 
 pytestmark = pytest.mark.fmu
@@ -37,9 +38,10 @@ if case in ("cli", "cli-figure"):
     report["rc"] = main(["run", "--fmu-dir", fmu_dir, "--out", out, "--stop-time", "0.5", "--progress", "off"]
                         + (["--no-plot"] if case == "cli" else []))
 elif case == "api":
-    from master.cosim import RunConfig, run
+    from master.config import RunSpec
+    from master.cosim import run
     from master.results.files import write_run
-    result = run(RunConfig(stop_time=0.5, fmu_dir=fmu_dir, progress=False))
+    result = run(RunSpec(stop_time=0.5), fmu_dir, progress=False)
     write_run(result, out, plot=False)
     report["rc"] = 0 if result.ok else 1
 else:
@@ -98,12 +100,12 @@ def test_compare_without_figures_imports_no_matplotlib_and_reports_what_its_csvs
     summary = report["summary"]
     assert summary["figures"] == [] and not list(tmp_path.glob("*.png"))
     tables = {(r["scenario"], r["controller"]): (read_csv(r["csv"]), json.loads(Path(r["json"]).read_text()))
-              for r in summary["runs"]}
+              for r in summary["results"]}
     assert len(tables) == 10
     again = tmp_path / "again"
     again.mkdir()
     rows = metrics_rows(tables)
     write_metrics(rows, again)
-    write_report(rows, tables, again, 2.1, summary["wall_s"], summary["jobs"])
+    write_report(rows, tables, again, RunSpec(stop_time=2.1), summary["wall_s"], summary["jobs"])
     for name in ("REPORT.md", "metrics.csv", "metrics.md"):
         assert (again / name).read_text() == (tmp_path / name).read_text(), name

@@ -42,8 +42,9 @@ if shadow:
     sys.path.insert(0, shadow)
 import controller_fmu.law_block, fmu_support.slave, plant_fmu.dynamics
 assert not shadow or plant_fmu.dynamics.__file__.startswith(shadow), plant_fmu.dynamics.__file__
-from master.cosim import RunConfig, run
-r = run(RunConfig(controller="pid_fontsm", stop_time=0.1, fmu_dir=sys.argv[1], progress=False))
+from master.config import RunSpec
+from master.cosim import run
+r = run(RunSpec(controller="pid_fontsm", stop_time=0.1), sys.argv[1], progress=False)
 assert r.ok, r.message
 import numpy as np
 np.save(sys.argv[2], r.data)

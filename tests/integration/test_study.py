@@ -16,10 +16,10 @@ import pandas as pd
 import pytest
 
 from master.cli.main import main
-from master.results.files import read_csv
-from master.results.metrics import run_metrics
+from master.results.csv_file import read_csv
+from master.results.metrics import METRIC_NAMES, run_metrics
 from master.studies.spec import load_study
-from master.studies.study import METRIC_NAMES, run_study
+from master.studies.study import run_study
 
 pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[2]
@@ -80,7 +80,7 @@ def test_small_study_on_a_local_cluster(local_run, small):
     out, df = local_run
     study = load_study(small)
     assert len(df) == 12 == len(study.runs())
-    assert set(df["run_id"]) == {s["run_id"] for s in study.runs()}
+    assert set(df["run_id"]) == {p.run_id for p in study.runs()}
     assert (df["status"] == "ok").all()
     assert list(df.columns[:6]) == ["run_id", "controller", "scenario", "tde_delay_steps", "plant.m2", "plant.F_c[1]"]
     assert set(METRIC_NAMES) <= set(df.columns)

@@ -25,18 +25,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master.cosim import RunConfig
-from master.export.portable import (
-    COMPONENTS,
-    SSD_NS,
-    connections,
-    export_container,
-    export_ssp,
-    loop_spec,
-    port_name,
-    ssp_parameters,
-)
-from master.results.files import read_csv
+from master.config import RunSpec
+from master.export.container import export_container, port_name
+from master.export.loop import COMPONENTS, LoopSpec, connections
+from master.export.ssp import SSD_NS, export_ssp, ssp_parameters
+from master.results.csv_file import read_csv
 
 pytestmark = pytest.mark.fmu
 H = 1e-3
@@ -78,8 +71,8 @@ def our_jacobi_run(fmu_dir, tmp, overrides, controller="pid_fontsm", scenario="s
 
 
 def config(fmu_dir, overrides, controller="pid_fontsm", scenario="sine", tde_delay_steps=1):
-    return RunConfig(controller=controller, scenario=scenario, stop_time=T, step=H, tde_delay_steps=tde_delay_steps,
-                     coupling="jacobi", overrides=dict(overrides), fmu_dir=str(fmu_dir))
+    return RunSpec(controller=controller, scenario=scenario, stop_time=T, step=H, tde_delay_steps=tde_delay_steps,
+                   coupling="jacobi", overrides=dict(overrides))
 
 
 def differences(columns, ours, theirs: dict[str, np.ndarray], rows: slice = slice(None)):
@@ -129,7 +122,7 @@ def test_ssp_archive_is_portable_ssp_1_0(mixed_ssp, fmu_dir):
     assert ssd.version == "1.0"
     comps = {c.name: c for c in ssd.system.elements}
     assert list(comps) == list(COMPONENTS)
-    spec = loop_spec(config(fmu_dir, MIXED))
+    spec = LoopSpec(config(fmu_dir, MIXED), fmu_dir)
     for name, comp in comps.items():
         assert comp.source == f"resources/{spec.fmus[name]}.fmu" and comp.source in names
     # names: identifiers (components, system) and FMI structured names (connectors), no hyphen or space
@@ -169,7 +162,7 @@ def test_ssp_archive_carries_omsimulators_fixed_step_master(fmu_dir, tmp_path, h
 
     from fmpy.ssp.ssd import read_ssd
 
-    ssp = export_ssp(RunConfig(step=h, stop_time=10 * h, fmu_dir=str(fmu_dir)), tmp_path / "loop.ssp")
+    ssp = export_ssp(RunSpec(step=h, stop_time=10 * h), tmp_path / "loop.ssp", fmu_dir)
     read_ssd(str(ssp))  # still valid SSP 1.0
     with zipfile.ZipFile(ssp) as z:
         root = ET.fromstring(z.read("SystemStructure.ssd"))
@@ -267,7 +260,7 @@ def test_fmpy_ssp_runner_matches_on_a_start_at_rest(fmu_dir, tmp_path):
     start at rest, the values an initial exchange would deliver are 0 too, and the runs agree.
     """
     cfg = config(fmu_dir, REST)
-    ssp = export_ssp(cfg, tmp_path / "rest.ssp")
+    ssp = export_ssp(cfg, tmp_path / "rest.ssp", fmu_dir)
     columns, ours = our_jacobi_run(fmu_dir, tmp_path, REST)
     exchanged = [c for c in columns if c.startswith(("reference.", "tde.", "controller.tau["))
                  or c in ("plant.q[1]", "plant.q[2]", "plant.dq[1]", "plant.dq[2]")]
@@ -322,7 +315,7 @@ def test_container_with_a_longer_tde_delay_and_another_controller(fmu_dir, tmp_p
 
     overrides = {"reference.period[1]": 4.0}
     cfg = config(fmu_dir, overrides, controller="tde_smc", scenario="triangle", tde_delay_steps=3)
-    path = export_container(cfg, tmp_path / "loop_tde_smc.fmu")
+    path = export_container(cfg, tmp_path / "loop_tde_smc.fmu", fmu_dir)
     columns, ours = our_jacobi_run(fmu_dir, tmp_path, overrides, "tde_smc", "triangle", 3)
     outputs = {c: port_name(*c.split(".", 1)) for c in columns if c != "time"}
     r = simulate_fmu(str(path), stop_time=T, step_size=H, output_interval=H, output=list(outputs.values()))
@@ -564,8 +557,7 @@ CLOCKS = {
 def test_reference_fmu_outputs_the_masters_reference_bit_for_bit(fmu_dir, scenario, clock):
     """Whatever the importer's time bookkeeping, the Reference FMU's values are those of the master's grid."""
     from fmu_support.paramspec import replace_flat
-    from master.export.portable import SCENARIO_CODES
-    from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS
+    from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIO_CODES, SCENARIOS
 
     overrides = {"sine": {"amplitude_2[1]": 0.5}, "triangle": {"period[2]": 4.0, "phase[1]": 0.1}}[scenario]
     ref = replace_flat(SCENARIOS[scenario](), overrides, "reference")

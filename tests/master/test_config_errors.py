@@ -1,10 +1,14 @@
 """Bad input gets a clear error naming the parameter, its value and what is allowed."""
+import hashlib
+import json
 import math
 
 import pytest
 
+from fmu_support.paramspec import flat_dict
 from master.cli.main import main
-from master.cosim import ConfigError, RunConfig
+from master.config import RunSpec
+from master.errors import ConfigError
 
 
 @pytest.mark.parametrize("kwargs, pattern", [
@@ -24,32 +28,55 @@ from master.cosim import ConfigError, RunConfig
     ({"overrides": {"controller.k_1_min[1]": 20.0}}, r"k_1_min\[1\].*20.*k_1_max\[1\]"),
     ({"overrides": {"plant.k_p[1]": math.inf}}, r"plant parameter k_p\[1\] = inf is not allowed"),
     ({"overrides": {"plant.n_substeps": 0}}, r"plant parameter n_substeps = 0 is not allowed: must be an integer >= 1"),
-    ({"overrides": {"plant.mass": 1.0}}, r"plant has no parameter named 'mass'; allowed names: m1, m2"),
+    ({"overrides": {"plant.mass": 1.0}}, r"plant has no parameter named 'mass' \(the plant\) \(cable-cosim info "
+                                          r"fmus/CablePlant.fmu lists its \d+ parameters\)"),
     ({"overrides": {"controller.Kp[1]": 1.0}},
-     r"controller has no parameter named 'Kp\[1\]'; allowed names: .*K_p\[1\]"),
+     r"controller has no parameter named 'Kp\[1\]' \(controller pid_fontsm\); did you mean K_p\[1\]\?"),
+    ({"overrides": {"reference.period[1]": 4.0}},
+     r"reference has no parameter named 'period\[1\]' \(the sine reference\); it belongs to the triangle "
+     r"reference \(--scenario triangle\)"),
+    ({"overrides": {"controller.lambda_1[1]": 4.0}},
+     r"controller has no parameter named 'lambda_1\[1\]' \(controller pid_fontsm\); it belongs to tde_smc"),
+    ({"overrides": {"plant.n_substeps": 2.5}}, r"plant parameter n_substeps = 2.5 is not allowed: must be an integer"),
+    ({"overrides": {"plant.n_substeps": "two"}}, r"plant parameter n_substeps = 'two' is not allowed: must be an "
+                                                 r"integer, an integer >= 1"),
+    ({"controller": "pid_fontsn"}, r"controller = 'pid_fontsn' is not allowed: did you mean pid_fontsm\?"),
     ({"overrides": {"m2": 1.0}}, r"--set m2: the name must be COMPONENT.VARIABLE"),
     ({"overrides": {"controller.sample_period": 0.002}}, r"sample_period is not allowed: it is set from --step"),
     ({"overrides": {"reference.period[1]": 0.0}, "scenario": "triangle"}, r"reference parameter period\[1\] = 0.0"),
 ])
 def test_bad_config_is_rejected_with_a_clear_message(kwargs, pattern):
     with pytest.raises(ConfigError, match=pattern):
-        RunConfig(**kwargs).validate()
+        RunSpec(**kwargs)
 
 
-def test_good_overrides_are_resolved():
-    rc = RunConfig(overrides={"plant.m2": 1.5, "controller.K_p[1]": 50.0, "plant.n_substeps": 8}).validate()
+def test_good_overrides_are_resolved_typed_and_every_parameter_is_a_start_value():
+    rc = RunSpec(overrides={"plant.m2": "1.5", "controller.K_p[1]": 50, "plant.n_substeps": "8"})
     assert rc.plant.m2 == 1.5 and rc.plant.n_substeps == 8
-    assert rc.controller.K_p == (50.0, 60.0)
-    plant_start, ctrl_start = rc.fmu_start_values()
-    assert plant_start == {"m2": 1.5, "n_substeps": 8}
-    assert ctrl_start == {"K_p[1]": 50.0, "sample_period": 1e-3}
+    assert rc.controller_params.K_p == (50.0, 60.0)
+    assert rc.overrides == {"plant.m2": 1.5, "controller.K_p[1]": 50.0, "plant.n_substeps": 8}
+    assert type(rc.overrides["plant.n_substeps"]) is int and type(rc.overrides["controller.K_p[1]"]) is float
+    start = rc.start_values()
+    assert start["plant"]["m2"] == 1.5 and start["plant"]["n_substeps"] == 8 and start["plant"]["m1"] == 1.0
+    assert start["controller"]["K_p[1]"] == 50.0 and start["controller"]["sample_period"] == 1e-3
+    assert len(start["controller"]) == len(flat_dict(rc.controller_params)) + 1
+    assert start["reference"]["scenario"] == 1 and start["tde"] == {"n_L": 1, "sample_period": 1e-3}
+
+
+def test_the_run_id_is_that_of_the_configuration():
+    a = RunSpec(overrides={"plant.m2": 1.5})
+    assert a.run_id == RunSpec(overrides={"plant.m2": "1.50"}).run_id == RunSpec(**a.to_dict()).run_id
+    assert a.run_id != RunSpec(overrides={"plant.m2": 1.5}, stop_time=10.0).run_id
+    expected = hashlib.sha256(json.dumps(a.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+    assert a.run_id == expected and len({a, RunSpec(**a.to_dict())}) == 1
+    assert RunSpec(controller="pid1", scenario="triangle").is_default and not a.is_default
 
 
 @pytest.mark.parametrize("argv, pattern", [
     (["--set", "plant.m2"], r"write NAME=VALUE"),
-    (["--set", "plant.m2=heavy"], r"--set plant.m2='heavy' is not allowed: the value must be a number"),
-    (["--set", "plant.n_substeps=2.5"], r"the value must be an integer"),
-    (["--set", "plant.m1=nan"], r"the value must be finite"),
+    (["--set", "plant.m2=heavy"], r"plant parameter m2 = 'heavy' is not allowed: must be a number"),
+    (["--set", "plant.n_substeps=2.5"], r"plant parameter n_substeps = '2.5' is not allowed: must be an integer"),
+    (["--set", "plant.m1=nan"], r"plant parameter m1 = nan is not allowed: must be finite"),
     (["--step", "0"], r"step = 0.0 is not allowed"),
 ])
 def test_cli_reports_errors_without_a_traceback(argv, pattern, capsys, tmp_path):

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from controller_fmu.base import INPUT_NAMES
-from master.cosim import COUPLINGS, PLANT_OUTPUTS, TDE_OUTPUTS
+from master.config import COUPLINGS
+from master.cosim import PLANT_OUTPUTS, TDE_OUTPUTS
 from master.coupling import STEPS, ClosedLoop, Divergence
 from signal_fmu.reference import REFERENCE_OUTPUTS
 from signal_fmu.tde_buffer import TdeBuffer

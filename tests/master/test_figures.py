@@ -7,7 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from master.cosim import RunConfig, RunResult
+from master.config import RunSpec
+from master.cosim import RunResult
 from master.results import figures
 from master.studies.compare import FIGURES, comparison_figures, paper_controllers
 
@@ -78,8 +79,8 @@ def test_style_table_tells_every_controller_apart():
 
 
 def test_run_figure(tmp_path):
-    resolved = RunConfig(controller="pid_nftsm", coupling="jacobi", tde_delay_steps=2,
-                         overrides={"plant.m2": 1.5, "controller.K_p[1]": 50.0}).validate()
+    resolved = RunSpec(controller="pid_nftsm", coupling="jacobi", tde_delay_steps=2,
+                       overrides={"plant.m2": 1.5, "controller.K_p[1]": 50.0})
     df = _table(0.0)
     result = RunResult(resolved, list(df.columns), df.to_numpy(), "ok", "", 1.0, {})
     fig = figures.tracking_figure(result)
@@ -117,7 +118,7 @@ def _plotted_with_the_data(result, title):
 def test_run_figure_laid_out_ahead_is_the_figure_made_at_once(end):
     """The output process lays the run figure out during the loop, then fills it: the PNG is byte for
     byte that of the figure plotted with its data at once (a diverged run's inf included)."""
-    resolved = RunConfig(controller="pid_fontsm", overrides={"plant.m2": 1.5}).validate()
+    resolved = RunSpec(controller="pid_fontsm", overrides={"plant.m2": 1.5})
     df = _table(0.3)
     if end == "diverged":
         df.loc[df.index[-3:], "plant.q[1]"] = np.inf

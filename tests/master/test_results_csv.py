@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from master.results.files import CsvSink, read_csv, write_csv
-from master.results.output import format_rows
+from master.results.csv_file import format_rows, read_csv
+from master.results.files import CsvSink, write_csv
 
 TRICKY = np.array([
     0.0, -0.0,  # zero and negative zero ("0", "-0")
