@@ -17,6 +17,8 @@ After PythonFMU has built an FMU we therefore rewrite its modelDescription:
   hash-checked ``.pyc`` files (PEP 552, :func:`bytecode`): the FMU's modules then load
   without being compiled, also on a host that writes no bytecode; another Python, or a
   source that differs, compiles the sources as always;
+- ``resources/cable_cosim_fmu.txt``, the final modelDescription's GUID and FMU state
+  capabilities for the project's FMI library (:func:`master.native.resource_member`);
 - a build stamp in ``resources/cable_cosim_build.json``: the hash of the sources (stale
   FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt,
   :func:`verify_fmu`).
@@ -380,6 +382,8 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
                     members[i] = item, library
                 if item.filename == "modelDescription.xml":
                     members[i] = item, _complete_model_description(data, slave)
+            final_md = next(data for item, data in members if item.filename == "modelDescription.xml")
+            members.append(native.resource_member(final_md))  # its GUID and capabilities, for the FMI library
             members += bytecode(members, Path(tmp) / "bytecode")
             stamp = {"model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
                      "python": sys.version.split()[0],

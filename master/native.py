@@ -1,10 +1,11 @@
 """The project's own FMI 2.0 export library for PythonFMU slaves: compile it, find it, put it into an FMU.
 
-``fmu_support/native/cable_cosim_fmi2.c`` replaces PythonFMU 0.7.0's
+The C sources in ``fmu_support/native/`` replace PythonFMU 0.7.0's
 ``libpythonfmu-export.so`` as the Linux binary of our FMUs (the README next to
-it says why and how it behaves). This module compiles it with the machine's C
-compiler against this interpreter's headers and fmpy's copy of the FMI 2.0
-headers, once per (source, Python, compiler): the result is cached in
+them says why and how it behaves). This module compiles them into one shared
+library with the machine's C compiler against this interpreter's headers and
+fmpy's copy of the FMI 2.0 headers, once per (sources, Python, compiler): the
+result is cached in
 ``$CABLE_COSIM_NATIVE_CACHE`` or ``$XDG_CACHE_HOME/cable-cosim/native``
 (default ``~/.cache/cable-cosim/native``), written under a temporary name and
 renamed into place, so concurrent builds are safe.
@@ -13,8 +14,10 @@ For the build (``master/build.py``): an FMU's Linux binary is the archive member
 :func:`linux_member` ``(model_identifier)``; :func:`library_bytes` gives the bytes
 to store there, or None when no compiler or no Python headers are available
 (then the stock binary stays, and one warning line is printed);
-:func:`source_digest` identifies the library for the build stamp.
-:func:`install_library` rewrites an already built FMU.
+:func:`source_digest` identifies the library for the build stamp;
+:func:`resource_member` is the resource file the library reads at
+instantiation (:data:`RESOURCE`: the GUID and capabilities of the final
+modelDescription.xml). :func:`install_library` rewrites an already built FMU.
 """
 from __future__ import annotations
 
@@ -32,8 +35,10 @@ from pathlib import Path
 
 import fmu_support
 
-SOURCE = Path(fmu_support.__file__).resolve().parent / "native" / "cable_cosim_fmi2.c"
+SOURCE_DIR = Path(fmu_support.__file__).resolve().parent / "native"
 FLAGS = ["-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
+#: the FMU member the library reads at fmi2Instantiate (fmu_support/native/fmu_resources.h)
+RESOURCE = "resources/cable_cosim_fmu.txt"
 NO_COMPILER = ("cable-cosim: no C compiler found; the FMUs use PythonFMU's stock library, which may abort some "
                "native hosts at exit (see fmu_support/native/README.md)")
 
@@ -80,9 +85,27 @@ def cache_dir() -> Path:
     return Path(base) / "cable-cosim" / "native"
 
 
+def sources() -> list[Path]:
+    """The library's C files and headers (``fmu_support/native/*.c``, ``*.h``), by name."""
+    return sorted([*SOURCE_DIR.glob("*.c"), *SOURCE_DIR.glob("*.h")])
+
+
 def source_digest() -> str:
-    """sha256 of the library's C source (for build stamps); "missing" if the source is not installed."""
-    return hashlib.sha256(SOURCE.read_bytes()).hexdigest() if SOURCE.is_file() else "missing"
+    """sha256 of the library's sources (for build stamps); "missing" if they are not installed."""
+    files = sources()
+    if not any(f.suffix == ".c" for f in files):
+        return "missing"
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode() + b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def compile_command(cc: str, py_inc: Path, fmi_inc: Path, output: Path | str) -> list[str]:
+    """The command that compiles the library into ``output``."""
+    return [cc, *FLAGS, f"-I{py_inc}", f"-I{fmi_inc}",
+            *[str(f) for f in sources() if f.suffix == ".c"], "-o", str(output)]
 
 
 def _compiler_version(cc: str) -> str:
@@ -95,7 +118,7 @@ def _compiler_version(cc: str) -> str:
 
 def _key(cc: str, py_inc: Path, fmi_inc: Path) -> str:
     h = hashlib.sha256()
-    h.update(SOURCE.read_bytes())
+    h.update(source_digest().encode())
     h.update((fmi_inc / "fmi2Functions.h").read_bytes())
     for part in (sys.version, str(py_inc), _compiler_version(cc), " ".join(FLAGS)):
         h.update(part.encode())
@@ -105,9 +128,9 @@ def _key(cc: str, py_inc: Path, fmi_inc: Path) -> str:
 
 @functools.cache
 def _compiled(cache: Path) -> Path | None:
-    if not SOURCE.is_file():
-        _warn(f"cable-cosim: {SOURCE} is not installed; the FMUs use PythonFMU's stock library, which may abort "
-              "some native hosts at exit (see fmu_support/native/README.md)")
+    if source_digest() == "missing":
+        _warn(f"cable-cosim: the C sources in {SOURCE_DIR} are not installed; the FMUs use PythonFMU's stock library, "
+              "which may abort some native hosts at exit (see fmu_support/native/README.md)")
         return None
     cc, py_inc, fmi_inc = compiler(), python_include(), fmi_include()
     if cc is None or py_inc is None or fmi_inc is None:
@@ -120,12 +143,12 @@ def _compiled(cache: Path) -> Path | None:
     cache.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".cable_cosim_fmi2-", suffix=".so", dir=cache)
     os.close(fd)
-    cmd = [cc, *FLAGS, f"-I{py_inc}", f"-I{fmi_inc}", str(SOURCE), "-o", tmp]
+    cmd = compile_command(cc, py_inc, fmi_inc, tmp)
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         if proc.returncode != 0:
             first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip()[:200])
-            _warn(f"cable-cosim: compiling {SOURCE.name} failed ({first}); the FMUs use PythonFMU's stock library")
+            _warn(f"cable-cosim: compiling {SOURCE_DIR} failed ({first}); the FMUs use PythonFMU's stock library")
             return None
         os.chmod(tmp, 0o755)
         os.replace(tmp, target)
@@ -160,29 +183,64 @@ def model_identifier(fmu: Path | str) -> str:
     return str(cs.get("modelIdentifier"))
 
 
+def fmu_resource(xml_bytes: bytes) -> bytes:
+    """The text of :data:`RESOURCE` for an FMU with this modelDescription.xml.
+
+    ``key=value`` lines: ``guid``, ``modelIdentifier`` and the FMU state capabilities
+    ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` (``true`` or ``false``; absent means
+    false), the values the library checks and obeys at run time.
+    """
+    root = ET.fromstring(xml_bytes)
+    cs = root.find("CoSimulation")
+    if cs is None:
+        raise ValueError("modelDescription.xml has no CoSimulation element")
+    values = {"guid": root.get("guid"), "modelIdentifier": cs.get("modelIdentifier")}
+    for key in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
+        flag = cs.get(key, "false").strip()
+        if flag not in ("true", "false", "1", "0"):
+            raise ValueError(f"modelDescription.xml: {key}={flag!r}, expected true or false")
+        values[key] = "true" if flag in ("true", "1") else "false"
+    lines = ["# the values of modelDescription.xml that the FMU's binary needs (fmu_support/native/README.md)"]
+    for key, value in values.items():
+        if not value or "\n" in value or "\r" in value:
+            raise ValueError(f"modelDescription.xml: {key}={value!r} cannot be written as one key=value line")
+        lines.append(f"{key}={value}")
+    return ("\n".join(lines) + "\n").encode()
+
+
+def resource_member(xml_bytes: bytes) -> tuple[zipfile.ZipInfo, bytes]:
+    """The FMU member :data:`RESOURCE` for an FMU with this modelDescription.xml (:func:`fmu_resource`)."""
+    info = zipfile.ZipInfo(RESOURCE)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    return info, fmu_resource(xml_bytes)
+
+
 def install_library(fmu: Path | str, library: bytes | None = None) -> bool:
-    """Replace the Linux binary of a built FMU by our library (atomically); False if it cannot be compiled."""
+    """Make our library the Linux binary of a built FMU, with the resource it reads (atomically).
+
+    False if the library cannot be compiled.
+    """
     data = library if library is not None else library_bytes()
     if data is None:
         return False
     fmu = Path(fmu)
-    member = linux_member(model_identifier(fmu))
+    with zipfile.ZipFile(fmu) as z:
+        resource = resource_member(z.read("modelDescription.xml"))
+    binary = zipfile.ZipInfo(linux_member(model_identifier(fmu)))
+    binary.external_attr = 0o755 << 16
+    binary.compress_type = zipfile.ZIP_DEFLATED
+    new = {binary.filename: (binary, data), RESOURCE: resource}
     fd, tmp = tempfile.mkstemp(prefix=f".{fmu.name}.", dir=fmu.parent)
     os.close(fd)
     try:
         with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
-            found = False
             for item in zin.infolist():
-                if item.filename == member:
-                    found = True
-                    zout.writestr(item, data)
+                if item.filename in new:
+                    zout.writestr(item, new.pop(item.filename)[1])
                 else:
                     zout.writestr(item, zin.read(item.filename))
-            if not found:
-                info = zipfile.ZipInfo(member)
-                info.external_attr = 0o755 << 16
-                info.compress_type = zipfile.ZIP_DEFLATED
-                zout.writestr(info, data)
+            for info, content in new.values():
+                zout.writestr(info, content)
         os.replace(tmp, fmu)
     finally:
         if os.path.exists(tmp):

@@ -1,4 +1,4 @@
-"""Our FMI 2.0 export library (fmu_support/native/cable_cosim_fmi2.c) in the real FMUs.
+"""Our FMI 2.0 export library (fmu_support/native/) in the real FMUs.
 
 The session's FMUs (built by PythonFMU with its stock binary) are copied and their
 ``binaries/linux64/<id>.so`` is replaced by our library (master.native). Then:
@@ -9,12 +9,14 @@ The session's FMUs (built by PythonFMU with its stock binary) are copied and the
 - misuse through fmpy's raw FMI functions returns fmi2Error with a categorized log
   message, leaves no Python exception set, and 100 misuses in a row do not kill the
   process (a subprocess that exits normally);
-- fmi2Instantiate returns NULL, without a crash, for a missing resources/ folder and the
-  other invalid arguments;
+- fmi2Instantiate returns NULL, without a crash, for a missing resources/ folder, a missing
+  or malformed resources/cable_cosim_fmu.txt and the other invalid arguments;
 - FMU state: unsupported per modelDescription gives fmi2Error; supported, a state
   serialized in one process continues identically in a fresh instance of another;
 - a native C host that returns from main (tests/integration/normal_exit_host.c) exits 0
-  in every run, and valgrind finds no invalid access in the library or at exit.
+  in every run, and valgrind finds no invalid access in the library or at exit;
+- every built FMU's resources/cable_cosim_fmu.txt holds its modelDescription's GUID and
+  capabilities.
 """
 from __future__ import annotations
 
@@ -523,25 +525,59 @@ def test_instantiate_refuses_invalid_arguments_without_a_crash(native_dir, libra
     bad_import = tmp_path / "bad_import"
     shutil.copytree(unzip, bad_import)
     (bad_import / "resources" / "slavemodule.txt").write_text("no_such_module_here")
+    no_md = tmp_path / "no_model_description"  # a host that copied only resources/
+    shutil.copytree(unzip, no_md)
+    (no_md / "modelDescription.xml").unlink()
+    lines = [f"guid={guid}", "modelIdentifier=PidFontsm", "canGetAndSetFMUstate=true", "canSerializeFMUstate=true"]
+    good = "\n".join(lines).encode() + b"\n"
+    # resources/cable_cosim_fmu.txt written by hand: case -> (its text, None to delete it), and the error's text
+    hand_written = {
+        "crlf_comments_and_unknown_keys": ("# a comment\r\n\r\nfuture=1\r\n" + "\r\n".join(lines)).encode(),
+        "no_fmu_resource": None,
+        "empty_fmu_resource": b"",
+        "no_capability": "\n".join(lines[:3]).encode(),
+        "bad_boolean": good.replace(b"canGetAndSetFMUstate=true", b"canGetAndSetFMUstate=yes"),
+        "twice": good + f"guid={guid}\n".encode(),
+        "not_key_value": b"# the next line is not key=value\n" + good.replace(b"modelIdentifier=", b"modelIdentifier "),
+        "empty_guid": good.replace(f"guid={guid}".encode(), b"guid="),
+        "binary": bytes(range(256)),
+        "huge": good + b"#" * 70000,
+    }
+    broken = {"no_fmu_resource": "cable_cosim_fmu.txt is missing", "empty_fmu_resource": "cable_cosim_fmu.txt: no guid",
+              "no_capability": "cable_cosim_fmu.txt: no canSerializeFMUstate",
+              "bad_boolean": "line 3: canGetAndSetFMUstate is 'yes', expected true or false",
+              "twice": "line 5: guid is given twice", "not_key_value": "line 3: expected key=value",
+              "empty_guid": "line 1: guid is empty", "binary": "contains a NUL byte", "huge": "larger than 64 KiB"}
+    for case, text in hand_written.items():
+        shutil.copytree(unzip, tmp_path / case)
+        if text is None:
+            (tmp_path / case / "resources" / "cable_cosim_fmu.txt").unlink()
+        else:
+            (tmp_path / case / "resources" / "cable_cosim_fmu.txt").write_bytes(text)
     # the valid case first (it loads the slave module), the missing folder last
     missing = tmp_path / "missing"
     shutil.copytree(unzip, missing)
     shutil.rmtree(missing / "resources")
     cases = [
         ["valid", "cs", guid, resources.as_uri()],
+        ["no_model_description", "cs", guid, (no_md / "resources").as_uri()],
         ["model_exchange", "me", guid, resources.as_uri()],
         ["wrong_guid", "cs", "{not-the-guid}", resources.as_uri()],
         ["not_a_file_uri", "cs", guid, "http://example.org/resources"],
         ["no_slavemodule", "cs", guid, (no_module / "resources").as_uri()],
         ["import_fails", "cs", guid, (bad_import / "resources").as_uri()],
+        *[[case, "cs", guid, (tmp_path / case / "resources").as_uri()] for case in hand_written],
         ["no_resources", "cs", guid, (missing / "resources").as_uri()],
     ]
     res = _script(tmp_path, "instantiate", fmu=str(native_dir / "PidFontsm.fmu"),
                   library=str(unzip / "binaries" / "linux64" / "PidFontsm.so"), cases=cases)
     assert res["valid"]["null"] is False
-    expected = {"model_exchange": "co-simulation only", "wrong_guid": "does not match",
+    assert res["no_model_description"]["null"] is False  # the library reads nothing outside resources/
+    assert res["crlf_comments_and_unknown_keys"]["null"] is False
+    expected = {"model_exchange": "co-simulation only", "wrong_guid": f"does not match the GUID '{guid}' of PidFontsm",
                 "not_a_file_uri": "is not a file: URI", "no_slavemodule": "slavemodule.txt is missing",
-                "import_fails": "ModuleNotFoundError", "no_resources": "does not exist"}
+                "import_fails": "ModuleNotFoundError", "no_resources": "does not exist",
+                **broken}
     for case, needle in expected.items():
         r = res[case]
         assert r["null"] is True, case
@@ -735,3 +771,40 @@ def test_export_library_without_a_compiler_warns_once_and_returns_none(monkeypat
         native._compiled.cache_clear()
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [native.NO_COMPILER]
+
+
+def _resource_lines(text: bytes) -> dict[str, str]:
+    lines = [ln for ln in text.decode().splitlines() if ln and not ln.startswith("#")]
+    return dict(ln.split("=", 1) for ln in lines)
+
+
+def test_every_fmu_carries_its_model_descriptions_guid_and_capabilities(fmu_dir):
+    """resources/cable_cosim_fmu.txt holds what fmpy reads from the final modelDescription.xml."""
+    from fmpy import read_model_description
+
+    from master.build import verify_fmu
+
+    for name in FMU_NAMES:
+        path = fmu_dir / f"{name}.fmu"
+        md = read_model_description(str(path), validate=False)
+        with zipfile.ZipFile(path) as z:
+            values = _resource_lines(z.read(native.RESOURCE))
+        assert md.coSimulation.modelIdentifier == name
+        assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+        assert values == {"guid": md.guid, "modelIdentifier": name, "canGetAndSetFMUstate": "true",
+                          "canSerializeFMUstate": "true"}, name
+        assert verify_fmu(path) is None  # the resource is part of the hashed content
+
+
+def test_fmu_resource_takes_the_capabilities_as_declared_and_refuses_what_a_line_cannot_hold():
+    md = b'<fmiModelDescription guid="{g-1}"><CoSimulation modelIdentifier="M" canGetAndSetFMUstate="1"/>' \
+         b'</fmiModelDescription>'
+    assert _resource_lines(native.fmu_resource(md)) == {"guid": "{g-1}", "modelIdentifier": "M",
+                                                        "canGetAndSetFMUstate": "true",
+                                                        "canSerializeFMUstate": "false"}
+    with pytest.raises(ValueError, match="guid"):
+        native.fmu_resource(md.replace(b"{g-1}", b"{g&#10;1}"))  # a newline in the GUID
+    with pytest.raises(ValueError, match="canGetAndSetFMUstate='yes'"):
+        native.fmu_resource(md.replace(b'"1"', b'"yes"'))
+    with pytest.raises(ValueError, match="CoSimulation"):
+        native.fmu_resource(b'<fmiModelDescription guid="g"/>')
