@@ -4,8 +4,10 @@ The C sources in ``fmu_support/native/`` replace PythonFMU 0.7.0's
 ``libpythonfmu-export.so`` as the Linux binary of our FMUs (the README next to
 them says why and how it behaves). This module compiles them into one shared
 library with the machine's C compiler against this interpreter's headers and
-fmpy's copy of the FMI 2.0 headers, once per (sources, Python, compiler): the
-result is cached in
+fmpy's copy of the FMI 2.0 headers, once per (sources, Python, compiler), with
+:data:`FLAGS` (no ``-Werror``: a compiler's new warning must not cost the FMUs
+their library; the test suite compiles with :data:`STRICT_FLAGS` as well and
+fails on any warning). The result is cached in
 ``$CABLE_COSIM_NATIVE_CACHE`` or ``$XDG_CACHE_HOME/cable-cosim/native``
 (default ``~/.cache/cable-cosim/native``), written under a temporary name and
 renamed into place, so concurrent builds are safe.
@@ -36,7 +38,10 @@ from pathlib import Path
 import fmu_support
 
 SOURCE_DIR = Path(fmu_support.__file__).resolve().parent / "native"
-FLAGS = ["-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
+#: how cable-cosim build compiles the library
+FLAGS = ["-shared", "-fPIC", "-O2", "-std=c11", "-fvisibility=hidden"]
+#: added by the developers' check (tests/integration/test_native_export.py): any warning fails it
+STRICT_FLAGS = ["-Wall", "-Wextra", "-Wmissing-prototypes", "-Werror"]
 #: the FMU member the library reads at fmi2Instantiate (fmu_support/native/fmu_resources.h)
 RESOURCE = "resources/cable_cosim_fmu.txt"
 NO_COMPILER = ("cable-cosim: no C compiler found; the FMUs use PythonFMU's stock library, which may abort some "
@@ -102,9 +107,9 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
-def compile_command(cc: str, py_inc: Path, fmi_inc: Path, output: Path | str) -> list[str]:
-    """The command that compiles the library into ``output``."""
-    return [cc, *FLAGS, f"-I{py_inc}", f"-I{fmi_inc}",
+def compile_command(cc: str, py_inc: Path, fmi_inc: Path, output: Path | str, strict: bool = False) -> list[str]:
+    """The command that compiles the library into ``output`` (with :data:`STRICT_FLAGS` when ``strict``)."""
+    return [cc, *FLAGS, *(STRICT_FLAGS if strict else []), f"-I{py_inc}", f"-I{fmi_inc}",
             *[str(f) for f in sources() if f.suffix == ".c"], "-o", str(output)]
 
 

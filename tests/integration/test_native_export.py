@@ -15,6 +15,8 @@ The session's FMUs (built by PythonFMU with its stock binary) are copied and the
   serialized in one process continues identically in a fresh instance of another;
 - a native C host that returns from main (tests/integration/normal_exit_host.c) exits 0
   in every run, and valgrind finds no invalid access in the library or at exit;
+- the sources compile without a warning under -Wall -Wextra -Werror (the developers'
+  check), while cable-cosim build's compilation has no -Werror;
 - every built FMU's resources/cable_cosim_fmu.txt holds its modelDescription's GUID and
   capabilities.
 """
@@ -771,6 +773,42 @@ def test_export_library_without_a_compiler_warns_once_and_returns_none(monkeypat
         native._compiled.cache_clear()
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [native.NO_COMPILER]
+
+
+def _toolchain():
+    cc, py_inc, fmi_inc = native.compiler(), native.python_include(), native.fmi_include()
+    if cc is None or py_inc is None or fmi_inc is None:
+        pytest.skip("no C compiler, Python headers or FMI headers")
+    return cc, py_inc, fmi_inc
+
+
+def test_the_library_compiles_without_a_warning(tmp_path):
+    """The developers' check: every source with -Wall -Wextra -Wmissing-prototypes -Werror."""
+    cmd = native.compile_command(*_toolchain(), tmp_path / "strict.so", strict=True)
+    assert {"-Wall", "-Wextra", "-Werror"} <= set(cmd)
+    assert [Path(a).name for a in cmd if a.endswith(".c")] == [f.name for f in native.sources() if f.suffix == ".c"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+
+
+def test_a_compiler_warning_fails_the_developers_check_but_not_the_users_build(tmp_path, monkeypatch):
+    """A warning (here a #warning line in a copy of the sources) is an error only in the strict build."""
+    toolchain = _toolchain()
+    copy = tmp_path / "native"
+    shutil.copytree(native.SOURCE_DIR, copy)
+    with (copy / "log_queue.c").open("a") as f:
+        f.write('#warning "a warning that a newer compiler might give"\n')
+    monkeypatch.setattr(native, "SOURCE_DIR", copy)
+    native._compiled.cache_clear()
+    try:
+        strict = subprocess.run(native.compile_command(*toolchain, tmp_path / "strict.so", strict=True),
+                                capture_output=True, text=True, timeout=300)
+        assert strict.returncode != 0 and "a warning that a newer compiler might give" in strict.stderr
+        built = native.export_library(tmp_path / "cache")  # cable-cosim build's compilation
+        assert built is not None and built.is_file()
+    finally:
+        native._compiled.cache_clear()
+    assert "-Werror" not in native.FLAGS
 
 
 def _resource_lines(text: bytes) -> dict[str, str]:
