@@ -1,7 +1,8 @@
 """Our FMI 2.0 export library (fmu_support/native/) in the real FMUs.
 
-The session's FMUs (built by PythonFMU with its stock binary) are copied and their
-``binaries/linux64/<id>.so`` is replaced by our library (master.native). Then:
+The session's FMUs are copied twice: once with our library compiled into a fresh cache
+(master.native) as their ``binaries/linux64/<id>.so``, once with PythonFMU 0.7.0's stock
+binary (``libpythonfmu-export.so``) there. Then:
 
 - every FMU gives results bit-identical to the stock binary (closed loop through
   master.cosim.run for the plant and the controllers; Reference and TdeDelay stepped
@@ -80,6 +81,22 @@ def native_dir(fmu_dir, library, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def stock_dir(fmu_dir, tmp_path_factory) -> Path:
+    """Copies of the session's FMUs with PythonFMU 0.7.0's stock binary as their Linux binary."""
+    import pythonfmu
+
+    stock = Path(pythonfmu.__file__).resolve().parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
+    out = tmp_path_factory.mktemp("stock_fmus")
+    for name in FMU_NAMES:
+        dest = out / f"{name}.fmu"
+        shutil.copy(fmu_dir / f"{name}.fmu", dest)
+        assert native.install_library(dest, stock.read_bytes())
+        with zipfile.ZipFile(dest) as z, zipfile.ZipFile(fmu_dir / f"{name}.fmu") as s:
+            assert z.read(native.linux_member(name)) == stock.read_bytes() != s.read(native.linux_member(name))
+    return out
+
+
 RAISER = '''
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -138,15 +155,15 @@ def raiser_without_state(library, tmp_path_factory) -> Path:
 
 
 # ------------------------------------------------------- identical results
-def _stock_and_ours(fmu_dir, native_dir, name):
-    return fmu_dir / f"{name}.fmu", native_dir / f"{name}.fmu"
+def _stock_and_ours(stock_dir, native_dir, name):
+    return stock_dir / f"{name}.fmu", native_dir / f"{name}.fmu"
 
 
 @pytest.mark.parametrize("controller,coupling", [("pid_fontsm", "gauss-seidel"), ("pid_fontsm", "jacobi"),
                                                  ("pid_nftsm", "gauss-seidel"), ("pid1", "gauss-seidel"),
                                                  ("tde_smc", "gauss-seidel")])
-def test_closed_loop_is_bit_identical_to_the_stock_library(fmu_dir, native_dir, controller, coupling):
-    cfg = RunConfig(controller=controller, stop_time=2.0, coupling=coupling, fmu_dir=str(fmu_dir), progress=False)
+def test_closed_loop_is_bit_identical_to_the_stock_library(stock_dir, native_dir, controller, coupling):
+    cfg = RunConfig(controller=controller, stop_time=2.0, coupling=coupling, fmu_dir=str(stock_dir), progress=False)
     stock = run(cfg)
     fmu = cfg.validate().entry.fmu
     ours = run(cfg, fmu_paths={"CablePlant": native_dir / "CablePlant.fmu", fmu: native_dir / f"{fmu}.fmu"})
@@ -184,7 +201,7 @@ def _step_signal_fmu(path, instance, inputs, outputs, n, h=1e-3):
     return np.array(rows)
 
 
-def test_reference_and_tde_delay_are_bit_identical_to_the_stock_library(fmu_dir, native_dir):
+def test_reference_and_tde_delay_are_bit_identical_to_the_stock_library(fmu_dir, stock_dir, native_dir):
     n = 2000
     loop = run(RunConfig(controller="pid_fontsm", stop_time=2.0, fmu_dir=str(fmu_dir), progress=False))
     assert loop.ok
@@ -195,7 +212,7 @@ def test_reference_and_tde_delay_are_bit_identical_to_the_stock_library(fmu_dir,
         "TdeDelay": (inputs, [f"{b}[{i}]" for b in ("tau_delayed", "ddq_delayed") for i in (1, 2)]),
     }
     for name, (ins, outs) in cases.items():
-        stock_path, ours_path = _stock_and_ours(fmu_dir, native_dir, name)
+        stock_path, ours_path = _stock_and_ours(stock_dir, native_dir, name)
         stock = _step_signal_fmu(stock_path, name.lower(), ins, outs, n)
         ours = _step_signal_fmu(ours_path, name.lower(), ins, outs, n)
         assert stock.shape == ours.shape == (n + 1, len(outs))
