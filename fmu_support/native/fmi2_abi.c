@@ -120,7 +120,7 @@ static void flush_log(Instance *c) {
     log_free(&q);
 }
 
-/* Queue an error message "<instance name>: <text>"; returns 0. */
+/* Queue an error message "<instance name>: <text>" (just the text without a name); returns 0. */
 static int queue_error(Instance *c, const char *format, ...) __attribute__((format(printf, 2, 3)));
 
 static int queue_error(Instance *c, const char *format, ...) {
@@ -129,7 +129,7 @@ static int queue_error(Instance *c, const char *format, ...) {
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
-    log_addf(&c->log, LOG_ERROR, "%s: %s", c->name, text);
+    log_addf(&c->log, LOG_ERROR, "%s%s%s", c->name, *c->name ? ": " : "", text);
     return 0;
 }
 
@@ -470,12 +470,10 @@ static State *as_state(fmi2FMUstate s) {
 
 /* 1 when the FMU declares the state functions (and, with serialize, serialization); else a refusal. */
 static int state_supported(Instance *c, int serialize) {
-    if (!c->fmu.can_get_and_set_state)
-        refuse(c, "%s is not supported: the modelDescription declares canGetAndSetFMUstate=\"false\"", c->call);
-    else if (serialize && !c->fmu.can_serialize_state)
-        refuse(c, "%s is not supported: the modelDescription declares canSerializeFMUstate=\"false\"", c->call);
-    else return 1;
-    return 0;
+    const char *missing = !c->fmu.can_get_and_set_state ? "canGetAndSetFMUstate"
+                          : (serialize && !c->fmu.can_serialize_state) ? "canSerializeFMUstate" : NULL;
+    if (missing) refuse(c, "%s is not supported: the modelDescription declares %s=\"false\"", c->call, missing);
+    return !missing;
 }
 
 /* *FMUstate as a State to store into: NULL when it is NULL; *bad when it is not a state of this library. */

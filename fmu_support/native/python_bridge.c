@@ -204,14 +204,14 @@ static void report_exception(Slave *s, LogQueue *log, const char *where) {
 
 /* --------------------------------------------------------------- call framing */
 /* Take the GIL for a call on s; 0 after queueing why. */
-static int enter(Slave *s, Gil *g, LogQueue *log) {
+static int begin(Slave *s, Gil *g, LogQueue *log) {
     if (gil_take(g)) return 1;
     log_addf(log, LOG_ERROR, "%s: the Python interpreter is not running", s->name);
     return 0;
 }
 
 /* End a call on s: its log queue is moved into log, the GIL released. */
-static void leave(Slave *s, Gil *g, LogQueue *log) {
+static void end(Slave *s, Gil *g, LogQueue *log) {
     drain(s, log);
     gil_give(g);
 }
@@ -371,14 +371,14 @@ Slave *slave_open(const SlaveSpec *spec, LogQueue *log) {
     }
     pthread_once(&py_once, py_start);
     Gil g;
-    if (!enter(s, &g, log)) {
+    if (!begin(s, &g, log)) {
         free_slave_memory(s);
         return NULL;
     }
     if (put_first_on_path(s, log) && (s->cls = find_class(s, log)) != NULL) s->obj = new_object(s, log);
     int ok = s->obj != NULL;
     if (!ok) Py_CLEAR(s->cls);
-    leave(s, &g, log);
+    end(s, &g, log);
     if (!ok) {
         free_slave_memory(s);
         return NULL;
@@ -401,19 +401,19 @@ void slave_close(Slave *s, LogQueue *log) {
 
 int slave_renew(Slave *s, LogQueue *log) {
     Gil g;
-    if (!enter(s, &g, log)) return 0;
+    if (!begin(s, &g, log)) return 0;
     drain(s, log);
     Py_CLEAR(s->obj);
     s->obj = new_object(s, log);
     int ok = s->obj != NULL;
-    leave(s, &g, log);
+    end(s, &g, log);
     return ok;
 }
 
 int slave_call(Slave *s, SlaveMethod *method, size_t nargs, const double args[], const int given[], int *truth,
                LogQueue *log) {
     Gil g;
-    if (!enter(s, &g, log)) return 0;
+    if (!begin(s, &g, log)) return 0;
     PyObject *tuple = PyTuple_New((Py_ssize_t)nargs);
     for (size_t i = 0; tuple && i < nargs; i++) {
         PyObject *item = (!given || given[i]) ? PyFloat_FromDouble(args[i]) : Py_NewRef(Py_None);
@@ -432,7 +432,7 @@ int slave_call(Slave *s, SlaveMethod *method, size_t nargs, const double args[],
         }
     }
     Py_XDECREF(result);
-    leave(s, &g, log);
+    end(s, &g, log);
     return ok;
 }
 
@@ -502,7 +502,7 @@ static int store_values(Slave *s, const char *method, PyObject *result, ValueTyp
     if (!items) return 0;
     int ok = 1;
     if ((size_t)PyList_Size(items) != n) {
-        PyErr_Format(PyExc_ValueError, "%s returned %zd values for %zu", method, PyList_Size(items), n);
+        PyErr_Format(PyExc_ValueError, "%s returned %zd values, expected %zu", method, PyList_Size(items), n);
         ok = 0;
     }
     if (ok && type == VALUE_STRING) ok = store_strings(s, items, n, values);
@@ -534,7 +534,7 @@ int slave_get(Slave *s, SlaveMethod *method, ValueType type, const uint32_t vr[]
               size_t nvalues, LogQueue *log) {
     if (nvr == 0 && nvalues == 0) return 1;
     Gil g;
-    if (!enter(s, &g, log)) return 0;
+    if (!begin(s, &g, log)) return 0;
     PyObject *vrs = vr_tuple(&s->get_vrs, vr, nvr);
     PyObject *args = vrs ? PyTuple_Pack(1, vrs) : NULL;
     Py_XDECREF(vrs);
@@ -542,7 +542,7 @@ int slave_get(Slave *s, SlaveMethod *method, ValueType type, const uint32_t vr[]
     int ok = result && store_values(s, method->name, result, type, values, nvalues);
     if (result && !ok) report_exception(s, log, method->name);
     Py_XDECREF(result);
-    leave(s, &g, log);
+    end(s, &g, log);
     return ok;
 }
 
@@ -569,7 +569,7 @@ int slave_set(Slave *s, SlaveMethod *method, ValueType type, const uint32_t vr[]
               size_t nvalues, LogQueue *log) {
     if (nvr == 0 && nvalues == 0) return 1;
     Gil g;
-    if (!enter(s, &g, log)) return 0;
+    if (!begin(s, &g, log)) return 0;
     PyObject *vrs = vr_tuple(&s->set_vrs, vr, nvr);
     PyObject *list = vrs ? PyList_New((Py_ssize_t)nvalues) : NULL;
     for (size_t i = 0; list && i < nvalues; i++) {
@@ -582,7 +582,7 @@ int slave_set(Slave *s, SlaveMethod *method, ValueType type, const uint32_t vr[]
     Py_XDECREF(list);
     PyObject *result = call(s, method, args, log);
     Py_XDECREF(result);
-    leave(s, &g, log);
+    end(s, &g, log);
     return result != NULL;
 }
 
@@ -602,27 +602,27 @@ static SlaveState *keep_state(SlaveState *reuse, PyObject *state) {
 
 SlaveState *slave_state_save(Slave *s, SlaveMethod *method, SlaveState *reuse, LogQueue *log) {
     Gil g;
-    if (!enter(s, &g, log)) return NULL;
+    if (!begin(s, &g, log)) return NULL;
     PyObject *state = call(s, method, PyTuple_New(0), log);
     SlaveState *st = state ? keep_state(reuse, state) : NULL;
     if (state && !st) log_addf(log, LOG_ERROR, "%s: %s: out of memory", s->name, method->name);
-    leave(s, &g, log);
+    end(s, &g, log);
     return st;
 }
 
 int slave_state_restore(Slave *s, SlaveMethod *method, const SlaveState *state, LogQueue *log) {
     Gil g;
-    if (!enter(s, &g, log)) return 0;
+    if (!begin(s, &g, log)) return 0;
     PyObject *result = call(s, method, PyTuple_Pack(1, state->state), log);
     Py_XDECREF(result);
-    leave(s, &g, log);
+    end(s, &g, log);
     return result != NULL;
 }
 
 int slave_state_bytes(Slave *s, SlaveMethod *method, SlaveState *state, const unsigned char **data, size_t *size,
                       LogQueue *log) {
     Gil g;
-    if (!enter(s, &g, log)) return 0;
+    if (!begin(s, &g, log)) return 0;
     if (!state->bytes) {
         PyObject *result = call(s, method, PyTuple_Pack(1, state->state), log);
         if (result) {
@@ -636,20 +636,20 @@ int slave_state_bytes(Slave *s, SlaveMethod *method, SlaveState *state, const un
         *size = (size_t)PyBytes_Size(state->bytes);
     }
     int ok = state->bytes != NULL;
-    leave(s, &g, log);
+    end(s, &g, log);
     return ok;
 }
 
 SlaveState *slave_state_load(Slave *s, SlaveMethod *method, const unsigned char *data, size_t size,
                              SlaveState *reuse, LogQueue *log) {
     Gil g;
-    if (!enter(s, &g, log)) return NULL;
+    if (!begin(s, &g, log)) return NULL;
     PyObject *bytes = PyBytes_FromStringAndSize((const char *)data, (Py_ssize_t)size);
     PyObject *state = call(s, method, bytes ? PyTuple_Pack(1, bytes) : NULL, log);
     Py_XDECREF(bytes);
     SlaveState *st = state ? keep_state(reuse, state) : NULL;
     if (state && !st) log_addf(log, LOG_ERROR, "%s: %s: out of memory", s->name, method->name);
-    leave(s, &g, log);
+    end(s, &g, log);
     return st;
 }
 

@@ -646,6 +646,14 @@ def test_library_is_not_linked_to_libpython_and_exports_only_fmi2_functions(libr
     assert exported == sorted(FMI2_CS_FUNCTIONS)
 
 
+def test_the_state_table_has_one_row_per_fmi_function_with_a_component():
+    table = (native.SOURCE_DIR / "fmi2_states.h").read_text()
+    rows = re.findall(r'\{"(fmi2\w+)", (M_[A-Z_| ]+)\}', table)
+    without_component = {"fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate"}
+    assert sorted(name for name, _ in rows) == sorted(set(FMI2_CS_FUNCTIONS) - without_component)
+    assert dict(rows)["fmi2DoStep"] == "M_STEP" and dict(rows)["fmi2Terminate"] == "M_STEP | M_ERROR"
+
+
 def test_fmu_state_survives_serialization_into_a_fresh_instance_in_another_process(raiser, tmp_path):
     saved = _script(tmp_path, "state", raiser=str(raiser))
     assert saved["first"] == saved["again"]  # get, step, set, step: the same continuation
