@@ -9,6 +9,8 @@ Python files and a build stamp (:mod:`master.build.stamp`):
   hash-checked ``.pyc`` files (PEP 552, :func:`bytecode`): the FMU's modules then load
   without being compiled, also on a host that writes no bytecode; another Python, or a
   source that differs, compiles the sources as always;
+- ``resources/cable_cosim_fmu.txt``, the final modelDescription's GUID and FMU state
+  capabilities for the project's FMI library (:func:`master.build.native.resource_member`);
 - the build stamp ``resources/cable_cosim_build.json``: the hash of the sources (stale
   FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt).
 
@@ -174,6 +176,8 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
                     members[i] = item, library
                 if item.filename == "modelDescription.xml":
                     members[i] = item, model_description.complete(data, slave)
+            final_md = next(data for item, data in members if item.filename == "modelDescription.xml")
+            members.append(native.resource_member(final_md))  # its GUID and capabilities, for the FMI library
             members += bytecode(members, Path(tmp) / "bytecode")
             stamp = {"model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
                      "python": sys.version.split()[0],

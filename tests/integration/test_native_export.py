@@ -1,7 +1,8 @@
-"""Our FMI 2.0 export library (fmu_support/native/cable_cosim_fmi2.c) in the real FMUs.
+"""Our FMI 2.0 export library (fmu_support/native/) in the real FMUs.
 
-The session's FMUs (built by PythonFMU with its stock binary) are copied and their
-``binaries/linux64/<id>.so`` is replaced by our library (master.native). Then:
+The session's FMUs are copied twice: once with our library compiled into a fresh cache
+(master.build.native) as their ``binaries/linux64/<id>.so``, once with PythonFMU 0.7.0's stock
+binary (``libpythonfmu-export.so``) there. Then:
 
 - every FMU gives results bit-identical to the stock binary (closed loop through
   master.cosim.run for the plant and the controllers; Reference and TdeDelay stepped
@@ -9,12 +10,16 @@ The session's FMUs (built by PythonFMU with its stock binary) are copied and the
 - misuse through fmpy's raw FMI functions returns fmi2Error with a categorized log
   message, leaves no Python exception set, and 100 misuses in a row do not kill the
   process (a subprocess that exits normally);
-- fmi2Instantiate returns NULL, without a crash, for a missing resources/ folder and the
-  other invalid arguments;
+- fmi2Instantiate returns NULL, without a crash, for a missing resources/ folder, a missing
+  or malformed resources/cable_cosim_fmu.txt and the other invalid arguments;
 - FMU state: unsupported per modelDescription gives fmi2Error; supported, a state
   serialized in one process continues identically in a fresh instance of another;
 - a native C host that returns from main (tests/integration/normal_exit_host.c) exits 0
-  in every run, and valgrind finds no invalid access in the library or at exit.
+  in every run, and valgrind finds no invalid access in the library or at exit;
+- the sources compile without a warning under -Wall -Wextra -Werror (the developers'
+  check), while cable-cosim build's compilation has no -Werror;
+- every built FMU's resources/cable_cosim_fmu.txt holds its modelDescription's GUID and
+  capabilities.
 """
 from __future__ import annotations
 
@@ -77,6 +82,22 @@ def native_dir(fmu_dir, library, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def stock_dir(fmu_dir, tmp_path_factory) -> Path:
+    """Copies of the session's FMUs with PythonFMU 0.7.0's stock binary as their Linux binary."""
+    import pythonfmu
+
+    stock = Path(pythonfmu.__file__).resolve().parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
+    out = tmp_path_factory.mktemp("stock_fmus")
+    for name in FMU_NAMES:
+        dest = out / f"{name}.fmu"
+        shutil.copy(fmu_dir / f"{name}.fmu", dest)
+        assert native.install_library(dest, stock.read_bytes())
+        with zipfile.ZipFile(dest) as z, zipfile.ZipFile(fmu_dir / f"{name}.fmu") as s:
+            assert z.read(native.linux_member(name)) == stock.read_bytes() != s.read(native.linux_member(name))
+    return out
+
+
 RAISER = '''
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -135,16 +156,16 @@ def raiser_without_state(library, tmp_path_factory) -> Path:
 
 
 # ------------------------------------------------------- identical results
-def _stock_and_ours(fmu_dir, native_dir, name):
-    return fmu_dir / f"{name}.fmu", native_dir / f"{name}.fmu"
+def _stock_and_ours(stock_dir, native_dir, name):
+    return stock_dir / f"{name}.fmu", native_dir / f"{name}.fmu"
 
 
 @pytest.mark.parametrize("controller,coupling", [("pid_fontsm", "gauss-seidel"), ("pid_fontsm", "jacobi"),
                                                  ("pid_nftsm", "gauss-seidel"), ("pid1", "gauss-seidel"),
                                                  ("tde_smc", "gauss-seidel")])
-def test_closed_loop_is_bit_identical_to_the_stock_library(fmu_dir, native_dir, controller, coupling):
+def test_closed_loop_is_bit_identical_to_the_stock_library(stock_dir, native_dir, controller, coupling):
     cfg = RunSpec(controller=controller, stop_time=2.0, coupling=coupling)
-    stock = run(cfg, fmu_dir, progress=False)
+    stock = run(cfg, stock_dir, progress=False)
     fmu = cfg.controller_spec.fmu
     ours = run(cfg, fmu_paths={"CablePlant": native_dir / "CablePlant.fmu", fmu: native_dir / f"{fmu}.fmu"})
     assert stock.ok and ours.ok, (stock.message, ours.message)
@@ -181,7 +202,7 @@ def _step_signal_fmu(path, instance, inputs, outputs, n, h=1e-3):
     return np.array(rows)
 
 
-def test_reference_and_tde_delay_are_bit_identical_to_the_stock_library(fmu_dir, native_dir):
+def test_reference_and_tde_delay_are_bit_identical_to_the_stock_library(fmu_dir, stock_dir, native_dir):
     n = 2000
     loop = run(RunSpec(controller="pid_fontsm", stop_time=2.0), str(fmu_dir), progress=False)
     assert loop.ok
@@ -192,7 +213,7 @@ def test_reference_and_tde_delay_are_bit_identical_to_the_stock_library(fmu_dir,
         "TdeDelay": (inputs, [f"{b}[{i}]" for b in ("tau_delayed", "ddq_delayed") for i in (1, 2)]),
     }
     for name, (ins, outs) in cases.items():
-        stock_path, ours_path = _stock_and_ours(fmu_dir, native_dir, name)
+        stock_path, ours_path = _stock_and_ours(stock_dir, native_dir, name)
         stock = _step_signal_fmu(stock_path, name.lower(), ins, outs, n)
         ours = _step_signal_fmu(ours_path, name.lower(), ins, outs, n)
         assert stock.shape == ours.shape == (n + 1, len(outs))
@@ -524,25 +545,59 @@ def test_instantiate_refuses_invalid_arguments_without_a_crash(native_dir, libra
     bad_import = tmp_path / "bad_import"
     shutil.copytree(unzip, bad_import)
     (bad_import / "resources" / "slavemodule.txt").write_text("no_such_module_here")
+    no_md = tmp_path / "no_model_description"  # a host that copied only resources/
+    shutil.copytree(unzip, no_md)
+    (no_md / "modelDescription.xml").unlink()
+    lines = [f"guid={guid}", "modelIdentifier=PidFontsm", "canGetAndSetFMUstate=true", "canSerializeFMUstate=true"]
+    good = "\n".join(lines).encode() + b"\n"
+    # resources/cable_cosim_fmu.txt written by hand: case -> (its text, None to delete it), and the error's text
+    hand_written = {
+        "crlf_comments_and_unknown_keys": ("# a comment\r\n\r\nfuture=1\r\n" + "\r\n".join(lines)).encode(),
+        "no_fmu_resource": None,
+        "empty_fmu_resource": b"",
+        "no_capability": "\n".join(lines[:3]).encode(),
+        "bad_boolean": good.replace(b"canGetAndSetFMUstate=true", b"canGetAndSetFMUstate=yes"),
+        "twice": good + f"guid={guid}\n".encode(),
+        "not_key_value": b"# the next line is not key=value\n" + good.replace(b"modelIdentifier=", b"modelIdentifier "),
+        "empty_guid": good.replace(f"guid={guid}".encode(), b"guid="),
+        "binary": bytes(range(256)),
+        "huge": good + b"#" * 70000,
+    }
+    broken = {"no_fmu_resource": "cable_cosim_fmu.txt is missing", "empty_fmu_resource": "cable_cosim_fmu.txt: no guid",
+              "no_capability": "cable_cosim_fmu.txt: no canSerializeFMUstate",
+              "bad_boolean": "line 3: canGetAndSetFMUstate is 'yes', expected true or false",
+              "twice": "line 5: guid is given twice", "not_key_value": "line 3: expected key=value",
+              "empty_guid": "line 1: guid is empty", "binary": "contains a NUL byte", "huge": "larger than 64 KiB"}
+    for case, text in hand_written.items():
+        shutil.copytree(unzip, tmp_path / case)
+        if text is None:
+            (tmp_path / case / "resources" / "cable_cosim_fmu.txt").unlink()
+        else:
+            (tmp_path / case / "resources" / "cable_cosim_fmu.txt").write_bytes(text)
     # the valid case first (it loads the slave module), the missing folder last
     missing = tmp_path / "missing"
     shutil.copytree(unzip, missing)
     shutil.rmtree(missing / "resources")
     cases = [
         ["valid", "cs", guid, resources.as_uri()],
+        ["no_model_description", "cs", guid, (no_md / "resources").as_uri()],
         ["model_exchange", "me", guid, resources.as_uri()],
         ["wrong_guid", "cs", "{not-the-guid}", resources.as_uri()],
         ["not_a_file_uri", "cs", guid, "http://example.org/resources"],
         ["no_slavemodule", "cs", guid, (no_module / "resources").as_uri()],
         ["import_fails", "cs", guid, (bad_import / "resources").as_uri()],
+        *[[case, "cs", guid, (tmp_path / case / "resources").as_uri()] for case in hand_written],
         ["no_resources", "cs", guid, (missing / "resources").as_uri()],
     ]
     res = _script(tmp_path, "instantiate", fmu=str(native_dir / "PidFontsm.fmu"),
                   library=str(unzip / "binaries" / "linux64" / "PidFontsm.so"), cases=cases)
     assert res["valid"]["null"] is False
-    expected = {"model_exchange": "co-simulation only", "wrong_guid": "does not match",
+    assert res["no_model_description"]["null"] is False  # the library reads nothing outside resources/
+    assert res["crlf_comments_and_unknown_keys"]["null"] is False
+    expected = {"model_exchange": "co-simulation only", "wrong_guid": f"does not match the GUID '{guid}' of PidFontsm",
                 "not_a_file_uri": "is not a file: URI", "no_slavemodule": "slavemodule.txt is missing",
-                "import_fails": "ModuleNotFoundError", "no_resources": "does not exist"}
+                "import_fails": "ModuleNotFoundError", "no_resources": "does not exist",
+                **broken}
     for case, needle in expected.items():
         r = res[case]
         assert r["null"] is True, case
@@ -590,6 +645,14 @@ def test_library_is_not_linked_to_libpython_and_exports_only_fmi2_functions(libr
                        if " FUNC " in ln and " GLOBAL " in ln and " UND " not in ln})
     assert exported and all(name.startswith("fmi2") for name in exported), exported
     assert exported == sorted(FMI2_CS_FUNCTIONS)
+
+
+def test_the_state_table_has_one_row_per_fmi_function_with_a_component():
+    table = (native.SOURCE_DIR / "fmi2_states.h").read_text()
+    rows = re.findall(r'\{"(fmi2\w+)", (M_[A-Z_| ]+)\}', table)
+    without_component = {"fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate"}
+    assert sorted(name for name, _ in rows) == sorted(set(FMI2_CS_FUNCTIONS) - without_component)
+    assert dict(rows)["fmi2DoStep"] == "M_STEP" and dict(rows)["fmi2Terminate"] == "M_STEP | M_ERROR"
 
 
 def test_fmu_state_survives_serialization_into_a_fresh_instance_in_another_process(raiser, tmp_path):
@@ -736,3 +799,76 @@ def test_export_library_without_a_compiler_warns_once_and_returns_none(monkeypat
         native._compiled.cache_clear()
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [native.NO_COMPILER]
+
+
+def _toolchain():
+    cc, py_inc, fmi_inc = native.compiler(), native.python_include(), native.fmi_include()
+    if cc is None or py_inc is None or fmi_inc is None:
+        pytest.skip("no C compiler, Python headers or FMI headers")
+    return cc, py_inc, fmi_inc
+
+
+def test_the_library_compiles_without_a_warning(tmp_path):
+    """The developers' check: every source with -Wall -Wextra -Wmissing-prototypes -Werror."""
+    cmd = native.compile_command(*_toolchain(), tmp_path / "strict.so", strict=True)
+    assert {"-Wall", "-Wextra", "-Werror"} <= set(cmd)
+    assert [Path(a).name for a in cmd if a.endswith(".c")] == [f.name for f in native.sources() if f.suffix == ".c"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+
+
+def test_a_compiler_warning_fails_the_developers_check_but_not_the_users_build(tmp_path, monkeypatch):
+    """A warning (here a #warning line in a copy of the sources) is an error only in the strict build."""
+    toolchain = _toolchain()
+    copy = tmp_path / "native"
+    shutil.copytree(native.SOURCE_DIR, copy)
+    with (copy / "log_queue.c").open("a") as f:
+        f.write('#warning "a warning that a newer compiler might give"\n')
+    monkeypatch.setattr(native, "SOURCE_DIR", copy)
+    native._compiled.cache_clear()
+    try:
+        strict = subprocess.run(native.compile_command(*toolchain, tmp_path / "strict.so", strict=True),
+                                capture_output=True, text=True, timeout=300)
+        assert strict.returncode != 0 and "a warning that a newer compiler might give" in strict.stderr
+        built = native.export_library(tmp_path / "cache")  # cable-cosim build's compilation
+        assert built is not None and built.is_file()
+    finally:
+        native._compiled.cache_clear()
+    assert "-Werror" not in native.FLAGS
+
+
+def _resource_lines(text: bytes) -> dict[str, str]:
+    lines = [ln for ln in text.decode().splitlines() if ln and not ln.startswith("#")]
+    return dict(ln.split("=", 1) for ln in lines)
+
+
+def test_every_fmu_carries_its_model_descriptions_guid_and_capabilities(fmu_dir):
+    """resources/cable_cosim_fmu.txt holds what fmpy reads from the final modelDescription.xml."""
+    from fmpy import read_model_description
+
+    from master.build.stamp import verify_fmu
+
+    for name in FMU_NAMES:
+        path = fmu_dir / f"{name}.fmu"
+        md = read_model_description(str(path), validate=False)
+        with zipfile.ZipFile(path) as z:
+            values = _resource_lines(z.read(native.RESOURCE))
+        assert md.coSimulation.modelIdentifier == name
+        assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+        assert values == {"guid": md.guid, "modelIdentifier": name, "canGetAndSetFMUstate": "true",
+                          "canSerializeFMUstate": "true"}, name
+        assert verify_fmu(path) is None  # the resource is part of the hashed content
+
+
+def test_fmu_resource_takes_the_capabilities_as_declared_and_refuses_what_a_line_cannot_hold():
+    md = b'<fmiModelDescription guid="{g-1}"><CoSimulation modelIdentifier="M" canGetAndSetFMUstate="1"/>' \
+         b'</fmiModelDescription>'
+    assert _resource_lines(native.fmu_resource(md)) == {"guid": "{g-1}", "modelIdentifier": "M",
+                                                        "canGetAndSetFMUstate": "true",
+                                                        "canSerializeFMUstate": "false"}
+    with pytest.raises(ValueError, match="guid"):
+        native.fmu_resource(md.replace(b"{g-1}", b"{g&#10;1}"))  # a newline in the GUID
+    with pytest.raises(ValueError, match="canGetAndSetFMUstate='yes'"):
+        native.fmu_resource(md.replace(b'"1"', b'"yes"'))
+    with pytest.raises(ValueError, match="CoSimulation"):
+        native.fmu_resource(b'<fmiModelDescription guid="g"/>')
