@@ -12,19 +12,23 @@ id, controller, scenario, varied values, status, message, wall time and the metr
 Without a client, a ``LocalCluster`` (one single-threaded worker process per core) runs the study;
 ``scheduler=`` connects to an existing cluster instead.
 
-- **The FMUs travel with the tasks.** The client scatters the bytes of each FMU file once to
-  every worker with its sha256; a worker checks the hash and keeps the file in a per-process
-  folder (:data:`_WORKER_FMUS`), so a worker needs only the installed package, not the build
-  or the source tree. It instantiates each FMU once and reuses the instance for every run
-  (``run(instances=...)``: fmi2Reset, then the run's start values), which costs far less than
-  a fresh instance (``python -m benchmarks.study_throughput`` prints both); after a run that
-  did not end ok the instances are freed and the next run gets fresh ones.
+- **The FMUs travel with the tasks.** The client submits the bytes of each FMU file with its
+  sha256 once, as a task every run depends on (so the scheduler recomputes it when every
+  worker that held it has died); a worker fetches it once, checks the hash and keeps the file
+  in a per-process folder (:data:`_WORKER_FMUS`), so a worker needs only the installed
+  package, not the build or the source tree. It instantiates each FMU once and reuses the
+  instance for every run (``run(instances=...)``: fmi2Reset, then the run's start values),
+  which costs far less than a fresh instance (``python -m benchmarks.study_throughput``
+  prints both); after a run that did not end ok the instances are freed and the next run
+  gets fresh ones.
 - **Failures are rows.** A run that fails or diverges returns its status and message; an
   exception in the task becomes a ``failed`` row. A worker that dies mid-run is retried on
   another worker by the scheduler; after 2 deaths the scheduler gives the task up
-  (``distributed.scheduler.allowed-failures = 1``, set for the local cluster; start a
-  cluster's scheduler with ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=1`` for the same
-  rule) and the run becomes a ``failed`` row.
+  (``distributed.scheduler.allowed-failures = 1``) and the run becomes a ``failed`` row. A
+  worker holds only the run it executes (``distributed.scheduler.worker-saturation = 1.0``),
+  so that a death counts against that run alone. Both are set for the local cluster; start a
+  cluster's scheduler with ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=1`` and
+  ``DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION=1.0`` for the same rule.
 - **Worker exit.** Every FMU carries the project's own FMI library (``fmu_support/native``),
   which never finalizes the host's Python, so a worker process that ran FMUs exits normally
   with status 0; the tests check it on ``dask worker`` processes.
@@ -163,7 +167,8 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
             yield c, _describe(c, f"scheduler {scheduler}")
         return
     n = workers or os.cpu_count() or 1
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                          "distributed.scheduler.worker-saturation": 1.0}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0" if dashboard else None)
     try:
@@ -204,6 +209,10 @@ def fmu_payloads(fmu_dir: str | Path, names: set[str]) -> dict[str, tuple[str, b
     return out
 
 
+def _payload(p: tuple[str, bytes]) -> tuple[str, bytes]:
+    return p
+
+
 def execute(specs: list[dict[str, Any]], client, fmu_dir: str | Path, keep_series: bool,
             on_done: Callable[[dict[str, Any], dict[str, Any]], None]) -> None:
     """Run every spec as a task on ``client``; ``on_done(spec, outcome)`` as each finishes.
@@ -215,7 +224,8 @@ def execute(specs: list[dict[str, Any]], client, fmu_dir: str | Path, keep_serie
     if not specs:
         return
     names = {"CablePlant"} | {CONTROLLERS[s["controller"]].fmu for s in specs}
-    payloads = {name: client.scatter(p, broadcast=True, hash=False)
+    # a task rather than scattered data: the scheduler can recompute a task's result that died with its workers
+    payloads = {name: client.submit(_payload, p, key=f"fmu-{name}-{p[0][:16]}")
                 for name, p in fmu_payloads(fmu_dir, names).items()}
     futures = {}
     for i, spec in enumerate(specs):  # the runs start in the order of specs (priorities 0, -1, ...)
