@@ -272,8 +272,10 @@ class RunsCsv:
             f.truncate(len(complete.encode()))
             if not complete:
                 f.write(header)
-        for record in list(csv.reader(io.StringIO(complete)))[1:]:
+        records = list(csv.reader(io.StringIO(complete)))[1:]
+        for record in records:
             self.done.add(record[0])
+        self.kept = len(records)
         self._f = open(path, "a", newline="")
 
     @staticmethod
@@ -296,6 +298,11 @@ class RunsCsv:
 
     def close(self) -> None:
         self._f.close()
+
+    def runs_added(self) -> int:
+        """The lines appended since the file was opened, counted in the file (so an interrupt cannot skew it)."""
+        with open(self.path, newline="") as f:
+            return sum(1 for _ in csv.reader(f)) - 1 - self.kept
 
 
 def columns_of(study: Study) -> list[str]:
@@ -413,11 +420,11 @@ def run_study(study: Study | str | Path, client=None, out: str | Path | None = N
     finally:
         bar.close()
         wall = time.perf_counter() - t0
-        meta["timing"] = {"wall_s": wall, "runs_done": len(rows),
-                          "runs_per_minute": 60.0 * len(rows) / wall if wall > 0 else None,
-                          "loop_s_sum": sum(loop_s)}
         if table is not None:
             table.close()
+        done = len(rows) if table is None else table.runs_added()
+        meta["timing"] = {"wall_s": wall, "runs_done": done,
+                          "runs_per_minute": 60.0 * done / wall if wall > 0 else None, "loop_s_sum": sum(loop_s)}
         write_meta()
     if out_dir is None:
         df = pd.DataFrame(rows, columns=columns)
