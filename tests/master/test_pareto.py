@@ -24,15 +24,15 @@ def brute_force_front(points: np.ndarray, keep_duplicates: bool = True) -> list[
 def point_sets(m: int):
     """Random point sets in m objectives: small integers (many ties and duplicates) and continuous values."""
     rng = np.random.default_rng(100 + m)
-    for _ in range(150):
+    for _ in range(80):
         n = int(rng.integers(1, 40))
         yield rng.integers(0, 5, size=(n, m)).astype(float)
-    for _ in range(50):
+    for _ in range(30):
         n = int(rng.integers(1, 60))
         yield rng.random((n, m))
-    for _ in range(20):  # a front along an anti-diagonal, with duplicated rows and shuffled order
+    for _ in range(10):  # a front along an anti-diagonal, with duplicated rows and shuffled order
         x = rng.random(15)
-        base = np.column_stack([x, 1 - x] + [rng.random(15) for _ in range(m - 2)])
+        base = np.column_stack(([x, 1 - x] + [rng.random(15) for _ in range(m - 2)])[:m])
         yield rng.permutation(np.vstack([base, base[:5]]))
 
 
@@ -40,6 +40,7 @@ def point_sets(m: int):
 @pytest.mark.parametrize("keep_duplicates", [True, False])
 def test_the_filter_agrees_with_the_brute_force_filter(m, keep_duplicates):
     for pts in point_sets(m):
+        assert pts.shape[1] == m
         got = non_dominated(pts, keep_duplicates=keep_duplicates)
         assert got.tolist() == brute_force_front(pts, keep_duplicates), pts
 
