@@ -49,6 +49,8 @@ _IMPORTED = time.perf_counter()
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from fmu_support.paramspec import flat_dict
+
     from ..cosim import run
     from ..results.figures import config_title
     from ..results.files import CsvSink, RunDir, run_stem, write_run
@@ -72,7 +74,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                          log=lambda m: print(m, file=sys.stderr))
         build_check_s = time.perf_counter() - t0
         with RunDir(args.out) as work, stop_on_signals(stop) as caught:
-            sink = CsvSink(work.path / "rows.csv", output, planned_rows=spec.n_steps() + 1)
+            sink = CsvSink(work.path / "rows.csv", output, planned_rows=spec.n_steps() + 1,
+                           controller_params=flat_dict(spec.controller_params))
             result = run(spec, fmu_paths=fmus, sink=sink, stop=stop, progress=progress)
             during_run = list(caught)
             result.timing.update(build_check_s=build_check_s, csv_s=sink.close_s)
