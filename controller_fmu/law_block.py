@@ -5,7 +5,7 @@ Parameters: every field of the law's ``Params`` (flat names, ``K_p[1]`` ...) and
 ``OUTPUTS``, each depending directly on the inputs of its own joint that
 ``feedthrough()`` names; an output that is pure state (``k_hat``) declares every input of
 its joint, because setting one moves it to the next sample. The exchange rule is
-:class:`fmu_support.slave.SampledBlock`'s; the FMU state is the law's (``get_state``).
+:class:`fmu_support.sampled.SampledBlock`'s; the FMU state is the law's (``get_state``).
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pythonfmu import Fmi2Slave
 
 from fmu_support.paramspec import replace_flat
-from fmu_support.slave import SampledBlock
+from fmu_support.sampled import SampledBlock
 
 from .base import INPUTS, ControlLaw
 

@@ -37,7 +37,7 @@ _CHECKS = {
 }
 
 
-def param(default: Any, description: str, unit: str = "1", check: str = "finite"):
+def param(default: Any, description: str, unit: str = "1", check: str = "finite") -> Any:
     """A dataclass field with the metadata the FMU wrappers and CLI need."""
     if check not in _CHECKS:
         raise KeyError(f"unknown check {check!r}")

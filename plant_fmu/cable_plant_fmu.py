@@ -1,11 +1,11 @@
 """PythonFMU wrapper of the plant: FMI 2.0 co-simulation FMU ``CablePlant``.
 
 Only a mapping between FMI variables and :class:`plant_fmu.dynamics.CablePlantModel`; no
-model code here. The exchange rule is :class:`fmu_support.slave.ContinuousBlock`'s: inputs
+model code here. The exchange rule is :class:`fmu_support.continuous.ContinuousBlock`'s: inputs
 ``tau[i]`` are held constant over each communication step (zero-order hold); the outputs
 are functions of the state and time only (no direct feedthrough from ``tau``): after
 ``doStep(t, h)`` they are the values at t + h. Steps on the run's grid are integrated from
-the grid's own points (:class:`fmu_support.slave.CommunicationGrid`), whatever the
+the grid's own points (:class:`fmu_support.grid.CommunicationGrid`), whatever the
 importer's clock. The FMU state is the model's state and counters.
 """
 import contextlib
@@ -13,8 +13,9 @@ import math
 
 from pythonfmu import Fmi2Slave
 
+from fmu_support.continuous import ContinuousBlock
 from fmu_support.paramspec import replace_flat
-from fmu_support.slave import BlockMethods, ContinuousBlock
+from fmu_support.slave import BlockMethods
 from plant_fmu.dynamics import CablePlantModel
 from plant_fmu.params import PlantParams
 

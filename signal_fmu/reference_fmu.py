@@ -9,14 +9,14 @@ feed the controller FMUs (the project's own master evaluates the same classes di
   :data:`signal_fmu.reference.SCENARIOS`. Every parameter of both dataclasses is a
   parameter of the FMU (``amplitude_1[1]`` ... for the sine, ``amplitude[1]`` ... for
   the triangle); only those of the selected scenario are used.
-- No inputs. The exchange rule is :class:`fmu_support.slave.ContinuousBlock`'s: the
+- No inputs. The exchange rule is :class:`fmu_support.continuous.ContinuousBlock`'s: the
   outputs are functions of time only (no direct feedthrough): after
   ``setupExperiment(t0)`` they are the values at t0 (in initialization mode they follow
   the parameters as they are set, as InitialUnknowns declares), after ``doStep(t, h)``
   the values at t + h. So a Jacobi master that reads the outputs after the step at t_{k-1}
   gives the controller the reference at t_k, the instant of the plant outputs it reads
   with it.
-- Time on the communication grid (:class:`fmu_support.slave.CommunicationGrid`):
+- Time on the communication grid (:class:`fmu_support.grid.CommunicationGrid`):
   importers keep time in different ways (our master: t_k = k h; libcosim: integer nanoseconds converted to
   seconds, so t_k and t_{k+1} - t_k differ from k h and h in the last bits; fmpy's SSP
   runner: t += h). The FMU takes the first step size as the nominal step h0 and, while
@@ -28,8 +28,9 @@ import contextlib
 import numpy as np
 from pythonfmu import Fmi2Slave
 
+from fmu_support.continuous import ContinuousBlock
 from fmu_support.paramspec import replace_flat
-from fmu_support.slave import BlockMethods, ContinuousBlock
+from fmu_support.slave import BlockMethods
 from signal_fmu.reference import REFERENCE_OUTPUTS, SCENARIOS, SineReference, TriangleReference
 
 #: FMI value of the ``scenario`` parameter per scenario name (1-based, in SCENARIOS order)

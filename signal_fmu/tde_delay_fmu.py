@@ -9,7 +9,7 @@ input) and ``dq[i]`` (the plant's measured link velocity); outputs ``tau_delayed
 and ``ddq_delayed[i]``; parameters ``n_L`` (L = n_L h, Integer >= 1) and
 ``sample_period`` (h; the communication step must equal it).
 
-Exchange semantics (:class:`fmu_support.slave.SampledBlock`, like the controller FMUs):
+Exchange semantics (:class:`fmu_support.sampled.SampledBlock`, like the controller FMUs):
 
 - ``doStep(t_k, h)`` takes the sample k from the inputs present: ``tau`` = the torque
   the plant applies over [t_k, t_k + h] (in every coupling that value reaches the plant
@@ -28,14 +28,16 @@ Exchange semantics (:class:`fmu_support.slave.SampledBlock`, like the controller
   committed by the step (it is delayed by n_L >= 1 samples). No algebraic loop arises: the
   plant's outputs do not depend on its inputs.
 - Before any sample exists the outputs are 0 (the buffer's rest history).
-- Inputs must be finite (:class:`fmu_support.slave.SampledBlock`). The FMU state is the
+- Inputs must be finite (:class:`fmu_support.sampled.SampledBlock`). The FMU state is the
   buffer and the sample counter.
 """
 import math
 
 from pythonfmu import Fmi2Slave
 
-from fmu_support.slave import BlockMethods, SampledBlock, capture, restore
+from fmu_support.fmu_state import capture, restore
+from fmu_support.sampled import SampledBlock
+from fmu_support.slave import BlockMethods
 from signal_fmu.tde_buffer import TdeBuffer
 
 INPUT_SPECS = (

@@ -1,5 +1,5 @@
 """The math imports no FMI library: only the FMU wrappers (*_fmu.py), controller_fmu/law_block.py and
-fmu_support/slave.py load pythonfmu or fmpy."""
+fmu_support's block.py and the modules built on it load pythonfmu or fmpy."""
 from __future__ import annotations
 
 import subprocess
@@ -10,7 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
-FMI_GLUE = {"law_block.py", "slave.py"}
+FMI_GLUE = {"law_block.py", "block.py", "sampled.py", "continuous.py", "slave.py"}
 FMI_FREE = tuple(sorted(
     f"{pkg}.{f.stem}" for pkg in ("controller_fmu", "plant_fmu", "signal_fmu", "fmu_support")
     for f in (ROOT / pkg).glob("*.py")
@@ -19,7 +19,7 @@ FMI_FREE = tuple(sorted(
 
 def test_the_fmi_free_modules_are_the_math():
     assert {"controller_fmu.pid_fontsm", "plant_fmu.dynamics", "signal_fmu.tde_buffer",
-            "fmu_support.paramspec"} <= set(FMI_FREE)
+            "fmu_support.paramspec", "fmu_support.grid", "fmu_support.fmu_state"} <= set(FMI_FREE)
 
 
 @pytest.mark.parametrize("module", FMI_FREE)

@@ -5,8 +5,8 @@ FMU``) that drives fmpy's raw FMI C functions: 2000 sequences instantiate ... fr
 calls, legal and illegal (random value references, unknown ones included; values including
 nan, inf and 1e308; random steps and communication points; FMU states), with a fixed seed.
 Whether a call is illegal follows from the FMI 2.0 state machine, the variables' causality
-and variability and the FMUs' documented rules (fmu_support.slave): every illegal call must
-get a status other than OK, and the process must never die by a signal. The leak check
+and variability and the FMUs' documented rules (fmu_support.sampled, fmu_support.continuous):
+every illegal call must get a status other than OK, and the process must never die by a signal. The leak check
 instantiates and frees 2000 times and reads the RSS growth from /proc/self/status.
 """
 from __future__ import annotations

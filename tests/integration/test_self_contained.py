@@ -40,7 +40,7 @@ import os, sys
 shadow = sys.argv[3]
 if shadow:
     sys.path.insert(0, shadow)
-import controller_fmu.law_block, fmu_support.slave, plant_fmu.dynamics
+import controller_fmu.law_block, fmu_support.block, fmu_support.slave, plant_fmu.dynamics
 assert not shadow or plant_fmu.dynamics.__file__.startswith(shadow), plant_fmu.dynamics.__file__
 from master.cosim import RunConfig, run
 r = run(RunConfig(controller="pid_fontsm", stop_time=0.1, fmu_dir=sys.argv[1], progress=False))

@@ -1,0 +1,193 @@
+"""The exchange rule of a sampled-data block: the control laws and the TDE buffer."""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from fmu_support.block import Block, all_finite, refusing, require_finite
+from fmu_support.grid import TOLERANCE
+
+if TYPE_CHECKING:
+    from pythonfmu import Fmi2Slave
+
+_NONE: frozenset[int] = frozenset()
+_isfinite = math.isfinite
+
+
+class SampledBlock(Block):
+    """Exchange rule of a sampled-data block with sample period h (parameter ``sample_period``).
+
+    Sample k is taken at t_k = t0 + k h (t0: the start time of setupExperiment).
+
+    - Outputs and their dependencies: each output declares the inputs it depends on
+      (ModelStructure). After ``doStep(t_k, h)`` every output holds its value of sample k.
+      An output moves to the next sample when one of its declared inputs is set (to any
+      value, the same included); from then on it is a function of the committed state and
+      those inputs. Setting an input that an output does not declare never changes it.
+      Reading changes nothing and commits nothing. Before the first doStep every output
+      follows the inputs it declares. So a Gauss-Seidel master that sets the inputs at t_k
+      and reads gets the outputs of t_k at once, a Jacobi master that reads after the step
+      gets them one step later, and a master that reads in the order of the declared
+      dependencies gets the Gauss-Seidel values.
+    - ``doStep(t, dt)`` must start at the FMU's time (within ``1e-7 h``; after
+      ``fmi2SetFMUstate``, the restored state's time). It is one of:
+
+      * a sample step, ``|dt - h| <= 1e-7 h`` from t_k (within ``1e-7 h``): evaluates sample
+        k with the inputs present, commits the state; the FMU's time becomes t_{k+1};
+      * a step of n sample periods, ``|dt - n h| <= n 1e-7 h`` (n >= 2, e.g. the output
+        interval of ``fmpy.simulate_fmu``): samples k to k + n - 1 with the inputs held
+        (zero-order hold); the outputs are those of sample k + n - 1;
+      * a final short step, ``dt < h - 1e-7 h`` with ``t + dt <= T + 1e-7 h``, T the stop
+        time of setupExperiment (an engine's last step clamped at T, down to any size):
+        no sample is taken, the outputs keep their values; the FMU's time becomes t + dt.
+        A sample step is then allowed only from within ``1e-7 h`` of the next t_k.
+
+      Any other step raises.
+    - Inputs must be finite: reading an output that depends on a non-finite input raises,
+      and so does a step with any non-finite input. An output that would be
+      non-finite raises.
+
+    Subclasses add the variables, call :meth:`reset` at the end of their constructor and
+    implement :meth:`build`, :meth:`outputs` and :meth:`commit`.
+    """
+
+    #: the block in messages: "differs from the controller's sample_period"
+    OWNER = "block"
+    STATE = (*Block.STATE, "h", "t0", "samples", "live", "dirty", "pending", "last")
+
+    def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
+        super().__init__(slave, description)
+        self.h = 1e-3
+        self.samples = 0  # committed samples: the next is sample k = samples, at t0 + k h
+        self.t0 = 0.0
+        self.live: frozenset[int] = frozenset()  # outputs that moved to the next sample
+        self.dirty = True  # inputs of live outputs were set since the last evaluation
+        self.pending = True  # the law has not been evaluated with the inputs present
+        self.last: Sequence[float] = []  # the outputs of the last evaluation
+
+    def add_sample_period(self, description: str) -> None:
+        """The Real parameter ``sample_period`` h, s (default 1 ms)."""
+        self.add_parameter("sample_period", 1e-3, description, "s")
+
+    def build(self) -> None:
+        """(Re)create the state from the parameters as set; raise if one is not allowed."""
+        raise NotImplementedError
+
+    def outputs(self) -> Sequence[float]:
+        """The outputs of the current sample, from the committed state and ``x``; changes no state."""
+        raise NotImplementedError
+
+    def commit(self) -> None:
+        """Advance the state by one sample, with the inputs of the last evaluation."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Build the state from the parameters as set; the next sample is the first."""
+        self.build()
+        self.h = float(self.parameters["sample_period"])
+        self.samples = 0
+        self.live = frozenset(range(len(self.y)))
+        self.dirty = self.pending = True
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        super().setup_experiment(start_time, stop_time)
+        self.t0 = self.t
+
+    def tolerance(self, step_size: float) -> float:
+        return TOLERANCE * self.h
+
+    def inputs_set(self, affected: frozenset[int]) -> None:
+        self.pending = True
+        if affected:
+            live = self.live
+            if not live:
+                self.live = affected
+            elif live is not affected and not affected <= live:
+                self.live = live | affected
+            self.dirty = True
+
+    def refresh(self, idx: Sequence[int]) -> None:
+        if not self.dirty:
+            return
+        x, live = self.x, self.live
+        if not all_finite(x):
+            bad = {i for i, v in enumerate(x) if not _isfinite(v)}
+            for j in idx:
+                if j in live and self.feeds[j] & bad:
+                    names = ", ".join(f"{self.input_names[i]} = {x[i]!r}" for i in sorted(self.feeds[j] & bad))
+                    raise ValueError(f"input {names} is not allowed: inputs must be finite "
+                                     f"(output {self.output_names[j]} depends on it)")
+            live = frozenset(j for j in live if not self.feeds[j] & bad)  # the others stay dirty
+        else:
+            self.dirty = False
+        new = self.outputs()
+        self.pending = False
+        self.last = new
+        if not all_finite(new):
+            for j in idx:
+                if j in live and not _isfinite(new[j]):
+                    self.check_outputs((j,), (new[j],))
+            live = frozenset(j for j in live if _isfinite(new[j]))
+            self.dirty = True  # the non-finite ones raise when they are read
+        y = self.y
+        if len(live) == len(y):
+            y[:] = new
+        else:
+            for j in live:
+                y[j] = new[j]
+
+    def exit_initialization_mode(self) -> None:
+        self.reset()
+        self.initialized = True
+
+    @refusing
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        evaluated = not (self.pending or self.dirty)  # then the inputs and outputs were found finite
+        h = self.h
+        t_k = self.t0 + self.samples * h
+        if evaluated and current_time == self.t == t_k and step_size == h and self.error is None and self.initialized:
+            self.commit()  # the step from the sample instant t_k, its sample evaluated (the common case)
+            self.samples += 1
+            return self._sampled()
+        self.check_step(current_time, step_size)
+        if not evaluated:
+            require_finite(self.input_names, self.x)
+        tol = TOLERANCE * h
+        n = max(1, round(step_size / h))
+        if abs(step_size - n * h) > tol * n:
+            self._check_short_step(current_time, step_size, t_k)
+            self.t = current_time + step_size
+            return True
+        if abs(current_time - t_k) > tol:
+            raise ValueError(
+                f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
+                "after a final short step only further short steps up to the stop time are allowed")
+        for j in range(n):  # n > 1: samples k .. k + n - 1 with the inputs held
+            if j or not evaluated:
+                if j or self.pending:
+                    self.last = self.outputs()
+                if not all_finite(self.last):
+                    self.check_outputs(range(len(self.y)), self.last)
+            self.commit()
+            self.samples += 1
+        return self._sampled()
+
+    def _check_short_step(self, current_time: float, step_size: float, t_k: float) -> None:
+        """Raise unless the step off the sample grid is a final short step up to the stop time."""
+        h, tol = self.h, TOLERANCE * self.h
+        if not (step_size < h and self.stop is not None and current_time + step_size <= self.stop + tol):
+            raise ValueError(
+                f"communication step {step_size!r} s differs from the {self.OWNER}'s sample_period {h!r} s "
+                f"(expected a whole number of sample periods within {TOLERANCE:g} relative, or a "
+                f"final step shorter than it that ends at or before the stop time {self.stop!r} s)")
+
+    def _sampled(self) -> bool:
+        """After the samples of a step: the outputs hold the last one, the FMU's time is the next t_k."""
+        self.y[:] = self.last
+        self.t = self.t0 + self.samples * self.h
+        self.live = _NONE
+        self.dirty = False
+        self.pending = True
+        return True
