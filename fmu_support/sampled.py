@@ -126,11 +126,11 @@ class SampledBlock(Block):
         self.pending = False
         self.last = new
         if not all_finite(new):
+            self.dirty = True  # the non-finite ones raise whenever they are read
             for j in idx:
                 if j in live and not _isfinite(new[j]):
                     self.check_outputs((j,), (new[j],))
             live = frozenset(j for j in live if _isfinite(new[j]))
-            self.dirty = True  # the non-finite ones raise when they are read
         y = self.y
         if len(live) == len(y):
             y[:] = new
