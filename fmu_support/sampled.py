@@ -18,7 +18,8 @@ _isfinite = math.isfinite
 class SampledBlock(Block):
     """Exchange rule of a sampled-data block with sample period h (parameter ``sample_period``).
 
-    Sample k is taken at t_k = t0 + k h (t0: the start time of setupExperiment).
+    Sample k is taken at t_k = t0 + k h (t0: the start time of setupExperiment); its
+    outputs hold over [t_k, t_{k+1}].
 
     - Outputs and their dependencies: each output declares the inputs it depends on
       (ModelStructure). After ``doStep(t_k, h)`` every output holds its value of sample k.
@@ -31,19 +32,35 @@ class SampledBlock(Block):
       gets them one step later, and a master that reads in the order of the declared
       dependencies gets the Gauss-Seidel values.
     - ``doStep(t, dt)`` must start at the FMU's time (within ``1e-7 h``; after
-      ``fmi2SetFMUstate``, the restored state's time). It is one of:
+      ``fmi2SetFMUstate``, the restored state's time). With k the number of samples
+      taken so far and t_k the instant of the next one, it is one of:
 
-      * a sample step, ``|dt - h| <= 1e-7 h`` from t_k (within ``1e-7 h``): evaluates sample
-        k with the inputs present, commits the state; the FMU's time becomes t_{k+1};
+      * a sample step, ``|dt - h| <= 1e-7 h`` (rounding of the importer's clock) from
+        t_k (within ``1e-7 h``): evaluates sample k with the inputs present, commits the
+        state; the FMU's time becomes t_{k+1};
       * a step of n sample periods, ``|dt - n h| <= n 1e-7 h`` (n >= 2, e.g. the output
         interval of ``fmpy.simulate_fmu``): samples k to k + n - 1 with the inputs held
         (zero-order hold); the outputs are those of sample k + n - 1;
-      * a final short step, ``dt < h - 1e-7 h`` with ``t + dt <= T + 1e-7 h``, T the stop
-        time of setupExperiment (an engine's last step clamped at T, down to any size):
-        no sample is taken, the outputs keep their values; the FMU's time becomes t + dt.
-        A sample step is then allowed only from within ``1e-7 h`` of the next t_k.
+      * a short step, ``dt < h - 1e-7 h`` of any size, that ends by the next sample instant
+        (``t + dt <= t_{k+1} + 1e-7 h``) and, when setupExperiment gave a stop time T, by T
+        (``t + dt <= T + 1e-7 h``): no sample is taken and nothing changes but the FMU's
+        time, which becomes t + dt: reading after it returns what reading before it would
+        have returned (the outputs of sample k hold up to t_{k+1}). Further short steps
+        are allowed up to t_{k+1}; a sample step only while the FMU's time is still within
+        ``1e-7 h`` of t_k.
 
-      Any other step raises.
+      Any other step raises: a step longer than h that is no whole number of sample
+      periods, a sample step from elsewhere than t_k, a short step that would pass t_{k+1}
+      (the outputs would hold sample k beyond its period) or the stop time.
+
+      Why a short step is accepted with or without a stop time: a run whose length is no
+      whole number of sample periods ends with one, the host's last step clamped at its
+      stop time, and a host need not pass that stop time to setupExperiment (OMSimulator
+      does not: stopTimeDefined = false). Its clock of t += h ends a 2 s run at 1 ms with a
+      step of 1.09e-13 s. The block cannot know whether a short step is the last one, and
+      need not: a short step takes no sample, and as it must end by t_{k+1}, no output is
+      ever held beyond its sample period. A remainder within rounding of t_k does not even
+      end the sampling: the next sample step is still allowed.
     - Inputs must be finite: reading an output that depends on a non-finite input raises,
       and so does a step with any non-finite input. An output that would be
       non-finite raises.
@@ -163,7 +180,8 @@ class SampledBlock(Block):
         if abs(current_time - t_k) > tol:
             raise ValueError(
                 f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
-                "after a final short step only further short steps up to the stop time are allowed")
+                f"after a step shorter than the sample period only further such steps up to the next sample "
+                f"instant {t_k + h!r} s are allowed")
         for j in range(n):  # n > 1: samples k .. k + n - 1 with the inputs held
             if j or not evaluated:
                 if j or self.pending:
@@ -175,13 +193,22 @@ class SampledBlock(Block):
         return self._sampled()
 
     def _check_short_step(self, current_time: float, step_size: float, t_k: float) -> None:
-        """Raise unless the step off the sample grid is a final short step up to the stop time."""
-        h, tol = self.h, TOLERANCE * self.h
-        if not (step_size < h and self.stop is not None and current_time + step_size <= self.stop + tol):
+        """Raise unless the step off the sample grid is a short step that may end the run (class docstring)."""
+        h, tol, end = self.h, TOLERANCE * self.h, current_time + step_size
+        if step_size > h:
             raise ValueError(
-                f"communication step {step_size!r} s differs from the {self.OWNER}'s sample_period {h!r} s "
-                f"(expected a whole number of sample periods within {TOLERANCE:g} relative, or a "
-                f"final step shorter than it that ends at or before the stop time {self.stop!r} s)")
+                f"communication step {step_size!r} s differs from the {self.OWNER}'s sample_period {h!r} s: "
+                f"expected a whole number of sample periods (within {TOLERANCE:g} relative) or a step shorter "
+                "than one")
+        if end > t_k + h + tol:
+            raise ValueError(
+                f"communication step {step_size!r} s from {current_time!r} s ends at {end!r} s, after the next "
+                f"sample instant {t_k + h!r} s: a step shorter than the {self.OWNER}'s sample_period {h!r} s "
+                "takes no sample and must end by the next sample instant")
+        if self.stop is not None and end > self.stop + tol:
+            raise ValueError(
+                f"communication step {step_size!r} s from {current_time!r} s ends at {end!r} s, after the stop "
+                f"time {self.stop!r} s of setupExperiment")
 
     def _sampled(self) -> bool:
         """After the samples of a step: the outputs hold the last one, the FMU's time is the next t_k."""

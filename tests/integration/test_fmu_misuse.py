@@ -179,8 +179,12 @@ def fuzz(path: str, seed: int, sequences: int) -> dict[str, int]:
                         n = max(1, round(dt / h))  # a whole number of sample periods: n samples
                         if abs(dt - n * h) <= TOL * h * n:
                             illegal = "" if abs(t - t_k) <= TOL * h else "not a sample instant"
-                        elif not (dt < h and model.stop is not None and t + dt <= model.stop + TOL * h):
+                        elif dt > h:
                             illegal = "step differs from sample_period"
+                        elif t + dt > t_k + h + TOL * h:
+                            illegal = "a short step that ends after the next sample instant"
+                        elif model.stop is not None and t + dt > model.stop + TOL * h:
+                            illegal = "a short step that ends after the stop time"
                 check("doStep", illegal, st, model_err)
                 if st == OK:
                     if not model.sampled and model.h0 is None:
