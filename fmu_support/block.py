@@ -124,7 +124,7 @@ class Block:
         self.x: list[float] = []  # inputs, in registration order
         self.y: list[float] = []  # outputs, in registration order
         self.feeds: list[frozenset[int]] = []  # per output: the indices in x it depends on
-        self.error: str | None = None  # the error that refused a call; every later doStep fails
+        self.error: str | None = None  # the error that refused a step; every later doStep fails
         self.initialized = False  # after a successful exitInitializationMode: parameters are fixed
         self.t = 0.0  # the FMU's time: the start time, then the end of the last step
         self.stop: float | None = None  # the stop time of setupExperiment, None when the host gave none
@@ -252,7 +252,7 @@ class Block:
                              "FMU state set last)")
 
     def refuse(self, exc: Exception) -> Exception:
-        """Remember ``exc`` as the error that refused a call (the first one) and return it, to be raised."""
+        """Remember ``exc`` as the error that refused a step (the first one) and return it, to be raised."""
         if self.error is None:
             self.error = f"{type(exc).__name__}: {exc}"
         return exc

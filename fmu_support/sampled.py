@@ -180,7 +180,7 @@ class SampledBlock(Block):
         if abs(current_time - t_k) > tol:
             raise ValueError(
                 f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
-                f"after a step shorter than the sample period only further such steps up to the next sample "
+                "after a step shorter than the sample period only further such steps up to the next sample "
                 f"instant {t_k + h!r} s are allowed")
         for j in range(n):  # n > 1: samples k .. k + n - 1 with the inputs held
             if j or not evaluated:
