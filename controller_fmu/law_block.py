@@ -31,7 +31,8 @@ class LawBlock(SampledBlock):
         self.defaults = law_cls.Params()
         self.params = self.add_parameters(self.defaults)
         self.add_sample_period(
-            "sample period h of the discrete control law; the communication step must equal it; allowed: > 0")
+            "sample period h of the discrete control law; a communication step is h or n h (n samples), or "
+            "shorter at the end of a run; allowed: > 0")
         self.add_inputs(INPUTS)
         feed = law_cls.feedthrough()
         every = tuple(b for b, _, _ in INPUTS)

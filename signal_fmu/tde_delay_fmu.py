@@ -7,7 +7,7 @@ plant -> TDE buffer -> controller without our master.
 Variables: inputs ``tau[i]`` (connect them to the same source as the plant's torque
 input) and ``dq[i]`` (the plant's measured link velocity); outputs ``tau_delayed[i]``
 and ``ddq_delayed[i]``; parameters ``n_L`` (L = n_L h, Integer >= 1) and
-``sample_period`` (h; the communication step must equal it).
+``sample_period`` (h; a communication step is h, n h or, at the end of a run, shorter).
 
 Exchange semantics (:class:`fmu_support.sampled.SampledBlock`, like the controller FMUs):
 
@@ -59,7 +59,8 @@ class TdeBlock(SampledBlock):
         super().__init__(slave)
         self.add_parameter("n_L", 1, "TDE delay L as a number of communication steps (L = n_L h); "
                                      "allowed: an integer >= 1", "1")
-        self.add_sample_period("sample period h of the buffer; the communication step must equal it; allowed: > 0")
+        self.add_sample_period("sample period h of the buffer; a communication step is h or n h (n samples), or "
+                               "shorter at the end of a run; allowed: > 0")
         self.add_inputs(INPUT_SPECS)
         self.add_outputs(OUTPUT_SPECS, lambda base, i: [f"dq[{i}]"])
         self.reset()
