@@ -7,9 +7,9 @@ plant -> TDE buffer -> controller without our master.
 Variables: inputs ``tau[i]`` (connect them to the same source as the plant's torque
 input) and ``dq[i]`` (the plant's measured link velocity); outputs ``tau_delayed[i]``
 and ``ddq_delayed[i]``; parameters ``n_L`` (L = n_L h, Integer >= 1) and
-``sample_period`` (h; the communication step must equal it).
+``sample_period`` (h; a communication step is h, n h or, at the end of a run, shorter).
 
-Exchange semantics (:class:`fmu_support.slave.SampledBlock`, like the controller FMUs):
+Exchange semantics (:class:`fmu_support.sampled.SampledBlock`, like the controller FMUs):
 
 - ``doStep(t_k, h)`` takes the sample k from the inputs present: ``tau`` = the torque
   the plant applies over [t_k, t_k + h] (in every coupling that value reaches the plant
@@ -28,14 +28,16 @@ Exchange semantics (:class:`fmu_support.slave.SampledBlock`, like the controller
   committed by the step (it is delayed by n_L >= 1 samples). No algebraic loop arises: the
   plant's outputs do not depend on its inputs.
 - Before any sample exists the outputs are 0 (the buffer's rest history).
-- Inputs must be finite (:class:`fmu_support.slave.SampledBlock`). The FMU state is the
+- Inputs must be finite (:class:`fmu_support.sampled.SampledBlock`). The FMU state is the
   buffer and the sample counter.
 """
 import math
 
 from pythonfmu import Fmi2Slave
 
-from fmu_support.slave import BlockMethods, SampledBlock, capture, restore
+from fmu_support.fmu_state import capture, restore
+from fmu_support.sampled import SampledBlock
+from fmu_support.slave import BlockMethods
 from signal_fmu.tde_buffer import TdeBuffer
 
 INPUT_SPECS = (
@@ -57,7 +59,8 @@ class TdeBlock(SampledBlock):
         super().__init__(slave)
         self.add_parameter("n_L", 1, "TDE delay L as a number of communication steps (L = n_L h); "
                                      "allowed: an integer >= 1", "1")
-        self.add_sample_period("sample period h of the buffer; the communication step must equal it; allowed: > 0")
+        self.add_sample_period("sample period h of the buffer; a communication step is h or n h (n samples), or "
+                               "shorter at the end of a run; allowed: > 0")
         self.add_inputs(INPUT_SPECS)
         self.add_outputs(OUTPUT_SPECS, lambda base, i: [f"dq[{i}]"])
         self.reset()

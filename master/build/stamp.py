@@ -13,10 +13,12 @@ import zipfile
 import zlib
 from pathlib import Path
 
+from fmu_support import fmu_state
+
 from . import kernels, native
 from .layout import KERNELS, FmuSpec, carried, packages
 
-BUILD_STAMP = "resources/cable_cosim_build.json"
+BUILD_STAMP = f"resources/{fmu_state.BUILD_STAMP}"  # the FMU reads it from its resources folder
 BUILD_FORMAT = 3
 
 

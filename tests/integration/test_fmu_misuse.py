@@ -5,8 +5,8 @@ FMU``) that drives fmpy's raw FMI C functions: 2000 sequences instantiate ... fr
 calls, legal and illegal (random value references, unknown ones included; values including
 nan, inf and 1e308; random steps and communication points; FMU states), with a fixed seed.
 Whether a call is illegal follows from the FMI 2.0 state machine, the variables' causality
-and variability and the FMUs' documented rules (fmu_support.slave): every illegal call must
-get a status other than OK, and the process must never die by a signal. The leak check
+and variability and the FMUs' documented rules (fmu_support.sampled, fmu_support.continuous):
+every illegal call must get a status other than OK, and the process must never die by a signal. The leak check
 instantiates and frees 2000 times and reads the RSS growth from /proc/self/status.
 """
 from __future__ import annotations
@@ -179,8 +179,12 @@ def fuzz(path: str, seed: int, sequences: int) -> dict[str, int]:
                         n = max(1, round(dt / h))  # a whole number of sample periods: n samples
                         if abs(dt - n * h) <= TOL * h * n:
                             illegal = "" if abs(t - t_k) <= TOL * h else "not a sample instant"
-                        elif not (dt < h and model.stop is not None and t + dt <= model.stop + TOL * h):
+                        elif dt > h:
                             illegal = "step differs from sample_period"
+                        elif t + dt > t_k + h + TOL * h:
+                            illegal = "a short step that ends after the next sample instant"
+                        elif model.stop is not None and t + dt > model.stop + TOL * h:
+                            illegal = "a short step that ends after the stop time"
                 check("doStep", illegal, st, model_err)
                 if st == OK:
                     if not model.sampled and model.h0 is None:
