@@ -1,6 +1,6 @@
 """Plant accuracy across Coulomb-friction reversals and stick phases, and its cost.
 
-Runs the 5 s open-loop friction-reversal case of tests/plant (the paper's initial
+Runs the 5 s open-loop friction-reversal case of tests/plant_fmu (the paper's initial
 state, half gravity torque plus sinusoids, tau held per 1 ms step) against the
 event-resolving stick-slip reference of tests/oracles/plant.py, and prints, per
 n_substeps:
@@ -35,7 +35,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # the proj
 
 from plant_fmu import CablePlantModel, PlantParams  # noqa: E402
 from tests.oracles.plant import H, StickSlipReference, smooth_reference  # noqa: E402
-from tests.plant import cases  # noqa: E402
+from tests.plant_fmu import cases  # noqa: E402
 
 
 def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:

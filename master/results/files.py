@@ -33,7 +33,7 @@ import numpy as np
 
 from ..config import RunSpec
 from ..cosim import BLOCK_ROWS
-from .csv_file import csv_header, csv_writer, format_rows
+from .csv_file import csv_header, csv_writer, format_rows, read_csv
 from .figures import plot_tracking_error, run_title
 from .metrics import RunningMetrics, metrics_of
 from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess
@@ -331,3 +331,15 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     for path in stale:
         path.unlink(missing_ok=True)
     return {kind: final[kind] for kind in made}
+
+
+def read_result(path: Path | str) -> tuple[Any, dict[str, Any]]:
+    """A run's results: its table (a pandas DataFrame, every float exactly as written) and its sidecar.
+
+    ``path`` is the run's CSV or its sidecar (``STEM.csv`` or ``STEM.json``); the other file is found
+    beside it by the sidecar's ``csv`` entry.
+    """
+    path = Path(path)
+    sidecar_path = path if path.suffix == ".json" else path.with_suffix(".json")
+    meta = json.loads(sidecar_path.read_text())
+    return read_csv(sidecar_path.with_name(meta["csv"])), meta

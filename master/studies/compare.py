@@ -232,15 +232,6 @@ def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., A
     ]
 
 
-def comparison_figures(tables):
-    """Yield ``(file name, figure)`` for the paper's Figures 3-16, one figure at a time."""
-    for s in FIGURES:
-        for name, uses, draw in scenario_figures(s):
-            runs = {c: tables[(s, c)] for c in registered() if c in uses and (s, c) in tables}
-            if runs:
-                yield name, draw(runs)
-
-
 def figure_png(s: str, index: int, runs) -> bytes:
     """Figure ``index`` of :func:`scenario_figures` of ``s`` from ``runs``, as PNG bytes (a Dask task)."""
     _, _, draw = scenario_figures(s)[index]
@@ -253,7 +244,7 @@ class FigureTasks:
     ``finished(s, c, table)`` records a run (``table`` None if it gave none) and submits the figures
     whose runs have all finished, at a higher priority than the runs still queued, with their tables
     scattered once to the cluster; ``write()`` writes the PNGs into ``out_dir`` as they come and
-    returns their paths in the order of :func:`comparison_figures`.
+    returns their paths in the order of the scenarios and of :func:`scenario_figures`.
     """
 
     def __init__(self, client, scenarios, controllers, out_dir: Path) -> None:

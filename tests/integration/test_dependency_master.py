@@ -13,7 +13,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from master.config import RunSpec
 from master.cosim import run
-from master.coupling import DependencyMaster, dependency_order
+from master.coupling import DependencyMaster
 from master.export.loop import COMPONENTS, LoopSpec, connections, recorded_signals
 
 pytestmark = pytest.mark.fmu
@@ -77,12 +77,3 @@ def test_dependency_ordered_master_reproduces_our_gauss_seidel_run(fmu_dir, tmp_
     print(f"\n{controller}/{scenario}: max |dependency - gauss-seidel| per signal: "
           + ", ".join(f"{g} {d:.3g}" for g, d in groups.items()))
     assert all(d == 0.0 for d in diffs.values()), {c: d for c, d in diffs.items() if d}
-
-
-def test_dependency_order_reads_independent_outputs_first_and_refuses_an_algebraic_loop():
-    order = dependency_order({"b": ["u"], "a": ["x"]}, {"a": {"y": []}, "b": {"z": ["u"]}},
-                             [("a", "y", "b", "u"), ("b", "z", "a", "x")])
-    assert order == [("get", ("a", "y")), ("set", ("b", "u")), ("get", ("b", "z")), ("set", ("a", "x"))]
-    with pytest.raises(ValueError, match="algebraic loop"):
-        dependency_order({"b": ["u"], "a": ["x"]}, {"a": {"y": ["x"]}, "b": {"z": ["u"]}},
-                         [("a", "y", "b", "u"), ("b", "z", "a", "x")])

@@ -9,7 +9,7 @@ import pytest
 from controller_fmu.base import INPUT_NAMES
 from master.config import COUPLINGS
 from master.cosim import PLANT_OUTPUTS, TDE_OUTPUTS
-from master.coupling import STEPS, ClosedLoop, Divergence
+from master.coupling import STEPS, ClosedLoop, Divergence, dependency_order
 from signal_fmu.reference import REFERENCE_OUTPUTS
 from signal_fmu.tde_buffer import TdeBuffer
 
@@ -119,3 +119,12 @@ def test_divergence_is_raised_at_the_row_it_is_seen(coupling):
 
 def test_every_coupling_has_a_step():
     assert tuple(STEPS) == COUPLINGS
+
+
+def test_dependency_order_reads_independent_outputs_first_and_refuses_an_algebraic_loop():
+    order = dependency_order({"b": ["u"], "a": ["x"]}, {"a": {"y": []}, "b": {"z": ["u"]}},
+                             [("a", "y", "b", "u"), ("b", "z", "a", "x")])
+    assert order == [("get", ("a", "y")), ("set", ("b", "u")), ("get", ("b", "z")), ("set", ("a", "x"))]
+    with pytest.raises(ValueError, match="algebraic loop"):
+        dependency_order({"b": ["u"], "a": ["x"]}, {"a": {"y": ["x"]}, "b": {"z": ["u"]}},
+                         [("a", "y", "b", "u"), ("b", "z", "a", "x")])

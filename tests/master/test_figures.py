@@ -10,7 +10,7 @@ import pytest
 from master.config import RunSpec
 from master.cosim import RunResult
 from master.results import figures
-from master.studies.compare import FIGURES, comparison_figures, paper_controllers
+from master.studies.compare import FIGURES, paper_controllers, scenario_figures
 
 H = 1e-3
 T_END = 3.0  # s: a transient and a steady phase
@@ -131,6 +131,15 @@ def test_run_figure_laid_out_ahead_is_the_figure_made_at_once(end):
     assert figures.png_bytes(figures.tracking_figure(result, title)) == reference
     assert not ahead.fits(T_END / 2, title)  # a run that stopped early: other windows, a figure made anew
     assert not ahead.fits(T_END, title + "\none more line")
+
+
+def comparison_figures(tables):
+    """``(file name, figure)`` of every comparison figure whose runs are in ``tables``, as compare draws them."""
+    for s in FIGURES:
+        for name, uses, draw in scenario_figures(s):
+            runs = {c: tables[(s, c)] for c in paper_controllers() if c in uses and (s, c) in tables}
+            if runs:
+                yield name, draw(runs)
 
 
 def test_comparison_figures(tables):

@@ -23,7 +23,7 @@ What is checked, and against what (the references are in tests/oracles/plant.py)
 * static equilibrium against gravity, parameter validation, and the structure of
   M(q) and C(q, dq).
 
-``python -m pytest tests/plant -s`` prints the measured numbers.
+``python -m pytest tests/plant_fmu -s`` prints the measured numbers.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ import pytest
 from fmu_support.paramspec import ParameterError, flatten, replace_flat
 from plant_fmu import CablePlantModel, PlantParams
 from tests.oracles.plant import H, StickSlipReference, gravity, model_rhs, plain_rk4, smooth_reference
-from tests.plant.cases import (
+from tests.plant_fmu.cases import (
     RESTART_STEP,
     SMOOTH_CASES,
     direction_changes,

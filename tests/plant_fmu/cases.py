@@ -1,4 +1,4 @@
-"""Plant test cases shared by tests/plant and benchmarks/plant_reversal_accuracy.py.
+"""Plant test cases shared by tests/plant_fmu and benchmarks/plant_reversal_accuracy.py.
 
 Initial states and torque sequences (one torque pair per communication step of
 ``H``), and runners that step :class:`~plant_fmu.CablePlantModel` through them.

@@ -21,7 +21,7 @@ from plant_fmu import CablePlantModel, PlantParams, kernels
 from plant_fmu.dynamics import PlantDiverged
 from tests.kernels import compiled_kernels
 from tests.oracles.plant import H
-from tests.plant.cases import SMOOTH_CASES, equilibrium, initial_state, reversal_profile
+from tests.plant_fmu.cases import SMOOTH_CASES, equilibrium, initial_state, reversal_profile
 
 KERNELS = kernels.__file__
 TOL = 1e-12  # rad, rad/s
