@@ -142,7 +142,7 @@ class _Table:
             self._released = end
 
 
-def _progress_bar(total: int, enabled: bool | None):
+def _progress_bar(total: int, enabled: bool | None) -> Any:
     """A tqdm bar on stderr over the steps; ``enabled`` None: when stderr is a terminal, once the run has taken 2 s."""
     from tqdm import tqdm
     show = sys.stderr.isatty() if enabled is None else enabled

@@ -244,7 +244,7 @@ class DependencyMaster:
         self.values: dict[Port, float] = {}
 
     @staticmethod
-    def _dependencies(unknown, md) -> list[str]:
+    def _dependencies(unknown: Any, md: Any) -> list[str]:
         """The inputs an output depends on; no ``dependencies`` attribute means every input (FMI 2.0)."""
         if unknown.dependencies is None:
             return [v.name for v in md.modelVariables if v.causality == "input"]

@@ -17,7 +17,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True, fmi2ValueReference
@@ -27,7 +27,7 @@ from .cache import cache_dir
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
-def hard_exit(code: int):
+def hard_exit(code: int) -> NoReturn:
     """End the process after Python's own clean-up but before the C-level exit handlers.
 
     PythonFMU 0.7.0's binaries release their interpreter state twice at exit
@@ -110,7 +110,7 @@ class FmuInstance:
         self._unzip = unpacked(self.path)
         self.messages: list[str] = []
 
-        def logger(env, instance, status, category, message):
+        def logger(env: Any, instance: Any, status: int, category: bytes | None, message: bytes | None) -> None:
             text = message.decode("utf-8", "replace") if message else ""
             cat = category.decode("utf-8", "replace") if category else ""
             self.messages.append(f"[{STATUS.get(status, status)}] {cat}: {text}")
@@ -138,7 +138,7 @@ class FmuInstance:
         raise FmuError(f"{self.name}: {what} returned {STATUS.get(status, status)}: {reason}", reason,
                        "\n".join(self.messages[-6:]))
 
-    def call(self, what: str, fn, *args) -> None:
+    def call(self, what: str, fn: Callable[..., int], *args: Any) -> None:
         """Call an fmpy method, turning its exception into FmuError with the log."""
         try:
             fn(*args)

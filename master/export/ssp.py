@@ -31,14 +31,14 @@ SYSTEM_NAME = "cable_cosim_loop"
 
 
 
-def _variables(fmu_path: Path):
+def _variables(fmu_path: Path) -> tuple[Any, dict[str, Any]]:
     from fmpy import read_model_description
 
     md = read_model_description(str(fmu_path), validate=False)
     return md, {v.name: v for v in md.modelVariables}
 
 
-def _unit_of(v) -> str | None:
+def _unit_of(v: Any) -> str | None:
     return v.unit or (v.declaredType.unit if v.declaredType is not None else None)
 
 

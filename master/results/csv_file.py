@@ -63,7 +63,7 @@ def csv_header(columns: Sequence[str]) -> str:
     return ",".join(columns) + "\n"
 
 
-def read_csv(path: Path):
+def read_csv(path: Path | str) -> Any:
     """Read a results CSV into a DataFrame, every float exactly as written."""
     import pandas as pd
     if int(pd.__version__.split(".")[0]) >= 3:  # pandas 3 parses round-trip by default

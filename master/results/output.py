@@ -127,7 +127,7 @@ class OutputProcess:
                        f"(exit code {self._proc.exitcode})")
 
 
-def _output_child(jobs, replies, parent_ends, figure: bool) -> None:
+def _output_child(jobs: Any, replies: Any, parent_ends: tuple[Any, Any], figure: bool) -> None:
     """The child of :class:`OutputProcess`: "layout", "open", "rows"..., "close", "draw", until the pipe closes.
 
     "open", "close" and "draw" are answered. After an error it skips the rows and sends the error in the

@@ -103,7 +103,7 @@ def _worker_fmu(sha: str, blob: bytes) -> Path:
     return path
 
 
-def _worker_instance(sha: str, blob: bytes, name: str):
+def _worker_instance(sha: str, blob: bytes, name: str) -> Any:
     """The FMU instance this worker keeps for (sha256, name); ``run`` resets and initializes it."""
     from ..fmi import FmuInstance
 
@@ -142,7 +142,7 @@ def execute_run(planned: PlannedRun, plant: tuple[str, bytes], controller: tuple
 
 # ------------------------------------------------------------------ client side
 @contextlib.contextmanager
-def open_client(client=None, scheduler: str | None = None, workers: int | None = None,
+def open_client(client: Any = None, scheduler: str | None = None, workers: int | None = None,
                 log: Callable[[str], None] | None = None,
                 dashboard: bool = True) -> Iterator[tuple[Any, dict[str, Any]]]:
     """The Dask client to use and a description of its cluster: the given one, a scheduler's, or a LocalCluster
@@ -172,7 +172,7 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
         cluster.close()
 
 
-def _describe(client, kind: str, dashboard: bool = True) -> dict[str, Any]:
+def _describe(client: Any, kind: str, dashboard: bool = True) -> dict[str, Any]:
     link = "off"
     if dashboard:
         try:
@@ -186,7 +186,7 @@ def _describe(client, kind: str, dashboard: bool = True) -> dict[str, Any]:
             "workers": len(workers), "threads": sum(w.get("nthreads", 1) for w in workers.values())}
 
 
-def _takes_n_workers(client) -> bool:
+def _takes_n_workers(client: Any) -> bool:
     return "n_workers" in inspect.signature(client.scheduler_info).parameters
 
 

@@ -21,9 +21,10 @@ objective (``p[k] >= r[k]`` for some ``k``) adds no volume and is ignored.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def _as_points(points, name: str = "points") -> np.ndarray:
+def _as_points(points: ArrayLike, name: str = "points") -> np.ndarray:
     """``points`` as a float array of shape (n, m), m >= 1, with no NaN (ValueError otherwise)."""
     a = np.asarray(points, dtype=float)
     if a.ndim != 2 or a.shape[1] < 1:
@@ -35,7 +36,7 @@ def _as_points(points, name: str = "points") -> np.ndarray:
     return a
 
 
-def non_dominated(points, keep_duplicates: bool = True) -> np.ndarray:
+def non_dominated(points: ArrayLike, keep_duplicates: bool = True) -> np.ndarray:
     """Indices of the points that no other point dominates (all objectives minimised).
 
     Parameters
@@ -101,7 +102,7 @@ def non_dominated(points, keep_duplicates: bool = True) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
-def feasible_front(points, feasible, keep_duplicates: bool = True) -> np.ndarray:
+def feasible_front(points: ArrayLike, feasible: ArrayLike, keep_duplicates: bool = True) -> np.ndarray:
     """Indices of the feasible points that no other feasible point dominates.
 
     Parameters
@@ -129,7 +130,7 @@ def feasible_front(points, feasible, keep_duplicates: bool = True) -> np.ndarray
     return rows[non_dominated(a[rows], keep_duplicates)]
 
 
-def hypervolume(points, reference) -> float:
+def hypervolume(points: ArrayLike, reference: ArrayLike) -> float:
     """The exact hypervolume that ``points`` dominate up to ``reference`` (all objectives minimised).
 
     Parameters

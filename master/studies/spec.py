@@ -41,7 +41,7 @@ import dataclasses
 import itertools
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -151,7 +151,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
             fail(key, f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
     defaults = RunSpec()
 
-    def names_list(key: str, allowed) -> list[str]:
+    def names_list(key: str, allowed: Iterable[str]) -> list[str]:
         value = data.get(key)
         if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
             fail(key, f"{value!r} is not allowed: must be a non-empty list of names ({', '.join(allowed)})")
@@ -262,7 +262,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
     return study
 
 
-def _flatten(table: dict[str, Any], is_leaf, prefix: str = "") -> dict[str, Any]:
+def _flatten(table: dict[str, Any], is_leaf: Callable[[Any], bool], prefix: str = "") -> dict[str, Any]:
     """{"plant": {"m2": x}} and {"plant.m2": x} both as {"plant.m2": x}."""
     out: dict[str, Any] = {}
     for k, v in table.items():

@@ -182,6 +182,7 @@ class StickSlipReference:
                     viol = max(viol, abs(f) - fc[i] if m[i] == 0 else -m[i] * dd)
             if best is None or viol < best[0]:
                 best = (viol, m)
+        assert best is not None  # the loop tries at least one mode set
         if free:
             self.max_violation = max(self.max_violation, best[0])
         return list(best[1])
