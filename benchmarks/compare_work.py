@@ -10,9 +10,9 @@ cores), in the order compare runs it:
 - the 10 runs (``master.studies.study.execute_run``, one after another, reusing their FMU instances as a
   worker does), with their loop times ``loop_s``;
 - the client's share of each run (``write_run``: CSV and sidecar, and the table kept for the figures);
-- the 14 figures (``master.compare.figure_png``), matplotlib's import counted once per worker.
+- the 14 figures (``master.studies.compare.figure_png``), matplotlib's import counted once per worker.
 
-It prints the issue 8 target of compare, 1.3 x (the runs' loop_s summed / cores) + 2 s, with these
+It prints the target of compare, 1.3 x (the runs' loop_s summed / cores) + 2 s, with these
 uncontended loop times, against the least wall time the parts allow: the cluster start plus all the
 rest spread evenly over the cores, as if Dask cost nothing and every core were always busy.
 """

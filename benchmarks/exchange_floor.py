@@ -13,7 +13,7 @@ with PythonFMU's builder and given the project's own FMI library
 
 Per controller (default: all but pid2, which uses pid1's FMU) it prints the
 loop's us/step with the real FMUs, the floor's us/step with the no-op FMUs,
-their ratio (issue 8's target: <= 2.0) and the real-time factor; each figure
+their ratio (the target: <= 2.0) and the real-time factor; each figure
 is the best of --repeat runs of --stop-time s. Also the machine and the load
 average at start and end.
 """

@@ -1,4 +1,4 @@
-"""Long-run behaviour of the two adaptive gains (issue 3): Van's k_hat_2 vs the proposed k_hat_1.
+"""Long-run behaviour of the two adaptive gains: Van's k_hat_2 vs the proposed k_hat_1.
 
 Run:  python benchmarks/long_run_gains.py [--stop-time 60] [--scenario sine]
 

@@ -1,4 +1,4 @@
-"""Throughput of the study engine (master.study) on 1 and 2 local Dask workers.
+"""Throughput of the study engine (master.studies.engine) on 1 and 2 local Dask workers.
 
 Runs a subset of ``studies/robustness.toml`` (``--runs`` runs spread over its controllers and
 scenarios, shortened to ``--stop-time``) as tasks on a LocalCluster of 1, then 2,

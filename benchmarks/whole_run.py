@@ -1,4 +1,4 @@
-"""Benchmark: the whole ``cable-cosim run`` and ``compare`` commands against their loop time (issue 8, targets 2, 3).
+"""Benchmark: the whole ``cable-cosim run`` and ``compare`` commands against their loop time and the speed targets.
 
 Run:  python benchmarks/whole_run.py [--repeat 3] [--compare-repeat 1] [--long-repeat 1] [--skip-compare]
       [--skip-long] [--root DIR] [--env-as-is]
@@ -46,7 +46,7 @@ from benchmarks.machine import cpu_model, load  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STEM = "sine_pid_fontsm"
-MARGIN_PNG, MARGIN_NO_PLOT = 0.8, 0.4  # s over the loop: issue 8, target 2
+MARGIN_PNG, MARGIN_NO_PLOT = 0.8, 0.4  # s over the loop: the target of a whole run
 LONG_FACTOR = 10.5  # 200 s against 20 s
 # what `cable-cosim run` imports: the command line, then (after forking its output process) the master
 RUN_IMPORTS = ("import master.cli, master.cli.run, master.build.fmus, master.cosim, master.results.files, "
