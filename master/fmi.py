@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2True, fmi2ValueReference
 
@@ -209,9 +210,11 @@ def _at(fn: Any) -> Callable[[int, int, int, int], int]:
 class RealPort:
     """A fixed list of Real variables of one FMU, with preallocated C arrays.
 
-    ``read_into``/``write_from`` exchange directly with ``n`` doubles at a memory
-    address, such as a row of a C-contiguous float64 array; ``write_joined``
-    gathers its values in the port's buffer first.
+    ``read``/``write`` exchange through ``values`` (a numpy view of the port's
+    buffer), for hosts and tests that want an array; ``read_into``/``write_from``
+    exchange directly with ``n`` doubles at a memory address, such as a row of a
+    C-contiguous float64 array (the loop's way); ``write_joined`` gathers its
+    values in the buffer first.
     """
 
     def __init__(self, inst: FmuInstance, vrs: Sequence[int]) -> None:
@@ -226,6 +229,19 @@ class RealPort:
         self._set_at = _at(inst._set_real)
         self._vr_address, self._address = ctypes.addressof(self._vr), ctypes.addressof(self._buf)
         self._doubles = memoryview(self._buf).cast("B").cast("d")
+        self.values = np.ctypeslib.as_array(self._buf)  # shares memory with the C buffer
+
+    def read(self) -> np.ndarray:
+        status = self._get(self._c, self._vr, self.n, self._buf)
+        if status > 1:
+            self.inst._fail("getReal", status)
+        return self.values
+
+    def write(self) -> None:
+        """Send the current contents of ``values`` to the FMU."""
+        status = self._set(self._c, self._vr, self.n, self._buf)
+        if status > 1:
+            self.inst._fail("setReal", status)
 
     def read_into(self, address: int) -> None:
         """getReal into the ``n`` doubles at ``address``."""
