@@ -6,13 +6,33 @@ it readably; here it is written once more for speed, with the constants in one t
 dth1, dth2)`` (rad, rad/s). :func:`step` is what the FMU calls once per communication
 step. The stick-slip method is described in docs/plant.md.
 
-These functions run as they are in Python, and ``master.kernels`` compiles the ones
+These functions run as they are in Python, and ``master.build.kernels`` compiles the ones
 :data:`EXPORTS` names with numba when the FMUs are built (:mod:`fmu_support.compiled`):
 so they use only floats, integers, tuples of floats and numpy arrays, and import nothing
-from the project.
+from the project. Their annotations are never evaluated: the types they name exist for
+type checkers only.
 """
+from __future__ import annotations
+
 import math
 from math import cos, sin
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+    from typing import TypeAlias
+
+    import numpy as np
+    from numpy.typing import NDArray
+
+    #: the 22 constants of :func:`constants`
+    Constants: TypeAlias = tuple[float, ...]
+    #: the constants as :func:`step` and :func:`outputs` take them: the tuple, or a float64 array (compiled form)
+    Vector: TypeAlias = Sequence[float] | NDArray[np.float64]
+    #: a state (q1, q2, dq1, dq2, th1, th2, dth1, dth2), rad, rad/s
+    State: TypeAlias = tuple[float, ...]
+    #: the right-hand side (ddq1, ddq2, ddth1, ddth2, F1, F2) of :func:`rhs`
+    Rhs: TypeAlias = tuple[float, float, float, float, float, float]
 
 #: friction events resolved per sub-step before the first-order fallback
 MAX_EVENTS = 12
@@ -29,7 +49,9 @@ EXPORTS = {
 }
 
 
-def constants(m1, m2, l1, l2, F_v, F_c, g, J, D_m, k_p, k_d, tau_d_amplitude, tau_d_frequency):
+def constants(m1: float, m2: float, l1: float, l2: float, F_v: Sequence[float], F_c: Sequence[float], g: float,
+              J: Sequence[float], D_m: Sequence[float], k_p: Sequence[float], k_d: Sequence[float],
+              tau_d_amplitude: float, tau_d_frequency: float) -> Constants:
     """The model's constants P, in the order :func:`rhs` unpacks them (a tuple; :func:`step` and
     :func:`outputs` also take them as a float64 array, which the compiled form unpacks faster)."""
     fc1, fc2 = float(F_c[0]), float(F_c[1])
@@ -45,7 +67,8 @@ def constants(m1, m2, l1, l2, F_v, F_c, g, J, D_m, k_p, k_d, tau_d_amplitude, ta
             RELEASE_RTOL * fc1, RELEASE_RTOL * fc2)
 
 
-def rhs(P, td, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2, s1, s2):
+def rhs(P: Constants, td: float, q1: float, q2: float, dq1: float, dq2: float, th1: float, th2: float, dth1: float,
+        dth2: float, tau1: float, tau2: float, s1: float, s2: float) -> Rhs:
     """The right-hand side in given friction modes at disturbance td: ``(ddq1, ddq2, ddth1, ddth2, F1, F2)``.
 
     s_i = +-1.0: joint i slips, friction F_v dq_i + F_c s_i (smooth in the state for fixed
@@ -80,29 +103,30 @@ def rhs(P, td, q1, q2, dq1, dq2, th1, th2, dth1, dth2, tau1, tau2, s1, s2):
     return (0.0, 0.0, e1, e2, r1, r2)
 
 
-def rhs_at(P, td, x, tau1, tau2, s1, s2):
+def rhs_at(P: Constants, td: float, x: State, tau1: float, tau2: float, s1: float, s2: float) -> Rhs:
     """:func:`rhs` at the state tuple x."""
     return rhs(P, td, x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], tau1, tau2, s1, s2)
 
 
-def disturbance(P, t):
+def disturbance(P: Constants, t: float) -> float:
     """tau_d at time t (N.m)."""
     return P[18] * sin(P[19] * t)
 
 
-def _single(mask):
+def _single(mask: int) -> bool:
     return mask == BACK or mask == STUCK or mask == FORWARD
 
 
-def _mode_of(bit):
+def _mode_of(bit: int) -> float:
     return -1.0 if bit == BACK else (0.0 if bit == STUCK else 1.0)
 
 
-def _bit(s):
+def _bit(s: float) -> int:
     return BACK if s < 0.0 else (STUCK if s == 0.0 else FORWARD)
 
 
-def enumerate_modes(P, td, x, tau1, tau2, mask1, mask2):
+def enumerate_modes(P: Constants, td: float, x: State, tau1: float, tau2: float, mask1: int,
+                    mask2: int) -> tuple[float, float, Rhs]:
     """The Coulomb-consistent pair among the allowed modes (bit masks), least violation first found."""
     fc1, fc2 = P[12], P[13]
     found = False
@@ -128,7 +152,8 @@ def enumerate_modes(P, td, x, tau1, tau2, mask1, mask2):
     return best1, best2, best_k
 
 
-def decide(P, td, x, tau1, tau2, force1, force2):
+def decide(P: Constants, td: float, x: State, tau1: float, tau2: float, force1: float,
+           force2: float) -> tuple[float, float, Rhs]:
     """Modes at state x and the right-hand side in them: (s1, s2, rhs values).
 
     A joint with dq != 0 slips with sign(dq). A joint at dq = 0 sticks if the friction
@@ -172,7 +197,8 @@ def decide(P, td, x, tau1, tau2, force1, force2):
     return enumerate_modes(P, td, x, tau1, tau2, all_modes, all_modes)
 
 
-def segment(P, L, x, tau1, tau2, s1, s2, k, tdm, tde):
+def segment(P: Constants, L: float, x: State, tau1: float, tau2: float, s1: float, s2: float, k: Rhs, tdm: float,
+            tde: float) -> tuple[State, bool]:
     """One RK4 step of length L from x in fixed modes; k = rhs at x, tdm / tde the disturbance
     at the middle / end. Returns (x at the end, smooth): smooth when every stage velocity and
     the end velocity of each joint is nonzero with the sign s_i."""
@@ -204,7 +230,8 @@ def segment(P, L, x, tau1, tau2, s1, s2, k, tdm, tde):
             dth2 + s6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)), smooth
 
 
-def held(P, td, x, tau1, tau2, s1, s2, k, hold1, hold2):
+def held(P: Constants, td: float, x: State, tau1: float, tau2: float, s1: float, s2: float, k: Rhs, hold1: bool,
+         hold2: bool) -> tuple[float, float, Rhs]:
     """Modes with the held joints forced stuck (their dq set to 0 beforehand)."""
     if (hold1 and s1) or (hold2 and s2):
         if hold1:
@@ -215,7 +242,9 @@ def held(P, td, x, tau1, tau2, s1, s2, k, hold1, hold2):
     return s1, s2, k
 
 
-def substep_events(P, t0, t1, td0, td1, x, tau1, tau2, cached, s1, s2, k, stats):
+def substep_events(P: Constants, t0: float, t1: float, td0: float, td1: float, x: State, tau1: float, tau2: float,
+                   cached: bool, s1: float, s2: float, k: Rhs,
+                   stats: NDArray[np.int64]) -> tuple[State, bool, float, float, Rhs]:
     """Integrate [t0, t1] resolving stops and releases.
 
     ``cached``: (s1, s2, k) are the modes and right-hand side at x from the previous
@@ -343,7 +372,8 @@ def substep_events(P, t0, t1, td0, td1, x, tau1, tau2, cached, s1, s2, k, stats)
     return (xb[0], xb[1], v1, v2, xb[4], xb[5], xb[6], xb[7]), False, s1, s2, k
 
 
-def rk4(P, t, h, tau1, tau2, x, n, stats):
+def rk4(P: Constants, t: float, h: float, tau1: float, tau2: float, x: State, n: int,
+        stats: NDArray[np.int64]) -> State:
     """The state after [t, t + h] in n equal RK4 sub-steps, tau held, stick-slip friction."""
     amp, omega = P[18], P[19]
     dt = h / n
@@ -371,13 +401,13 @@ def rk4(P, t, h, tau1, tau2, x, n, stats):
     return x
 
 
-def modes(P, t, x):
+def modes(P: Constants, t: float, x: State) -> tuple[float, float]:
     """Friction modes (s1, s2) at state x, time t: +-1.0 slipping, 0.0 stuck."""
     s1, s2, _ = decide(P, disturbance(P, t), x, 0.0, 0.0, 0.0, 0.0)
     return s1, s2
 
 
-def accel(P, t, x):
+def accel(P: Constants, t: float, x: State) -> tuple[float, float]:
     """Link acceleration ddq at state x and time t (the stick-slip one; independent of the motor torque)."""
     td = disturbance(P, t)
     dq1, dq2 = x[2], x[3]
@@ -388,7 +418,7 @@ def accel(P, t, x):
     return k[0], k[1]
 
 
-def as_tuple(P):
+def as_tuple(P: Vector) -> Constants:
     """The constants P (a tuple or an array) as the tuple the other functions take."""
     return (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12], P[13], P[14], P[15],
             P[16], P[17], P[18], P[19], P[20], P[21])
@@ -398,13 +428,13 @@ def as_tuple(P):
 OUTPUTS, STATE, REJECTED = 0, 12, 20
 
 
-def state_of(buf):
+def state_of(buf: NDArray[np.float64]) -> State:
     """The state tuple stored at buf[STATE:STATE + 8]."""
     return (float(buf[12]), float(buf[13]), float(buf[14]), float(buf[15]),
             float(buf[16]), float(buf[17]), float(buf[18]), float(buf[19]))
 
 
-def outputs(P, t, buf):
+def outputs(P: Vector, t: float, buf: NDArray[np.float64]) -> None:
     """buf[0:12] = [q1, q2, dq1, dq2, ddq1, ddq2, th1, th2, dth1, dth2, tau_j1, tau_j2] at the state in buf, time t."""
     P = as_tuple(P)
     x = state_of(buf)
@@ -415,7 +445,8 @@ def outputs(P, t, buf):
     buf[11] = P[7] * (x[5] - x[1]) + P[9] * (x[7] - x[3])
 
 
-def step(P, t, h, tau1, tau2, n, stats, buf):
+def step(P: Vector, t: float, h: float, tau1: float, tau2: float, n: int, stats: NDArray[np.int64],
+         buf: NDArray[np.float64]) -> int:
     """One communication step of the state in buf[12:20] from t to t + h, tau held; buf[0:12] the outputs at t + h.
 
     Returns 0, or 1 when the new state is not finite or beyond MAX_STATE (the plant
@@ -437,7 +468,7 @@ def step(P, t, h, tau1, tau2, n, stats, buf):
     return 0
 
 
-def hermite_root(s, v0, a0, v1, a1, L):
+def hermite_root(s: float, v0: float, a0: float, v1: float, a1: float, L: float) -> float:
     """First zero in (0, 1] of the cubic Hermite interpolant of a velocity over a segment.
 
     v0, a0 / v1, a1: velocity and acceleration at the segment's ends, L its length,
