@@ -2,7 +2,7 @@
 
 Each law's module (:mod:`.pid_fontsm`, :mod:`.pid_nftsm`, :mod:`.pid`, :mod:`.tde_smc`)
 states its equations; here they are written once more as plain functions over flat
-vectors, in the same arithmetic order, for speed. ``master.kernels`` compiles the
+vectors, in the same arithmetic order, for speed. ``master.build.kernels`` compiles the
 functions :data:`EXPORTS` names with numba when the FMUs are built, and a law runs them
 through :func:`fmu_support.compiled.load` (its ``fast``): compiled where the extension
 fits the host, else as they are, in Python. So they use only floats, integers, tuples of
@@ -33,8 +33,26 @@ different orders and agree to rounding, about sqrt(M) u sum_j |w_j f_j| for M te
 The compiled functions do not check their arguments: a list for an array, a tuple of
 another length or another dtype crashes the process. The laws pass only the vectors they
 built and a checked tuple of the inputs (:func:`controller_fmu.base.input_tuple`).
+The annotations are never evaluated: the types they name exist for type checkers only.
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import MutableSequence, Sequence
+    from typing import TypeAlias
+
+    from numpy.typing import NDArray
+
+    #: a vector the function reads: a float64 array (the compiled form) or a list or tuple of floats (the Python form)
+    Vector: TypeAlias = Sequence[float] | NDArray[np.float64]
+    #: a vector the function writes: a float64 array or a list of floats
+    MutableVector: TypeAlias = MutableSequence[float] | NDArray[np.float64]
+    #: a parameter's values per joint, (joint 1, joint 2)
+    PerJoint: TypeAlias = Sequence[float]
 
 EXPORTS = {
     "pid_fontsm_evaluate": "UniTuple(f8, 12)(f8[::1], f8[::1], f8[::1], f8[::1], UniTuple(f8, 14))",
@@ -47,7 +65,7 @@ EXPORTS = {
 
 # ---------------------------------------------------------------- Grunwald-Letnikov past part
 
-def gl_push(w, buf, pos, f, past):
+def gl_push(w: NDArray[np.float64], buf: NDArray[np.float64], pos: int, f: Vector, past: MutableVector) -> int:
     """Store the samples f[0:C] as the ring's newest row and set past[c] to the past part of the next output.
 
     ``w`` (M, C): the pre-scaled past weights h^-alpha_c w_j, j = 1..M; ``buf`` (2M, C): the
@@ -86,7 +104,8 @@ def gl_push(w, buf, pos, f, past):
     return pos
 
 
-def gl_push_numpy(runs, pos, f, past):
+def gl_push_numpy(runs: Sequence[tuple[int, int, NDArray[np.float64], NDArray[np.float64]]], pos: int, f: Vector,
+                  past: MutableVector) -> int:
     """:func:`gl_push` with numpy, for the Python form; ``runs``: (a, b, w (M,), buf (2M, b - a)) per run of
     channels a..b-1 of equal order, each run in a ring of its own (np.dot is fast on contiguous rows)."""
     m = runs[0][2].shape[0]
@@ -101,7 +120,7 @@ def gl_push_numpy(runs, pos, f, past):
 
 # ---------------------------------------------------------------- adaptive law (12)
 
-def adaptive_rate(k_hat, s2, eta, Phi, Delta, k_min, k_max):
+def adaptive_rate(k_hat: float, s2: float, eta: float, Phi: float, Delta: float, k_min: float, k_max: float) -> float:
     """d/dt k_hat of eq. (12) at (k_hat, s2); values outside the bounds count as at the nearest bound."""
     a = abs(s2)
     if k_hat >= k_max:
@@ -113,7 +132,8 @@ def adaptive_rate(k_hat, s2, eta, Phi, Delta, k_min, k_max):
     return -1.0 / (eta * a + Delta)
 
 
-def adaptive_update(k_hat, s2, eta, Phi, Delta, k_min, k_max, h):
+def adaptive_update(k_hat: float, s2: float, eta: float, Phi: float, Delta: float, k_min: float, k_max: float,
+                    h: float) -> float:
     """k_hat one sample of period h later: forward Euler of eq. (12), clipped to [k_min, k_max]."""
     k = k_hat + h * adaptive_rate(k_hat, s2, eta, Phi, Delta, k_min, k_max)
     if k >= k_max:
@@ -135,8 +155,10 @@ FONTSM_G = 4
 FONTSM_K = FONTSM_G + 2 * 6
 
 
-def pid_fontsm_parameters(a_1, a_2, c_1, c_2, K_p, K_i, K_d, k_bar_1, M_bar, eta, Phi, Delta, k_1_min, k_1_max,
-                          c0_1, c0_2, h):
+def pid_fontsm_parameters(a_1: PerJoint, a_2: PerJoint, c_1: PerJoint, c_2: PerJoint, K_p: PerJoint, K_i: PerJoint,
+                          K_d: PerJoint, k_bar_1: PerJoint, M_bar: PerJoint, eta: PerJoint, Phi: PerJoint,
+                          Delta: PerJoint, k_1_min: PerJoint, k_1_max: PerJoint, c0_1: PerJoint, c0_2: PerJoint,
+                          h: float) -> tuple[float, ...]:
     """p of :func:`pid_fontsm_evaluate` from the per-joint pairs; c0_1 = h^-b_1 and c0_2 = h^-(b_2-1)."""
     p = []
     for i in range(2):
@@ -145,13 +167,13 @@ def pid_fontsm_parameters(a_1, a_2, c_1, c_2, K_p, K_i, K_d, k_bar_1, M_bar, eta
     return tuple(float(v) for v in p + [h])
 
 
-def pid_fontsm_state(k_1_min):
+def pid_fontsm_state(k_1_min: PerJoint) -> tuple[float, ...]:
     """s at t = 0: empty memory, k_hat = k_1min."""
     joint = [[0.0] * 5 + [float(k_1_min[i])] for i in range(2)]
     return tuple([0.0] * FONTSM_G + joint[0] + joint[1] + [0.0])
 
 
-def pid_fontsm_evaluate(p, s, q, past, x):
+def pid_fontsm_evaluate(p: Vector, s: Vector, q: MutableVector, past: Vector, x: Sequence[float]) -> tuple[float, ...]:
     """Outputs (tau, u, s1, s2, k_hat, H_hat per joint) of eqs. (6), (8), (12), (13), (15), (16); writes q.
 
     ``past``: the past parts of the four Grunwald-Letnikov channels of ``s[0:4]``.
@@ -174,7 +196,8 @@ def pid_fontsm_evaluate(p, s, q, past, x):
     return (tau1, tau2, u1, u2, s1_1, s1_2, s2_1, s2_2, k1, k2, H1, H2)
 
 
-def _pid_fontsm_joint(pj, sj, q, o, past1, past2, e, de, ddqd, taul, ddql, h, started):
+def _pid_fontsm_joint(pj: Vector, sj: Vector, q: MutableVector, o: int, past1: float, past2: float, e: float,
+                      de: float, ddqd: float, taul: float, ddql: float, h: float, started: bool) -> tuple[float, ...]:
     """One joint: (sig(e)^c1, sig(e)^c2, tau, u, s1, s2, k_hat, H_hat); writes its block of q from o."""
     a1, a2, c1, c2, kp, ki, kd, kbar, mbar, eta, phi, delta, kmin, kmax, c01, c02 = pj
     y1_prev, y2_prev, s1_prev, is1_prev, iks_prev, k_hat = sj
@@ -227,8 +250,9 @@ NFTSM_H = 2 * NFTSM_N
 NFTSM_K = 2 * 5
 
 
-def pid_nftsm_parameters(a_bar_1, c_bar_1, a_bar_2, c_bar_2, K_p, K_i, K_d, k_bar_2, eta_bar, M_bar, h,
-                         de_guard, printed_form):
+def pid_nftsm_parameters(a_bar_1: PerJoint, c_bar_1: PerJoint, a_bar_2: PerJoint, c_bar_2: PerJoint, K_p: PerJoint,
+                         K_i: PerJoint, K_d: PerJoint, k_bar_2: PerJoint, eta_bar: PerJoint, M_bar: PerJoint, h: float,
+                         de_guard: float, printed_form: bool) -> tuple[float, ...]:
     """p of :func:`pid_nftsm_evaluate` from the per-joint pairs."""
     p = []
     for i in range(2):
@@ -239,12 +263,12 @@ def pid_nftsm_parameters(a_bar_1, c_bar_1, a_bar_2, c_bar_2, K_p, K_i, K_d, k_ba
     return tuple(p + [float(h), float(de_guard), 1.0 if printed_form else 0.0])
 
 
-def pid_nftsm_state(k_2_0):
+def pid_nftsm_state(k_2_0: PerJoint) -> tuple[float, ...]:
     """s at t = 0: empty memory, k_hat = k_hat_2(0)."""
     return tuple([0.0] * 4 + [float(k_2_0[0])] + [0.0] * 4 + [float(k_2_0[1])] + [0.0])
 
 
-def pid_nftsm_evaluate(p, s, q, x):
+def pid_nftsm_evaluate(p: Vector, s: Vector, q: MutableVector, x: Sequence[float]) -> tuple[float, ...]:
     """Outputs (tau, u, s3, s4, k_hat, H_hat, u_bar, |de|^(1-c2) per joint) of eqs. (17), (18), (21), (22),
     (34), (15); writes q."""
     qd1, qd2, dqd1, dqd2, ddqd1, ddqd2, q1, q2, dq1, dq2, taul1, taul2, ddql1, ddql2 = x
@@ -259,7 +283,8 @@ def pid_nftsm_evaluate(p, s, q, x):
     return (tau1, tau2, u1, u2, s3_1, s3_2, s4_1, s4_2, k1, k2, H1, H2, ub1, ub2, sg1, sg2)
 
 
-def _pid_nftsm_joint(pj, sj, q, o, e, de, ddqd, taul, ddql, h, guard, printed, first):
+def _pid_nftsm_joint(pj: Vector, sj: Vector, q: MutableVector, o: int, e: float, de: float, ddqd: float, taul: float,
+                     ddql: float, h: float, guard: float, printed: bool, first: bool) -> tuple[float, ...]:
     """One joint: (tau, u, s3, s4, k_hat, H_hat, u_bar, |de|^(1-c2)); writes its block of q from o."""
     (a1, c1, c1m1, a1c1, a2, c2, c2p, c2s, inv_a2c2, inv_a2c2kd,
      kp, ki, kd, kd_h, kbar, h_eta, mbar) = pj
@@ -299,17 +324,17 @@ def _pid_nftsm_joint(pj, sj, q, o, e, de, ddqd, taul, ddql, h, guard, printed, f
 
 # parameters per joint: K_p, K_i, K_d; then h. State: int e per joint.
 
-def pid_parameters(K_p, K_i, K_d, h):
+def pid_parameters(K_p: PerJoint, K_i: PerJoint, K_d: PerJoint, h: float) -> tuple[float, ...]:
     """p of :func:`pid_evaluate` from the per-joint pairs."""
     return tuple(float(v) for v in (K_p[0], K_i[0], K_d[0], K_p[1], K_i[1], K_d[1], h))
 
 
-def pid_state():
+def pid_state() -> tuple[float, float]:
     """s at t = 0."""
     return (0.0, 0.0)
 
 
-def pid_evaluate(p, s, q, x):
+def pid_evaluate(p: Vector, s: Vector, q: MutableVector, x: Sequence[float]) -> tuple[float, ...]:
     """Outputs (tau, int e per joint) of tau = K_p e + K_i int e + K_d de; writes q."""
     qd1, qd2, dqd1, dqd2, _, _, q1, q2, dq1, dq2, _, _, _, _ = x
     kp1, ki1, kd1, kp2, ki2, kd2, h = p
@@ -326,13 +351,13 @@ def pid_evaluate(p, s, q, x):
 
 # parameters per joint: lambda_1, K, 1 / phi, M_bar. No state.
 
-def tde_smc_parameters(lambda_1, K, phi, M_bar):
+def tde_smc_parameters(lambda_1: PerJoint, K: PerJoint, phi: PerJoint, M_bar: PerJoint) -> tuple[float, ...]:
     """p of :func:`tde_smc_evaluate` from the per-joint pairs."""
     return tuple(v for i in range(2) for v in (float(lambda_1[i]), float(K[i]), 1.0 / float(phi[i]),
                                                float(M_bar[i])))
 
 
-def tde_smc_evaluate(p, x):
+def tde_smc_evaluate(p: Vector, x: Sequence[float]) -> tuple[float, ...]:
     """Outputs (tau, u, s, H_hat per joint) of eqs. (33), (15)."""
     qd1, qd2, dqd1, dqd2, ddqd1, ddqd2, q1, q2, dq1, dq2, taul1, taul2, ddql1, ddql2 = x
     lam1, k1, inv_phi1, mbar1, lam2, k2, inv_phi2, mbar2 = p
@@ -341,7 +366,8 @@ def tde_smc_evaluate(p, x):
     return (tau1, tau2, u1, u2, s1, s2, H1, H2)
 
 
-def _tde_smc_joint(lam, k, inv_phi, mbar, e, de, ddqd, taul, ddql):
+def _tde_smc_joint(lam: float, k: float, inv_phi: float, mbar: float, e: float, de: float, ddqd: float, taul: float,
+                   ddql: float) -> tuple[float, float, float, float]:
     """One joint: (tau, u, s, H_hat)."""
     s = de + lam * e
     z = s * inv_phi
