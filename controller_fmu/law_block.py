@@ -10,6 +10,7 @@ its joint, because setting one moves it to the next sample. The exchange rule is
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 from pythonfmu import Fmi2Slave
 
@@ -49,9 +50,9 @@ class LawBlock(SampledBlock):
     def commit(self) -> None:
         self.law.commit()
 
-    def model_state(self) -> dict:
+    def model_state(self) -> dict[str, Any]:
         return self.law.get_state()
 
-    def set_model_state(self, state: dict) -> None:
+    def set_model_state(self, state: dict[str, Any]) -> None:
         self.build()
         self.law.set_state(state)

@@ -8,8 +8,11 @@ are functions of the state and time only (no direct feedthrough from ``tau``): a
 the grid's own points (:class:`fmu_support.grid.CommunicationGrid`), whatever the
 importer's clock. The FMU state is the model's state and counters.
 """
+from __future__ import annotations
+
 import contextlib
 import math
+from typing import Any
 
 from pythonfmu import Fmi2Slave
 
@@ -33,7 +36,7 @@ OUTPUT_SPECS = (
 class PlantBlock(ContinuousBlock):
     """The helper object of ``CablePlant``: the parameters of PlantParams, input tau, the outputs."""
 
-    def __init__(self, slave):
+    def __init__(self, slave: Fmi2Slave) -> None:
         super().__init__(slave)
         self.defaults = PlantParams()
         self.params = self.add_parameters(self.defaults)
@@ -42,21 +45,21 @@ class PlantBlock(ContinuousBlock):
         self.build()
         self.evaluate()
 
-    def build(self):
+    def build(self) -> None:
         self.model = CablePlantModel(replace_flat(self.defaults, self.params, "plant"))
 
-    def evaluate(self):
+    def evaluate(self) -> None:
         self.y[:] = self.model.outputs(self.t)
 
-    def model_state(self):
+    def model_state(self) -> tuple[list[float], list[int]]:
         return self.model.get_state()
 
-    def set_model_state(self, state):
+    def set_model_state(self, state: tuple[list[float], list[int]]) -> None:
         with contextlib.suppress(Exception):  # in initialization mode a value may not be allowed yet
             self.build()
         self.model.set_state(state)
 
-    def advance(self, current_time, step_size):
+    def advance(self, current_time: float, step_size: float) -> None:
         tau1, tau2 = self.x
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             raise ValueError(f"input tau = ({tau1!r}, {tau2!r}) N.m is not allowed: must be finite")
@@ -71,6 +74,6 @@ class CablePlant(BlockMethods, Fmi2Slave):
     description = ("Cable-driven 2-DOF flexible-joint manipulator (eqs. 1-3, 29-32): "
                    "RK4 with sub-steps inside each communication step, torque held over the step")
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.block = PlantBlock(self)

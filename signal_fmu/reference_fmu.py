@@ -23,7 +23,10 @@ feed the controller FMUs (the project's own master evaluates the same classes di
   the communication points stay within 1e-7 h0 of the grid t0 + k h0, evaluates at
   exactly t0 + k h0: bit for bit the values our master computes, whatever the importer.
 """
+from __future__ import annotations
+
 import contextlib
+from typing import Any
 
 import numpy as np
 from pythonfmu import Fmi2Slave
@@ -44,7 +47,7 @@ assert tuple(f"{b}[{i}]" for b, _, _ in OUTPUT_SPECS for i in (1, 2)) == REFEREN
 class ReferenceBlock(ContinuousBlock):
     """The helper object of ``Reference``: parameter ``scenario``, both trajectories' parameters, the outputs."""
 
-    def __init__(self, slave):
+    def __init__(self, slave: Fmi2Slave) -> None:
         super().__init__(slave)
         self.codes = {code: name for name, code in SCENARIO_CODES.items()}
         self.add_parameter("scenario", SCENARIO_CODES["sine"],
@@ -57,7 +60,7 @@ class ReferenceBlock(ContinuousBlock):
         self.build()
         self.evaluate()
 
-    def build(self):
+    def build(self) -> None:
         code = self.parameters["scenario"]
         if code not in self.codes:
             raise ValueError(f"reference parameter scenario = {code!r} is not allowed: must be one of "
@@ -65,14 +68,14 @@ class ReferenceBlock(ContinuousBlock):
         name = self.codes[code]
         self.reference = replace_flat(self.defaults[name], self.params[name], "reference")
 
-    def evaluate(self):
+    def evaluate(self) -> None:
         self.y[:] = self.reference.evaluate(np.array([self.t]))[0].tolist()
 
-    def set_model_state(self, state):
+    def set_model_state(self, state: object) -> None:
         with contextlib.suppress(Exception):  # in initialization mode a value may not be allowed yet
             self.build()
 
-    def advance(self, current_time, step_size):
+    def advance(self, current_time: float, step_size: float) -> None:
         self.t = self.grid.end_of_step(current_time, step_size)
         self.evaluate()
 
@@ -82,6 +85,6 @@ class Reference(BlockMethods, Fmi2Slave):
     description = ("Reference trajectories qd, dqd, ddqd of the paper's simulations "
                    "(scenario 1: sum of two sines, scenario 2: triangle wave); outputs are functions of time")
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.block = ReferenceBlock(self)

@@ -31,7 +31,10 @@ Exchange semantics (:class:`fmu_support.sampled.SampledBlock`, like the controll
 - Inputs must be finite (:class:`fmu_support.sampled.SampledBlock`). The FMU state is the
   buffer and the sample counter.
 """
+from __future__ import annotations
+
 import math
+from typing import Any
 
 from pythonfmu import Fmi2Slave
 
@@ -55,7 +58,7 @@ class TdeBlock(SampledBlock):
 
     OWNER = "TDE buffer"
 
-    def __init__(self, slave):
+    def __init__(self, slave: Fmi2Slave) -> None:
         super().__init__(slave)
         self.add_parameter("n_L", 1, "TDE delay L as a number of communication steps (L = n_L h); "
                                      "allowed: an integer >= 1", "1")
@@ -65,7 +68,7 @@ class TdeBlock(SampledBlock):
         self.add_outputs(OUTPUT_SPECS, lambda base, i: [f"dq[{i}]"])
         self.reset()
 
-    def build(self):
+    def build(self) -> None:
         n, h = self.parameters["n_L"], self.parameters["sample_period"]
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"TdeDelay parameter n_L = {n!r} is not allowed: must be an integer >= 1")
@@ -74,18 +77,18 @@ class TdeBlock(SampledBlock):
         self.buffer = TdeBuffer(n, h)
         self.k = 0  # index of the current sample (= number of committed samples)
 
-    def outputs(self):
+    def outputs(self) -> tuple[float, float, float, float]:
         return self.buffer.delayed_with(self.k, self.x[2], self.x[3])
 
-    def model_state(self):
+    def model_state(self) -> tuple[int, dict[str, Any]]:
         return self.k, capture(self.buffer)
 
-    def set_model_state(self, state):
+    def set_model_state(self, state: tuple[int, dict[str, Any]]) -> None:
         self.build()
         self.k, buffer = state
         restore(self.buffer, buffer)
 
-    def commit(self):
+    def commit(self) -> None:
         tau1, tau2, dq1, dq2 = self.x
         self.buffer.push_dq(self.k, dq1, dq2)
         self.buffer.push_tau(self.k, tau1, tau2)
@@ -97,6 +100,6 @@ class TdeDelay(BlockMethods, Fmi2Slave):
     description = ("Time-delay estimation buffer: tau(t-L) and the backward-difference link acceleration at "
                    "t-L, L = n_L h, from the applied torque and the measured link velocity")
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.block = TdeBlock(self)
