@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from types import ModuleType
 
 import numpy as np
 
@@ -26,13 +27,13 @@ from controller_fmu.base import INPUT_NAMES
 from master.build.fmus import build_all
 from master.build.kernels import import_built
 from master.config import RunSpec
-from master.cosim import run
+from master.cosim import RunResult, run
 from master.registry import get_controller
 from plant_fmu.dynamics import CablePlantModel
 from signal_fmu.tde_buffer import TdeBuffer
 
 
-def inputs_matrix(res):
+def inputs_matrix(res: RunResult) -> np.ndarray:
     cols = []
     for n in INPUT_NAMES:
         comp = "reference" if n.startswith(("qd", "dqd", "ddqd")) else ("tde" if "delayed" in n else "plant")
@@ -67,14 +68,14 @@ def main() -> None:
         plant_fast = import_built(plant_fmu.kernels.__file__, tmp) or plant_fmu.kernels
         law_fast = import_built(controller_fmu.kernels.__file__, tmp) or controller_fmu.kernels
 
-    def time_plant(fast):
+    def time_plant(fast: ModuleType) -> float:
         plant = CablePlantModel(cfg.plant, fast=fast)
         t0 = time.perf_counter()
         for k in range(n):
             plant.step(k * h, h, tau[k][0], tau[k][1])
         return time.perf_counter() - t0
 
-    def time_law(fast):
+    def time_law(fast: ModuleType) -> float:
         law = entry.law(cfg.controller_params, h, fast=fast)
         rows = x_in[:n].tolist()
         t0 = time.perf_counter()
@@ -83,7 +84,7 @@ def main() -> None:
             law.commit()
         return time.perf_counter() - t0
 
-    def time_in_process():
+    def time_in_process() -> float:
         plant = CablePlantModel(cfg.plant, fast=plant_fast)
         law = entry.law(cfg.controller_params, h, fast=law_fast)
         tde = TdeBuffer(cfg.tde_delay_steps, h)

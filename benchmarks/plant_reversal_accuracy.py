@@ -28,6 +28,7 @@ import math
 import pathlib
 import sys
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -38,7 +39,7 @@ from tests.oracles.plant import H, StickSlipReference, smooth_reference  # noqa:
 from tests.plant_fmu import cases  # noqa: E402
 
 
-def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
+def cost_per_step(params: PlantParams, n: int, taus: Sequence[tuple[float, float]], repeat: int = 3) -> float:
     """Best-of-repeat wall time of one CablePlantModel.step (seconds)."""
     best = math.inf
     for _ in range(repeat):
@@ -50,7 +51,8 @@ def cost_per_step(params: PlantParams, n: int, taus, repeat: int = 3) -> float:
     return best
 
 
-def cost_by_kind(params: PlantParams, taus, repeat: int = 5) -> dict[str, tuple[float, int]]:
+def cost_by_kind(params: PlantParams, taus: Sequence[tuple[float, float]],
+                 repeat: int = 5) -> dict[str, tuple[float, int]]:
     """Median wall time of one step by kind: smooth, a joint stuck (no event), a stop/release.
 
     The kind of a step comes from the plant's friction_stats counters; each step's

@@ -10,13 +10,30 @@ The torque is held over each communication interval of length ``h``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from typing import Protocol, TypeAlias, cast
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from plant_fmu.params import PlantParams
 
 H = 1e-3  # communication step of the test runs (s)
+
+#: a state (q1, q2, dq1, dq2, th1, th2, dth1, dth2): a list or tuple, or solve_ivp's array
+State: TypeAlias = Sequence[float] | NDArray[np.float64]
+#: friction modes (s1, s2), each +1, -1 (slipping) or 0 (stuck)
+Modes: TypeAlias = Sequence[int]
+
+
+class Event(Protocol):
+    """A solve_ivp event function of (t, y) with the attributes solve_ivp reads."""
+
+    terminal: bool
+    direction: int
+
+    def __call__(self, t: float, y: NDArray[np.float64]) -> float: ...
 
 
 def gravity(p: PlantParams, q1: float, q2: float) -> tuple[float, float]:
@@ -25,7 +42,8 @@ def gravity(p: PlantParams, q1: float, q2: float) -> tuple[float, float]:
     return (p.l2 * p.m2 * p.g * c12 + p.l1 * (p.m1 + p.m2) * p.g * math.cos(q1), p.l2 * p.m2 * p.g * c12)
 
 
-def model_rhs(p: PlantParams, t, x, tau1, tau2, coriolis: str = "physical"):
+def model_rhs(p: PlantParams, t: float, x: State, tau1: float, tau2: float,
+              coriolis: str = "physical") -> tuple[float, ...]:
     """dx/dt of eqs. (1)-(3), (29)-(32), friction with sign(0) = 0.
 
     ``coriolis="paper"`` uses the second row of eq. (30) as printed, l1 l2 m2 s2 dq2^2;
@@ -52,7 +70,8 @@ def model_rhs(p: PlantParams, t, x, tau1, tau2, coriolis: str = "physical"):
             (tau1 - p.D_m[0] * dth1 - tj1) / p.J[0], (tau2 - p.D_m[1] * dth2 - tj2) / p.J[1])
 
 
-def plain_rk4(f, t, h, x, n, tau1, tau2):
+def plain_rk4(f: Callable[[float, list[float], float, float], Sequence[float]], t: float, h: float, x: State, n: int,
+              tau1: float, tau2: float) -> list[float]:
     """Textbook classical RK4, n equal sub-steps over [t, t + h], on f(t, x, tau1, tau2)."""
     x = list(x)
     dt = h / n
@@ -67,14 +86,16 @@ def plain_rk4(f, t, h, x, n, tau1, tau2):
     return x
 
 
-def _terminal(event, direction=0):
+def _terminal(event: Callable[..., float], direction: int = 0) -> Event:
     """``event`` marked as a terminal solve_ivp event, crossing zero in ``direction``."""
-    event.terminal = True
-    event.direction = direction
-    return event
+    marked = cast(Event, event)
+    marked.terminal = True
+    marked.direction = direction
+    return marked
 
 
-def smooth_reference(params: PlantParams, x0, taus, rtol=1e-12, atol=1e-14, h=H):
+def smooth_reference(params: PlantParams, x0: State, taus: Sequence[tuple[float, float]], rtol: float = 1e-12,
+                     atol: float = 1e-14, h: float = H) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """DOP853 on :func:`model_rhs`, interval by interval with the held torque.
 
     A terminal event at dq_i = 0 stops with an AssertionError: this reference is
@@ -124,10 +145,10 @@ class StickSlipReference:
         self.b = p.l1 * p.l2 * p.m2
         self.a = p.l2 ** 2 * p.m2 + p.l1 ** 2 * (p.m1 + p.m2)
         self.c = p.l2 ** 2 * p.m2
-        self.events: list[tuple[float, int, str, tuple[int, int]]] = []  # (t, joint, what, modes after)
+        self.events: list[tuple[float, int, str, tuple[int, ...]]] = []  # (t, joint, what, modes after)
         self.max_violation = 0.0
 
-    def _parts(self, t, x):
+    def _parts(self, t: float, x: State) -> tuple[float, float, float, float, float, float, float]:
         p = self.p
         q1, q2, dq1, dq2, th1, th2, dth1, dth2 = x
         s2, c2 = math.sin(q2), math.cos(q2)
@@ -140,7 +161,7 @@ class StickSlipReference:
         r2 = tj2 - self.b * s2 * dq1 * dq1 - g2 - td
         return m11, m12, m22, r1, r2, tj1, tj2
 
-    def accelerations(self, t, x, modes):
+    def accelerations(self, t: float, x: State, modes: Modes) -> tuple[float, float, float, float, float, float]:
         """(ddq1, ddq2, f1, f2, tj1, tj2) in the given modes (f_i: friction torque on joint i)."""
         p = self.p
         m11, m12, m22, r1, r2, tj1, tj2 = self._parts(t, x)
@@ -162,13 +183,13 @@ class StickSlipReference:
             f1, f2 = r1, r2
         return dd1, dd2, f1, f2, tj1, tj2
 
-    def rhs(self, t, x, tau, modes):
+    def rhs(self, t: float, x: State, tau: Sequence[float], modes: Modes) -> list[float]:
         p = self.p
         dd1, dd2, _, _, tj1, tj2 = self.accelerations(t, x, modes)
         return [x[2] if modes[0] else 0.0, x[3] if modes[1] else 0.0, dd1, dd2, x[6], x[7],
                 (tau[0] - p.D_m[0] * x[6] - tj1) / p.J[0], (tau[1] - p.D_m[1] * x[7] - tj2) / p.J[1]]
 
-    def consistent_modes(self, t, x, modes, no_stick=()):
+    def consistent_modes(self, t: float, x: State, modes: Modes, no_stick: Sequence[int] = ()) -> list[int]:
         """Modes for the joints at exactly zero velocity that satisfy Coulomb's law."""
         fc = self.p.F_c
         free = [i for i in range(2) if x[2 + i] == 0.0]
@@ -187,10 +208,10 @@ class StickSlipReference:
             self.max_violation = max(self.max_violation, best[0])
         return list(best[1])
 
-    def initial_modes(self, t, x):
+    def initial_modes(self, t: float, x: State) -> list[int]:
         return self.consistent_modes(t, x, [int(np.sign(x[2])), int(np.sign(x[3]))])
 
-    def step(self, t0, t1, x, tau, modes):
+    def step(self, t0: float, t1: float, x: State, tau: Sequence[float], modes: Modes) -> tuple[list[float], list[int]]:
         """Integrate [t0, t1] with tau held, resolving every reversal, stick and release."""
         p = self.p
         x = [float(v) for v in x]
@@ -226,7 +247,7 @@ class StickSlipReference:
                 self.events.append((t, i, "release", tuple(modes)))
         raise RuntimeError(f"more than 100 friction events in [{t0}, {t1}]")
 
-    def run(self, x0, taus, h=H):
+    def run(self, x0: State, taus: Sequence[tuple[float, float]], h: float = H) -> tuple[np.ndarray, np.ndarray]:
         """States and modes at t_k = k h, k = 0..len(taus), tau held over each interval."""
         x = [float(v) for v in x0]
         modes = self.initial_modes(0.0, x)

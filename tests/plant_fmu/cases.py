@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
+from typing import TypeAlias
 
 import numpy as np
 
@@ -14,6 +16,9 @@ from plant_fmu import CablePlantModel, PlantParams
 from tests.oracles.plant import H, gravity
 
 RESTART_STEP = 100  # t = 0.1 s: after the violent start, just before link 2's long stick
+
+#: a test case: (initial state, torque pair per communication step)
+Case: TypeAlias = tuple[list[float], list[tuple[float, float]]]
 
 
 def initial_state(p: PlantParams) -> list[float]:
@@ -34,7 +39,7 @@ def reversal_profile(p: PlantParams, n_steps: int = 5000) -> list[tuple[float, f
             for k in range(n_steps)]
 
 
-def _smooth_cases():
+def _smooth_cases() -> dict[str, Case]:
     p = PlantParams()
     # (a) the paper's initial state (theta(0) = 0, q(0) = -5 deg: an initial spring
     # torque k_p1 * 5 deg = 1745 N.m and 873 N.m; README, decision 7), tau = 0. The
@@ -46,7 +51,7 @@ def _smooth_cases():
     q, dq = (0.3, -0.4), (1.5, -2.0)
     g = gravity(p, *q)
     x_b = [q[0], q[1], dq[0], dq[1], q[0] + g[0] / p.k_p[0], q[1] + g[1] / p.k_p[1], dq[0], dq[1]]
-    taus = []
+    taus: list[tuple[float, float]] = []
     for k in range(500):
         t = k * H
         gk = gravity(p, q[0] + dq[0] * t, q[1] + dq[1] * t)
@@ -60,7 +65,7 @@ def _smooth_cases():
 SMOOTH_CASES = _smooth_cases()
 
 
-def equilibrium(p: PlantParams, q=(0.3, -0.4)):
+def equilibrium(p: PlantParams, q: tuple[float, float] = (0.3, -0.4)) -> tuple[list[float], tuple[float, float]]:
     """Rest state at q with the springs holding G(q), and the torque G(q) that keeps it."""
     g = gravity(p, *q)
     x0 = [q[0], q[1], 0.0, 0.0, q[0] + g[0] / p.k_p[0], q[1] + g[1] / p.k_p[1], 0.0, 0.0]
@@ -73,7 +78,8 @@ def direction_changes(modes_col: np.ndarray) -> int:
     return sum(1 for a, b in zip(moving, moving[1:]) if a != b)
 
 
-def run_plant(params: PlantParams, x0, taus, n: int | None = None, k_offset: int = 0) -> np.ndarray:
+def run_plant(params: PlantParams, x0: Sequence[float], taus: Sequence[tuple[float, float]], n: int | None = None,
+              k_offset: int = 0) -> np.ndarray:
     """States at t_k = (k_offset + k) h, k = 0..len(taus), tau held over each step; shape (N + 1, 8)."""
     if n is not None:
         params = dataclasses.replace(params, n_substeps=n)
@@ -86,7 +92,8 @@ def run_plant(params: PlantParams, x0, taus, n: int | None = None, k_offset: int
     return np.array(out)
 
 
-def run_plant_modes(params: PlantParams, x0, taus, n: int | None = None):
+def run_plant_modes(params: PlantParams, x0: Sequence[float], taus: Sequence[tuple[float, float]],
+                    n: int | None = None) -> tuple[np.ndarray, np.ndarray, CablePlantModel]:
     """(states, friction modes) at t_k = k h, and the plant (for its friction_stats)."""
     if n is not None:
         params = dataclasses.replace(params, n_substeps=n)
