@@ -8,7 +8,7 @@ import pytest
 
 
 def compiled_kernels(kernels: Path, folder: Path) -> ModuleType:
-    """The extension ``master.kernels`` compiles from the module file ``kernels`` (cached), imported from ``folder``."""
+    """The extension ``master.build.kernels`` compiles from the module file ``kernels`` (cached), imported from ``folder``."""
     pytest.importorskip("numba", reason="numba (the 'fast' extra) compiles the kernels")
     from master.build.kernels import import_built
 
