@@ -1,4 +1,4 @@
-"""Wheels: a tree where ``python -m master.build.kernels --in-place`` ran carries the compiled kernels.
+"""Wheels: a tree where ``python -m master.builder.kernels --in-place`` ran carries the compiled kernels.
 
 Those are platform binaries (``<package>/_compiled.<EXT_SUFFIX>``), so such a wheel is tagged
 for this platform and Python; without them the wheel is pure Python. Everything else is in

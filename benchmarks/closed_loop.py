@@ -24,8 +24,8 @@ import numpy as np
 import controller_fmu.kernels
 import plant_fmu.kernels
 from controller_fmu.base import INPUT_NAMES
-from master.build.fmus import build_all
-from master.build.kernels import import_built
+from master.builder.fmus import build_all
+from master.builder.kernels import import_built
 from master.config import RunSpec
 from master.cosim import RunResult, run
 from master.registry import get_controller

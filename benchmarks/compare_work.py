@@ -29,7 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project root, for benchmarks.machine
 from benchmarks.machine import cpu_model, load  # noqa: E402
-from master.build.fmus import build_all  # noqa: E402
+from master.builder.fmus import build_all  # noqa: E402
 from master.results.files import run_table, write_run  # noqa: E402
 from master.results.metrics import metrics_of  # noqa: E402
 from master.studies import compare as cmp  # noqa: E402

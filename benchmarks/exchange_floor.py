@@ -30,8 +30,8 @@ from fmpy import read_model_description
 from pythonfmu.builder import FmuBuilder
 
 from controller_fmu.base import INPUT_NAMES
-from master.build import native
-from master.build.fmus import build_all
+from master.builder import native
+from master.builder.fmus import build_all
 from master.config import RunSpec
 from master.cosim import PLANT_OUTPUTS, run
 from master.fmi import FmuInstance
@@ -96,7 +96,7 @@ def build_noop(folder: Path, name: str, model: str, inputs: tuple[str, ...], out
     fmu = Path(FmuBuilder.build_FMU(script, dest=folder, needsExecutionTool=False))
     library = native.library_bytes()
     if library is None:
-        raise SystemExit("cannot compile the project's FMI library (master/build/native.py): no floor with the same "
+        raise SystemExit("cannot compile the project's FMI library (master/builder/native.py): no floor with the same "
                          "C layer")
     native.install_library(fmu, library)
     with zipfile.ZipFile(fmu) as z:

@@ -13,7 +13,7 @@ import tempfile
 
 import numpy as np
 
-from master.build.fmus import build_all
+from master.builder.fmus import build_all
 from master.config import RunSpec
 from master.cosim import run
 

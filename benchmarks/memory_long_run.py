@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from master.build.fmus import build_all
+from master.builder.fmus import build_all
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -73,7 +73,7 @@ def _instance_costs(fmu_dir: str, n: int = 20) -> tuple[float, float]:
 
 
 def main() -> None:
-    from master.build.fmus import build_all
+    from master.builder.fmus import build_all
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)

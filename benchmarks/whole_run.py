@@ -49,7 +49,7 @@ STEM = "sine_pid_fontsm"
 MARGIN_PNG, MARGIN_NO_PLOT = 0.8, 0.4  # s over the loop: the target of a whole run
 LONG_FACTOR = 10.5  # 200 s against 20 s
 # what `cable-cosim run` imports: the command line, then (after forking its output process) the master
-RUN_IMPORTS = ("import master.cli, master.cli.run, master.build.fmus, master.cosim, master.results.files, "
+RUN_IMPORTS = ("import master.cli, master.cli.run, master.builder.fmus, master.cosim, master.results.files, "
                "master.results.figures")
 
 

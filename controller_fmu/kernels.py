@@ -2,7 +2,7 @@
 
 Each law's module (:mod:`.pid_fontsm`, :mod:`.pid_nftsm`, :mod:`.pid`, :mod:`.tde_smc`)
 states its equations; here they are written once more as plain functions over flat
-vectors, in the same arithmetic order, for speed. ``master.build.kernels`` compiles the
+vectors, in the same arithmetic order, for speed. ``master.builder.kernels`` compiles the
 functions :data:`EXPORTS` names with numba when the FMUs are built, and a law runs them
 through :func:`fmu_support.compiled.load` (its ``fast``): compiled where the extension
 fits the host, else as they are, in Python. So they use only floats, integers, tuples of

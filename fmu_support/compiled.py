@@ -1,7 +1,7 @@
 """The compiled form of a package's fast kernels, or the kernels themselves (FMI-free).
 
 A package's fast form lives in one module ``kernels.py``: plain functions over floats,
-tuples and arrays that run as they are in any Python, and that ``master.build.kernels``
+tuples and arrays that run as they are in any Python, and that ``master.builder.kernels``
 compiles ahead of time with ``numba.pycc`` into the extension module ``_compiled`` of
 the same package (for the functions the module lists in ``EXPORTS``) when numba is
 installed at build time. The build puts that extension into the FMU; numba is not

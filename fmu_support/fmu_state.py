@@ -19,7 +19,7 @@ from typing import Any
 
 #: the first field of every serialized state
 STATE_FORMAT = "cable-cosim FMU state 1"
-#: the build stamp under resources/ (written by master.build), which holds the source hash
+#: the build stamp under resources/ (written by master.builder), which holds the source hash
 BUILD_STAMP = "cable_cosim_build.json"
 
 

@@ -13,7 +13,7 @@ The API a user needs, as the command line uses it::
 
 - :class:`RunSpec`: one run's settings, validated when made (:mod:`master.config`);
 - :func:`run`: one co-simulation (:mod:`master.cosim`), a :class:`master.cosim.RunResult`;
-- :func:`build_fmus`: build the FMUs into a folder (:func:`master.build.fmus.build_all`);
+- :func:`build_fmus`: build the FMUs into a folder (:func:`master.builder.fmus.build_all`);
 - :func:`run_study`, :func:`compare`: studies on Dask (:mod:`master.studies`);
 - :func:`read_result`: a run's CSV and JSON sidecar;
 - :func:`controllers`, :func:`get_controller`: the controller registry (:mod:`master.registry`).
@@ -29,7 +29,7 @@ _API = {
     "RunSpec": "master.config:RunSpec",
     "run": "master.cosim:run",
     "RunResult": "master.cosim:RunResult",
-    "build_fmus": "master.build.fmus:build_all",
+    "build_fmus": "master.builder.fmus:build_all",
     "run_study": "master.studies.study:run_study",
     "compare": "master.studies.compare:compare",
     "read_result": "master.results.files:read_result",

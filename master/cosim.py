@@ -155,8 +155,8 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
         progress: bool | None = None) -> RunResult:
     """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status).
 
-    The FMUs are ``fmu_paths`` (model identifier -> path, as :func:`master.build.fmus.build_all`
-    returns them, checked), or those of ``fmu_dir``, checked here (:func:`master.build.stamp.verify_fmu`;
+    The FMUs are ``fmu_paths`` (model identifier -> path, as :func:`master.builder.fmus.build_all`
+    returns them, checked), or those of ``fmu_dir``, checked here (:func:`master.builder.stamp.verify_fmu`;
     a missing or corrupt FMU fails the run). ``instances``: an instantiated ``(plant, controller)`` pair of
     :class:`master.fmi.FmuInstance`, reset and initialized here and left to the
     caller (not freed); by default the FMUs are instantiated and freed here.
@@ -191,7 +191,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
             sink.open(names)
         if instances is None:
             if fmu_paths is None:
-                from .build.stamp import verify_fmu
+                from .builder.stamp import verify_fmu
 
                 fmu_paths = {name: Path(fmu_dir) / f"{name}.fmu" for name in ("CablePlant", fmu)}
                 for path in fmu_paths.values():

@@ -6,7 +6,7 @@ it readably; here it is written once more for speed, with the constants in one t
 dth1, dth2)`` (rad, rad/s). :func:`step` is what the FMU calls once per communication
 step. The stick-slip method is described in docs/plant.md.
 
-These functions run as they are in Python, and ``master.build.kernels`` compiles the ones
+These functions run as they are in Python, and ``master.builder.kernels`` compiles the ones
 :data:`EXPORTS` names with numba when the FMUs are built (:mod:`fmu_support.compiled`):
 so they use only floats, integers, tuples of floats and numpy arrays, and import nothing
 from the project. Their annotations are never evaluated: the types they name exist for

@@ -7,7 +7,7 @@ import pytest
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
     """A folder with every FMU freshly built from the working tree's sources."""
-    from master.build.fmus import build_all
+    from master.builder.fmus import build_all
 
     out = tmp_path_factory.mktemp("fmus")
     build_all(out, force=True, log=None)

@@ -8,9 +8,10 @@ import pytest
 
 
 def compiled_kernels(kernels: Path, folder: Path) -> ModuleType:
-    """The extension ``master.build.kernels`` compiles from the module file ``kernels`` (cached), imported from ``folder``."""
+    """The extension ``master.builder.kernels`` compiles from the module file ``kernels`` (cached), imported from
+    ``folder``."""
     pytest.importorskip("numba", reason="numba (the 'fast' extra) compiles the kernels")
-    from master.build.kernels import import_built
+    from master.builder.kernels import import_built
 
     module = import_built(kernels, folder)
     assert module is not None, "numba is installed but the kernels did not compile"

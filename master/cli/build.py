@@ -9,7 +9,7 @@ from .options import FMU_DIR, HelpFormatter
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from ..build.fmus import build_all
+    from ..builder.fmus import build_all
 
     paths = build_all(args.out, force=args.force, log=lambda m: print(m, file=sys.stderr))
     print(f"{len(paths)} FMUs in {args.out}: {', '.join(p.name for p in paths.values())}")

@@ -67,7 +67,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     output = args.output or OutputProcess(figure=not args.no_plot)
     output.expect_figure(None if args.no_plot else (spec.n_steps() * spec.step, config_title(spec)))
     with output:
-        from ..build.fmus import build_all
+        from ..builder.fmus import build_all
 
         t0 = time.perf_counter()
         fmus = build_all(args.fmu_dir, names=("CablePlant", spec.controller_spec.fmu),

@@ -76,7 +76,7 @@ class LoopSpec:
 
     def build(self, log: Callable[[str], None] | None = None) -> dict[str, Path]:
         """component -> the path of its FMU, built into ``fmu_dir`` if missing or stale."""
-        from ..build.fmus import build_all
+        from ..builder.fmus import build_all
 
         paths = build_all(self.fmu_dir, names=set(self.fmus.values()), log=log)
         return {comp: paths[mid] for comp, mid in self.fmus.items()}

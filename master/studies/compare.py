@@ -55,7 +55,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     ``figures`` each figure is a task on the same cluster, submitted as soon as the runs it draws
     are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
-    from ..build.fmus import build_all
+    from ..builder.fmus import build_all
     from ..results.csv_file import csv_writer
     from .engine import execute, open_client
 

@@ -142,7 +142,7 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
     """
     import pandas as pd
 
-    from ..build.fmus import build_all
+    from ..builder.fmus import build_all
     from ..registry import get_controller
     from ..results.csv_file import csv_writer, read_csv
     from .report import write_report

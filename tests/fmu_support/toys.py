@@ -1,4 +1,4 @@
-"""Toy FMU classes over fmu_support's blocks, instantiated in this process (as master.build's ``_slave`` does).
+"""Toy FMU classes over fmu_support's blocks, instantiated in this process (as master.builder.fmus's ``_slave`` does).
 
 - :class:`Summer`: a sampled-data block with a closed form. State s (per joint), inputs u and
   v, parameters ``k[1]``, ``k[2]`` (gains > 0), ``n`` and ``sample_period``. Sample k:

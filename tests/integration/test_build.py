@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from fmu_support.paramspec import flatten
-from master.build.fmus import build_all
-from master.build.layout import fmu_specs
-from master.build.stamp import BUILD_STAMP, verify_fmu
+from master.builder.fmus import build_all
+from master.builder.layout import fmu_specs
+from master.builder.stamp import BUILD_STAMP, verify_fmu
 from master.registry import controllers
 from plant_fmu.params import PlantParams
 

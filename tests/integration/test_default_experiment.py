@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from master.build.layout import fmu_specs
+from master.builder.layout import fmu_specs
 
 pytestmark = pytest.mark.fmu
 

@@ -16,7 +16,7 @@ import shutil
 import numpy as np
 import pytest
 
-from master.build.layout import fmu_specs
+from master.builder.layout import fmu_specs
 from master.config import RunSpec
 from master.cosim import run
 from tests.integration.fmu_driver import ClosedLoop

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from master.build.layout import fmu_specs
+from master.builder.layout import fmu_specs
 from tests.integration.fmu_driver import Fmu
 
 pytestmark = pytest.mark.fmu

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from fmpy import simulate_fmu
 
-from master.build.fmus import build_all
+from master.builder.fmus import build_all
 from tests.integration.stems import stem
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from master.build.layout import fmu_specs
+from master.builder.layout import fmu_specs
 from tests.integration.fmu_driver import ClosedLoop, Fmu
 
 pytestmark = pytest.mark.fmu

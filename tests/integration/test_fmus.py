@@ -11,8 +11,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from master.build.layout import fmu_specs
-from master.build.stamp import fmu_stamp, is_stale, source_hash
+from master.builder.layout import fmu_specs
+from master.builder.stamp import fmu_stamp, is_stale, source_hash
 from master.fmi import FmuError, FmuInstance
 
 pytestmark = pytest.mark.fmu

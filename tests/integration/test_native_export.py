@@ -1,7 +1,7 @@
 """Our FMI 2.0 export library (fmu_support/native/) in the real FMUs.
 
 The session's FMUs are copied twice: once with our library compiled into a fresh cache
-(master.build.native) as their ``binaries/linux64/<id>.so``, once with PythonFMU 0.7.0's stock
+(master.builder.native) as their ``binaries/linux64/<id>.so``, once with PythonFMU 0.7.0's stock
 binary (``libpythonfmu-export.so``) there. Then:
 
 - every FMU gives results bit-identical to the stock binary (closed loop through
@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master.build import native
+from master.builder import native
 from master.config import RunSpec
 from master.cosim import run
 
@@ -846,7 +846,7 @@ def test_every_fmu_carries_its_model_descriptions_guid_and_capabilities(fmu_dir)
     """resources/cable_cosim_fmu.txt holds what fmpy reads from the final modelDescription.xml."""
     from fmpy import read_model_description
 
-    from master.build.stamp import verify_fmu
+    from master.builder.stamp import verify_fmu
 
     for name in FMU_NAMES:
         path = fmu_dir / f"{name}.fmu"

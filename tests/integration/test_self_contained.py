@@ -1,4 +1,4 @@
-"""Each FMU runs the code it carries, under private, versioned package names (see master.build).
+"""Each FMU runs the code it carries, under private, versioned package names (see master.builder.fmus).
 
 - a host that has imported shadow ``plant_fmu``/``controller_fmu``/``fmu_support`` packages
   (first on its sys.path, with a plant that ignores the torque and a controller whose
@@ -120,7 +120,7 @@ def test_two_builds_from_different_sources_run_side_by_side_in_one_process(fmu_d
     patch(other / "plant_fmu" / "params.py", 'param(9.8, "gravitational acceleration"',
           'param(1.62, "gravitational acceleration"')
     env = {**os.environ, "PYTHONPATH": str(other)}
-    build = subprocess.run([sys.executable, "-c", "import sys; from master.build.fmus import build_all; "
+    build = subprocess.run([sys.executable, "-c", "import sys; from master.builder.fmus import build_all; "
                             "build_all(sys.argv[1], names={'CablePlant'}, log=None)", str(tmp_path / "fmus")],
                            env=env, capture_output=True, text=True, cwd=other)
     assert build.returncode == 0, build.stderr[-2000:]

@@ -1,4 +1,4 @@
-"""A wheel built after ``python -m master.build.kernels --in-place`` carries the compiled kernels.
+"""A wheel built after ``python -m master.builder.kernels --in-place`` carries the compiled kernels.
 
 Such a wheel is tagged for this platform, and a build from it takes the kernels it
 carries: it compiles nothing (so it needs no numba).
@@ -14,16 +14,16 @@ from pathlib import Path
 
 import pytest
 
-from master.build.kernels import file_name
+from master.builder.kernels import file_name
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("fmu_support", "plant_fmu", "controller_fmu", "signal_fmu", "master")
 
 BUILD_WITHOUT_COMPILING = """
 import sys, zipfile
-import master.build.kernels
-master.build.kernels._compiled = None  # compiling would fail: the kernels must be those installed
-from master.build.fmus import build_all
+import master.builder.kernels
+master.builder.kernels._compiled = None  # compiling would fail: the kernels must be those installed
+from master.builder.fmus import build_all
 fmu = build_all(sys.argv[1], names={"CablePlant"}, log=None)["CablePlant"]
 with zipfile.ZipFile(fmu) as z:
     (member,) = [n for n in z.namelist() if n.endswith(sys.argv[2])]
@@ -40,7 +40,7 @@ def tree(tmp_path_factory):
         shutil.copytree(ROOT / name, copy / name, ignore=shutil.ignore_patterns("__pycache__", "_compiled.*"))
     for name in ("pyproject.toml", "setup.py", "README.md"):
         shutil.copyfile(ROOT / name, copy / name)
-    subprocess.run([sys.executable, "-m", "master.build.kernels", "--in-place"], cwd=copy, check=True,
+    subprocess.run([sys.executable, "-m", "master.builder.kernels", "--in-place"], cwd=copy, check=True,
                    capture_output=True, timeout=900, env={**os.environ, "PYTHONPATH": str(copy)})
     assert (copy / "plant_fmu" / file_name()).is_file()
     return copy

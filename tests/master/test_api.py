@@ -11,7 +11,7 @@ def test_every_public_name_resolves_to_what_it_documents():
     assert {"RunSpec", "run", "build_fmus", "run_study", "compare", "read_result", "controllers"} <= set(master.__all__)
     for name in master.__all__:
         assert getattr(master, name) is not None, name
-    from master.build.fmus import build_all
+    from master.builder.fmus import build_all
     from master.cosim import run
     assert master.run is run and master.build_fmus is build_all
 

@@ -1,21 +1,21 @@
 """Build the project's FMUs with PythonFMU (:func:`build_all`).
 
-PythonFMU builds each FMU from its wrapper script (:mod:`master.build.layout`); the build then
-replaces its Linux binary by the project's FMI library (:mod:`master.build.native`), completes
-its modelDescription.xml (:mod:`master.build.model_description`), adds the bytecode of its
-Python files and a build stamp (:mod:`master.build.stamp`):
+PythonFMU builds each FMU from its wrapper script (:mod:`master.builder.layout`); the build then
+replaces its Linux binary by the project's FMI library (:mod:`master.builder.native`), completes
+its modelDescription.xml (:mod:`master.builder.model_description`), adds the bytecode of its
+Python files and a build stamp (:mod:`master.builder.stamp`):
 
 - the bytecode of every Python file under ``resources/`` for the building Python, as
   hash-checked ``.pyc`` files (PEP 552, :func:`bytecode`): the FMU's modules then load
   without being compiled, also on a host that writes no bytecode; another Python, or a
   source that differs, compiles the sources as always;
 - ``resources/cable_cosim_fmu.txt``, the final modelDescription's GUID and FMU state
-  capabilities for the project's FMI library (:func:`master.build.native.resource_member`);
+  capabilities for the project's FMI library (:func:`master.builder.native.resource_member`);
 - the build stamp ``resources/cable_cosim_build.json``: the hash of the sources (stale
   FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt).
 
 Each FMU is self-contained: it carries a copy of its wrapper's package and of the packages
-those import (:func:`master.build.layout.carried`) under ``resources/``, renamed to a
+those import (:func:`master.builder.layout.carried`) under ``resources/``, renamed to a
 private, versioned name of its own (:func:`private_name`, e.g.
 ``cable_cosim_1a2b3c4d5e6f_CablePlant_plant_fmu``), with the imports of the copies and of
 the wrapper script rewritten to match. Whatever the host has imported, the FMU runs the
@@ -147,7 +147,7 @@ def bytecode(members: list[tuple[zipfile.ZipInfo, bytes]], tmp: Path) -> list[tu
 def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     """Build one FMU into out_dir atomically; returns its path.
 
-    The FMU's Linux binary is the project's FMI library (:mod:`master.build.native`) when a C
+    The FMU's Linux binary is the project's FMI library (:mod:`master.builder.native`) when a C
     compiler is available, else PythonFMU's stock library.
     """
     from pythonfmu.builder import FmuBuilder

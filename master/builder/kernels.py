@@ -4,12 +4,12 @@
 and bytes of the extension module ``_compiled`` built from one package's ``kernels.py``
 (every function its ``EXPORTS`` names, with that signature, and ``source_hash()``):
 
-- the one installed next to ``kernels.py`` (a wheel built after ``python -m master.build.kernels
+- the one installed next to ``kernels.py`` (a wheel built after ``python -m master.builder.kernels
   --in-place`` carries them) when it imports here and was compiled from that source; else
-- one compiled in a child process (``python -m master.build.kernels KERNELS OUT``) for the
+- one compiled in a child process (``python -m master.builder.kernels KERNELS OUT``) for the
   generic CPU of the platform, so that an FMU runs on any machine of that platform,
   cached per (source, Python, numba, this file) in the ``native`` cache, next to the FMI
-  library (:mod:`master.cache`, :mod:`master.build.native`); else
+  library (:mod:`master.cache`, :mod:`master.builder.native`); else
 - None when numba is not installed (one line says so: the FMUs run the Python form; the
   ``fast`` extra installs numba).
 
@@ -138,7 +138,7 @@ def _compiled(kernels: Path, cache: Path) -> Path | None:
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=".kernels-", dir=target.parent) as tmp:
-        proc = subprocess.run([sys.executable, "-m", "master.build.kernels", str(kernels), tmp],
+        proc = subprocess.run([sys.executable, "-m", "master.builder.kernels", str(kernels), tmp],
                               capture_output=True, text=True, timeout=900,
                               cwd=Path(__file__).resolve().parents[2])
         built = Path(tmp) / file_name()
@@ -194,7 +194,7 @@ def main(argv: list[str]) -> int:
                 print(f"wrote {folder / file_name()}")
         return 0
     if len(argv) != 2:
-        print("usage: python -m master.build.kernels KERNELS OUT | --in-place", file=sys.stderr)
+        print("usage: python -m master.builder.kernels KERNELS OUT | --in-place", file=sys.stderr)
         return 2
     compile_kernels(Path(argv[0]), Path(argv[1]))
     return 0

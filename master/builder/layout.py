@@ -23,7 +23,7 @@ from ..registry import controllers
 #: the project's packages an FMU can carry: name -> folder
 PROJECT_PACKAGES: dict[str, Path] = {p.__name__: Path(p.__file__).resolve().parent  # type: ignore[arg-type]
                                      for p in (plant_fmu, controller_fmu, signal_fmu, fmu_support)}
-#: a package's fast form; the FMU also carries its compiled extension when numba can build it (master.build.kernels)
+#: a package's fast form; the FMU also carries its compiled extension when numba can build it (master.builder.kernels)
 KERNELS = "kernels.py"
 
 

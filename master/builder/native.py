@@ -11,7 +11,7 @@ fails on any warning). The result is cached in the ``native`` cache
 (:mod:`master.cache`), written under a temporary name and renamed into place,
 so concurrent builds are safe.
 
-For the build (:mod:`master.build.fmus`): an FMU's Linux binary is the archive member
+For the build (:mod:`master.builder.fmus`): an FMU's Linux binary is the archive member
 :func:`linux_member` ``(model_identifier)``; :func:`library_bytes` gives the bytes
 to store there, or None when no compiler or no Python headers are available
 (then the stock binary stays, and one warning line is printed);
