@@ -7,6 +7,8 @@ everywhere (sidecar, runs.csv, trials.csv, reports):
 - ``max_abs_e_steady``: max |e| for t > 2 s;
 - ``t_reach``: the first t_k with |e_k| < 0.01 rad (None if never);
 - ``rms_tau``, ``max_abs_tau``: RMS and max of |tau| over the run;
+- ``rms_tau_steady``, ``max_abs_tau_steady``: the same over t > 2 s, the effort while tracking
+  without the start-up peak that the initial error sets;
 - ``chattering``: RMS of the per-step change tau_k - tau_{k-1} [N.m];
 - ``k_hat_final``, ``k_hat_max``: the adaptive gain (adaptive laws only);
 - ``tde_err_max``, ``tde_err_rms_steady``: the TDE error H - H_hat, with the
@@ -41,6 +43,9 @@ METRICS: dict[str, tuple[str, str]] = {
     "t_reach": ("s", f"the first t_k with |e_k| < {REACH_TOL:g} rad (empty: never)"),
     "rms_tau": ("N·m", "RMS of the motor torque tau over the whole run"),
     "max_abs_tau": ("N·m", "max |tau| over the whole run, initial transient included"),
+    "rms_tau_steady": ("N·m", f"RMS of tau over the steady phase t_k > {STEADY_FROM:g} s"),
+    "max_abs_tau_steady": ("N·m", f"max |tau| over the steady phase t_k > {STEADY_FROM:g} s: the effort while "
+                                  "tracking, without the start-up peak"),
     "chattering": ("N·m", "RMS of the change of torque per step, tau_k - tau_(k-1): how much tau chatters"),
     "k_hat_final": (K_HAT_UNIT, "the adaptive gain at the last row: k_hat_1 of eq. (12) for the proposed law, "
                                 "k_hat_2 of eq. (21) for Van's (adaptive laws only)"),
@@ -74,8 +79,9 @@ class _Joint:
         self.tde = (col[f"controller.H_hat[{i}]"], col[f"plant.ddq[{i}]"], m_bar) \
             if f"controller.H_hat[{i}]" in col and m_bar is not None else None
         self.singular = col.get(f"controller.singular_term[{i}]")
-        self.e2 = self.e2_steady = self.tau2 = self.dtau2 = self.tde2_steady = 0.0
-        self.e_steady_max = self.tau_max = self.tde_max = self.k_hat_max = self.singular_max = -math.inf
+        self.e2 = self.e2_steady = self.tau2 = self.tau2_steady = self.dtau2 = self.tde2_steady = 0.0
+        self.e_steady_max = self.tau_max = self.tau_steady_max = self.tde_max = self.k_hat_max = -math.inf
+        self.singular_max = -math.inf
         self.t_reach: float | None = None
         self.last_tau: float | None = None
         self.k_hat_final = math.nan
@@ -95,6 +101,10 @@ class _Joint:
                 self.t_reach = float(t[reached[0]])
         self.tau2 += float(np.sum(tau * tau))
         self.tau_max = max(self.tau_max, float(np.max(np.abs(tau))))
+        ts = tau[steady]
+        self.tau2_steady += float(np.sum(ts * ts))
+        if ts.size:
+            self.tau_steady_max = max(self.tau_steady_max, float(np.max(np.abs(ts))))
         dtau = np.diff(tau) if self.last_tau is None else np.diff(tau, prepend=self.last_tau)
         self.dtau2 += float(np.sum(dtau * dtau))
         self.last_tau = float(tau[-1])
@@ -121,7 +131,9 @@ class _Joint:
         out: dict[str, Any] = {
             "rms_e": rms(self.e2, rows), "rms_e_steady": rms(self.e2_steady, steady_rows),
             "max_abs_e_steady": self.e_steady_max if steady_rows else None, "t_reach": self.t_reach,
-            "rms_tau": rms(self.tau2, rows), "max_abs_tau": self.tau_max, "chattering": rms(self.dtau2, rows - 1),
+            "rms_tau": rms(self.tau2, rows), "max_abs_tau": self.tau_max,
+            "rms_tau_steady": rms(self.tau2_steady, steady_rows),
+            "max_abs_tau_steady": self.tau_steady_max if steady_rows else None, "chattering": rms(self.dtau2, rows - 1),
         }
         if self.k_hat is not None:
             out.update(k_hat_final=self.k_hat_final, k_hat_max=self.k_hat_max)

@@ -169,8 +169,9 @@ def write_metrics(rows, out_dir: Path) -> None:
 
 
 def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_reach", "rms_tau", "max_abs_tau",
-                               "chattering", "k_hat_final", "k_hat_max", "tde_err_max", "tde_err_rms_steady",
-                               "singular_max", "singular_gt_10", "singular_gt_100")) -> str:
+                               "rms_tau_steady", "max_abs_tau_steady", "chattering", "k_hat_final", "k_hat_max",
+                               "tde_err_max", "tde_err_rms_steady", "singular_max", "singular_gt_10",
+                               "singular_gt_100")) -> str:
     """The metrics as a Markdown table, each metric's unit in its column header."""
     units = {c: "rad/s² or rad/s" if c.startswith("k_hat") else METRICS[c][0] for c in cols}
     head = ["scenario", "controller", "joint", *(f"{c} [{units[c]}]" for c in cols)]

@@ -57,6 +57,8 @@ def _independent_metrics(df: pd.DataFrame, joint: int, m_bar: float | None) -> d
         "t_reach": float(t[np.argmax(np.abs(e) < 0.01)]) if (np.abs(e) < 0.01).any() else None,
         "rms_tau": math.sqrt(float(np.sum(tau ** 2)) / len(tau)),
         "max_abs_tau": float(np.abs(tau).max()),
+        "rms_tau_steady": math.sqrt(float(np.sum(tau[st] ** 2)) / st.sum()),
+        "max_abs_tau_steady": float(np.abs(tau[st]).max()),
         "chattering": math.sqrt(float(np.sum((tau[1:] - tau[:-1]) ** 2)) / (len(tau) - 1)),
     }
     if f"controller.k_hat[{joint}]" in df:

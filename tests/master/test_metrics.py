@@ -31,6 +31,9 @@ def test_closed_forms():
     assert m["t_reach"] == pytest.approx(1.5, abs=1e-12)
     assert m["max_abs_tau"] == pytest.approx(3.0)
     assert m["rms_tau"] == pytest.approx(3.0 / math.sqrt(2), rel=1e-3)
+    # steady phase t > 2 s: 3 cos(2 pi t) over 2 whole periods, its peaks at t = 3 and 4 s included
+    assert m["max_abs_tau_steady"] == pytest.approx(3.0, rel=1e-12)
+    assert m["rms_tau_steady"] == pytest.approx(3.0 / math.sqrt(2), rel=1e-3)
     # per-step change of 3 cos(2 pi t): RMS of the difference ~ 3 * 2 pi * h / sqrt(2)
     assert m["chattering"] == pytest.approx(3.0 * 2 * math.pi * 1e-3 / math.sqrt(2), rel=1e-3)
     assert m["tde_err_max"] == pytest.approx(0.1, rel=1e-12)
@@ -44,5 +47,6 @@ def test_missing_signals_give_no_metric_and_short_runs_no_steady_phase():
     tab = {k: v[:1500] for k, v in table().items() if "k_hat" not in k and "singular" not in k}
     m = joint_metrics(tab, 1, None)
     assert m["rms_e_steady"] is None and m["max_abs_e_steady"] is None
+    assert m["rms_tau_steady"] is None and m["max_abs_tau_steady"] is None
     assert m["t_reach"] is None  # |e| = 0.05 throughout the first 1.5 s
     assert "k_hat_final" not in m and "singular_max" not in m and "tde_err_max" not in m

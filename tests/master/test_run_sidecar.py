@@ -116,6 +116,7 @@ def test_the_metrics_are_those_of_the_csv(sidecar):
     m_bar = meta["parameters"]["controller"]
     for i in (1, 2):
         assert metrics[f"rms_e_steady[{i}]"] is None and metrics[f"max_abs_e_steady[{i}]"] is None  # 0.5 s < 2 s
+        assert metrics[f"rms_tau_steady[{i}]"] is None and metrics[f"max_abs_tau_steady[{i}]"] is None
         e = table[f"reference.qd[{i}]"] - table[f"plant.q[{i}]"]
         tau = table[f"controller.tau[{i}]"]
         assert metrics[f"rms_e[{i}]"] == pytest.approx(float(np.sqrt(np.mean(e ** 2))), rel=1e-12)
