@@ -141,10 +141,17 @@ def load_study(path: Path | str, fmu_dir: str | None = None) -> Study:
     return parse_study(data, path.name, text, fmu_dir)
 
 
-def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu_dir: str | None = None) -> Study:
-    """Validate a study given as the dictionary of its TOML and expand its runs."""
+def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu_dir: str | None = None, *,
+                label: str = "study file", place: Callable[[str], str] | None = None) -> Study:
+    """Validate a study given as the dictionary of its TOML and expand its runs.
+
+    ``label`` and ``place`` say where the settings come from in an error: the file's kind, and the section
+    and key a study's own place (``stop_time``, ``[fixed] plant.m2``) stands for, when another file embeds
+    them (a tuning file's ``[train]``).
+    """
     def fail(where: str, msg: str) -> NoReturn:
-        raise StudyError(f"study file {name}: {where}{': ' if where else ''}{msg}")
+        where = place(where) if place is not None else where
+        raise StudyError(f"{label} {name}: {where}{': ' if where else ''}{msg}")
 
     for key in data:
         if key not in TOP_KEYS:

@@ -40,9 +40,10 @@ class RunsCsv:
     """``runs.csv``: a header, then one line per run appended and flushed as the run finishes.
 
     On resume, the complete lines are kept and a last line cut short (no newline) is cut off.
+    ``done`` holds the first column of every line (a study's run_id). ``kind`` names the command in errors.
     """
 
-    def __init__(self, path: Path, columns: list[str], resume: bool) -> None:
+    def __init__(self, path: Path, columns: list[str], resume: bool, kind: str = "study") -> None:
         self.path = path
         self.columns = columns
         self.done: set[str] = set()
@@ -50,9 +51,9 @@ class RunsCsv:
         text = path.read_text() if path.exists() else ""
         complete = text[: text.rfind("\n") + 1]
         if complete and complete.split("\n", 1)[0] + "\n" != header:
-            raise StudyError(f"{path} was written by a study with other columns: choose another --out folder")
+            raise StudyError(f"{path} was written by a {kind} with other columns: choose another --out folder")
         if complete != header and complete and not resume:
-            raise StudyError(f"{path} already holds runs: pass --resume to continue the study, or choose another "
+            raise StudyError(f"{path} already holds runs: pass --resume to continue the {kind}, or choose another "
                              "--out folder")
         with open(path, "a+", newline="") as f:
             f.truncate(len(complete.encode()))
@@ -79,7 +80,7 @@ class RunsCsv:
         self._f.write(self._line(values))
         self._f.flush()
         os.fsync(self._f.fileno())
-        self.done.add(row["run_id"])
+        self.done.add(str(values[0]))
 
     def close(self) -> None:
         self._f.close()
