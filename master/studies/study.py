@@ -70,17 +70,24 @@ class RunsCsv:
         csv.writer(buf, lineterminator="\n").writerow(values)
         return buf.getvalue()
 
-    def append(self, row: dict[str, Any]) -> None:
+    @classmethod
+    def line_of(cls, row: dict[str, Any], columns: list[str]) -> str:
+        """A row as a line: each float as its repr (it reads back to the same double), None as nothing, a message
+        on one line."""
         values = []
-        for c in self.columns:
+        for c in columns:
             v = row.get(c)
             if isinstance(v, str):
                 v = " | ".join(v.splitlines())
-            values.append("" if v is None else repr(v) if isinstance(v, float) else v)
-        self._f.write(self._line(values))
+            values.append("" if v is None else repr(float(v)) if isinstance(v, float) else v)
+        return cls._line(values)
+
+    def append(self, row: dict[str, Any]) -> None:
+        line = self.line_of(row, self.columns)
+        self._f.write(line)
         self._f.flush()
         os.fsync(self._f.fileno())
-        self.done.add(str(values[0]))
+        self.done.add(str(next(csv.reader([line]))[0]))
 
     def close(self) -> None:
         self._f.close()

@@ -34,6 +34,7 @@ from ..config import RunSpec
 from ..results.files import atomic_write
 from ..results.metrics import metric_unit
 from .pareto import feasible_front, hypervolume, non_dominated
+from .study import RunsCsv
 from .tune_spec import TABLE1, Objective, TuneSpec
 
 TINY = 1e-300  # an objective value of 0 counts as this on the log scale
@@ -256,7 +257,10 @@ def write_report(tune: TuneSpec, out_dir: Path, meta: dict[str, Any]) -> list[Pa
         rows = [front(trials, c, objectives) for c in tune.controllers]
         name = "pareto.csv" if k == 0 else f"pareto_{k + 1}.csv"
         table = pd.concat(rows) if any(len(r) for r in rows) else trials.iloc[0:0]
-        atomic_write(out_dir / name, lambda f, t=table: t[columns].to_csv(f, index=False, float_format=repr))
+        records = table[columns].astype(object).where(table[columns].notna(), None).to_dict("records")
+        text = RunsCsv.line_of(dict(zip(columns, columns)), columns) + "".join(
+            RunsCsv.line_of(r, columns) for r in records)
+        atomic_write(out_dir / name, lambda f, t=text: f.write(t))
         paths.append(out_dir / name)
     meta["fronts"] = summary(tune, trials)
     lines = _report_lines(tune, trials, validation, meta)

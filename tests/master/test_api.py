@@ -8,7 +8,8 @@ import master
 
 
 def test_every_public_name_resolves_to_what_it_documents():
-    assert {"RunSpec", "run", "build_fmus", "run_study", "compare", "read_result", "controllers"} <= set(master.__all__)
+    assert {"RunSpec", "run", "build_fmus", "run_study", "compare", "run_tune", "read_result", "controllers"} <= set(
+        master.__all__)
     for name in master.__all__:
         assert getattr(master, name) is not None, name
     from master.builder.fmus import build_all
