@@ -17,10 +17,11 @@ and the budget. Python API::
   (running trials count as bad ones, so that it does not draw the same point again), NSGA-II draws
   from the last complete generation, random search needs nothing. With one worker every trial is
   told before the next is asked.
-- **Seeds.** The sampler of trial ``n`` of a search is seeded with ``(seed, n)`` (numpy's
-  SeedSequence), so a trial's draw depends only on the seed, its number and the trials told before
-  it: with one worker the same file and seed give the same trials, and a resumed tune the trials of
-  an uninterrupted one.
+- **Seeds.** The sampler of trial ``n`` of a search is seeded with ``(seed, the search's label, n)``
+  (numpy's SeedSequence), so a trial's draw depends only on them and on the trials told before it:
+  with one worker the same file and seed give the same trials, and a resumed tune the trials of an
+  uninterrupted one. Two searches never share draws (NSGA-II's first generation is not the random
+  search's); the laws of one search do, as common random numbers.
 - **Feasibility.** A trial that fails or diverges, whose objectives are not defined, or that breaks
   a ``[[constraint]]`` is infeasible and never enters a front; Optuna is told a failed trial as
   ``FAIL`` and a constraint through :meth:`optuna.trial.Trial.set_constraint`. Parameters the law
@@ -52,6 +53,7 @@ import signal
 import threading
 import time
 import warnings
+import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -64,10 +66,9 @@ from ..results.metrics import METRIC_NAMES
 from .engine import PlannedRun, RunTasks, execute, fmu_payloads, open_client
 from .study import RunsCsv, _Progress
 from .tune_file import load_tune
-from .tune_spec import TABLE1, Search, TuneError, TuneSpec
+from .tune_spec import TABLE1, UNCOUNTED, Search, TuneError, TuneSpec
 
 JOURNAL = "optuna.journal"
-UNCOUNTED = ("refused", "interrupted")  # the statuses of trials that were not run and do not count
 LOCK = ".tune.lock"
 
 
@@ -96,9 +97,10 @@ def optuna_module() -> Any:
 
 
 def sampler_for(search: Search, number: int, parallel: bool) -> Any:
-    """The sampler that draws trial ``number`` of ``search``, seeded with (seed, number)."""
+    """The sampler that draws trial ``number`` of ``search``, seeded with (seed, the search's label, number): two
+    searches never share their random draws, and the laws under one search do (common random numbers)."""
     optuna = optuna_module()
-    seed = int(np.random.SeedSequence([search.seed, number]).generate_state(1)[0])
+    seed = int(np.random.SeedSequence([search.seed, zlib.crc32(search.label.encode()), number]).generate_state(1)[0])
     if search.sampler == "nsga2":
         return optuna.samplers.NSGAIISampler(population_size=search.population_size, seed=seed)
     if search.sampler == "tpe":

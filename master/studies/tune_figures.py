@@ -62,6 +62,7 @@ def fronts_figure(tune: TuneSpec, trials: Any, objectives: Sequence[Objective], 
     ax = fig.subplots()
     fig.subplots_adjust(left=0.12, right=0.97, top=0.91, bottom=0.24)
     drawn = False
+    star = "Table 1's gains (in the law's colour)"
     for c in tune.controllers:
         colour, _, label = styles()[c]
         df = tuned(trials)
@@ -79,7 +80,7 @@ def fronts_figure(tune: TuneSpec, trials: Any, objectives: Sequence[Objective], 
         t1 = table1(trials, c)
         if t1 is not None and np.isfinite([t1[acc.label], t1[effort.label]]).all() and t1[acc.label] > 0:
             ax.scatter([t1[effort.label]], [t1[acc.label]], s=90, marker="*", color=colour, edgecolors="black",
-                       linewidths=0.6, zorder=6, label=f"{label}: Table 1")
+                       linewidths=0.6, zorder=6, label=star)
     if not drawn:
         return None
     ax.set_yscale("log")
@@ -150,7 +151,7 @@ def validation_figure(tune: TuneSpec, trials: Any, validation: Any, out_dir: Pat
                 drawn = True
             if x1:
                 ax.scatter(x1, y1, s=90, marker="*", color=colour, edgecolors="black", linewidths=0.6, zorder=6,
-                           label=f"{label}: Table 1")
+                           label="Table 1's gains (in the law's colour)")
             both = [v for v in xs + ys + x1 + y1 if v > 0]
             if both:
                 lo, hi = min(lo, min(both)), max(hi, max(both))
@@ -159,7 +160,7 @@ def validation_figure(tune: TuneSpec, trials: Any, validation: Any, out_dir: Pat
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(f"training: {_axis(acc)}", fontsize=8)
-        ax.set_ylabel(f"validation{' (median over the plants)' if plant == 'mc' else ''}", fontsize=8)
+        ax.set_ylabel(f"validation{', median over the plants' if plant == 'mc' else ''}: {_axis(acc)}", fontsize=8)
         ax.set_title(f"{scenario}, {'Monte Carlo plants' if plant == 'mc' else 'nominal plant'}", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
     if not drawn:

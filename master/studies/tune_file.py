@@ -411,8 +411,9 @@ def _expand_search(name: str, settings: Mapping[str, Any], objectives: tuple[Obj
     for seed in settings["seeds"]:
         for combo in itertools.product(*own) if own else [()]:
             expanded = "".join(f"/{c.label}" for c, group in zip(combo, own) if len(group) > 1)
+            every = tuple({c.label: c for c in constraints + tuple(combo)}.values())  # each constraint once
             out.append(Search(f"{name}/seed={seed}{expanded}", name, settings["sampler"], seed, settings["trials"],
-                              settings["population_size"], objectives, constraints + tuple(combo)))
+                              settings["population_size"], objectives, every))
     return out
 
 

@@ -35,7 +35,7 @@ from ..results.files import atomic_write
 from ..results.metrics import metric_unit
 from .pareto import feasible_front, hypervolume, non_dominated
 from .study import RunsCsv
-from .tune_spec import TABLE1, Objective, TuneSpec
+from .tune_spec import TABLE1, UNCOUNTED, Objective, TuneSpec
 
 TINY = 1e-300  # an objective value of 0 counts as this on the log scale
 LINE_STYLES = ("-", "--", ":", "-.")
@@ -103,9 +103,11 @@ def scale(tune: TuneSpec, trials: Any, objectives: Sequence[Objective]) -> Scale
 
 def volume_curve(trials: Any, controller: str, search: str, objectives: Sequence[Objective], sc: Scale,
                  checkpoints: int = 50, fractions: Sequence[float] | None = None) -> list[tuple[int, float]]:
-    """``(n, hypervolume of the first n trials of the search)``: n at up to ``checkpoints`` points, or at the
-    given ``fractions`` of its trials (rounded up)."""
+    """``(n, hypervolume of the first n trials of the search)``, n counting the trials the budget counts (not the
+    refused ones): at up to ``checkpoints`` points, or at the given ``fractions`` of its trials (rounded up)."""
     df = trials[(trials["controller"] == controller) & (trials["search"] == search)].sort_values("trial")
+    if "status" in df:
+        df = df[~df["status"].isin(UNCOUNTED)]  # the trials the budget counts
     ok = usable(df, objectives)
     pts = points(df, objectives)
     n_all = len(df)
@@ -472,7 +474,7 @@ def _budget_claim(tune: TuneSpec, trials: Any, objectives: Sequence[Objective], 
             rise = (at[3] - at[1]) / at[3] if at[3] > 0 else math.nan
             finals.setdefault((c, s.label.replace(f"/seed={s.seed}", "")), []).append(at[3])
             lines.append(f"| {c} | {s.label} | {curve[-1][0]} | " + " | ".join(_g(v) for v in at)
-                         + f" | {_g(100 * rise)} % |")
+                         + (f" | {_g(100 * rise)} % |" if math.isfinite(rise) else " | |"))
     spread = [(c, family, v) for (c, family), v in finals.items() if len(v) > 1]
     if spread:
         lines += ["", "Spread over seeds (final hypervolume of each seed's search):", "",

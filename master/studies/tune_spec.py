@@ -19,6 +19,7 @@ from .engine import PlannedRun
 from .spec import Study, parse_study
 
 TABLE1 = "table1"  # the search label of each law's Table 1 point in trials.csv
+UNCOUNTED = ("refused", "interrupted")  # the statuses of trials that were not run and do not count
 
 
 class TuneError(ConfigError):
