@@ -169,6 +169,11 @@ class Tuner:
                 slot.asked = len(study.get_trials(deepcopy=False))
                 slot.uncounted = sum(1 for (wc, ws, _), r in written.items()
                                      if wc == c and ws == s.label and r["status"] in UNCOUNTED)
+                beyond = [n for (wc, ws, n) in written if wc == c and ws == s.label and n >= slot.asked]
+                if beyond:
+                    raise TuneError(f"trials.csv holds trial {beyond[0]} of {c} under {s.label}, which the Optuna "
+                                    f"journal ({JOURNAL}) does not: the journal was lost or cut; choose another --out "
+                                    "folder")
                 self.slots.append(slot)
         self.written = written
         self.parallel = False
@@ -423,8 +428,6 @@ def run_tune(tune: TuneSpec | str | Path, client: Any = None, out: str | Path | 
     report). ``resume``: continue the tune in ``out``. ``seed`` replaces the file's seeds. Raises
     TuneError for an invalid file, before any run.
     """
-    import pandas as pd
-
     from ..build.fmus import build_all
     from ..registry import get_controller
     from ..results.csv_file import read_csv
@@ -448,7 +451,7 @@ def run_tune(tune: TuneSpec | str | Path, client: Any = None, out: str | Path | 
         df = read_csv(out_dir / "trials.csv")
         write_report(tune, out_dir, meta)
         write_json(out_dir / "tune.json", meta)  # with the fronts' hypervolumes
-    return pd.DataFrame(df)
+    return df
 
 
 def write_json(path: Path, data: Mapping[str, Any]) -> None:

@@ -126,6 +126,8 @@ class TuneSpec:
     validation: Validation | None
     budgets: dict[str, list[float]]  # effort objective label -> the report's budgets (empty: Table 1's)
     fmu_dir: str
+    _validation_runs: dict[tuple, list[tuple[str, PlannedRun]]] = dataclasses.field(
+        default_factory=dict, repr=False, compare=False)
 
     @property
     def parameters(self) -> list[str]:
@@ -182,9 +184,12 @@ class TuneSpec:
 
     def validation_runs(self, controller: str, params: Mapping[str, float | int]) -> list[tuple[str, PlannedRun]]:
         """``(plant, run)`` of a trial's validation: each validation scenario on the nominal plant (``"nominal"``)
-        and on every Monte Carlo plant (``"mc"``)."""
+        and on every Monte Carlo plant (``"mc"``); made once per trial's parameters."""
         if self.validation is None:
             return []
+        key = (controller, tuple(sorted(params.items())))
+        if key in self._validation_runs:
+            return self._validation_runs[key]
         out: list[tuple[str, PlannedRun]] = []
         for plant, mc in (("nominal", None), ("mc", self.validation.monte_carlo)):
             if plant == "mc" and mc is None:
@@ -192,6 +197,7 @@ class TuneSpec:
             study = parse_study(self._validation_data(controller, {**self.train.fixed, **params}, mc), self.path,
                                 label="tuning file", place=_validate_place)
             out += [(plant, p) for p in study.runs()]
+        self._validation_runs[key] = out
         return out
 
     def validation_varied(self) -> list[str]:

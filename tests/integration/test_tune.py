@@ -291,6 +291,27 @@ def test_without_resume_an_existing_tune_is_kept(local, files, capsys):
     assert (out / "trials.csv").read_bytes() == before
 
 
+def test_resume_refuses_another_tuning_file(local, files, tmp_path, capsys):
+    other = tmp_path / "other.toml"
+    other.write_text(files[0].read_text().replace('"controller.K_p[1]" = { factor = [0.1, 10] }',
+                                                  '"controller.K_p[1]" = { factor = [0.5, 2] }'))
+    before = (local[0] / "trials.csv").read_bytes()
+    assert main(["tune", str(other), "--out", str(local[0]), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "holds a tune of another file (spaces differ)" in err and err.count("\n") == 1
+    assert (local[0] / "trials.csv").read_bytes() == before
+
+
+def test_without_out_the_trials_stay_in_memory(files, client, tmp_path):
+    one = tmp_path / "one.toml"
+    one.write_text(files[1].read_text().replace('controllers = ["tde_smc", "pid1"]', 'controllers = ["pid1"]')
+                   .replace("trials = 5", "trials = 2").split("[space.tde_smc]")[0]
+                   + "[space.pid1]\n" + files[1].read_text().split("[space.pid1]\n")[1])
+    df = run_tune(one, client=client)
+    assert sorted(zip(df["search"], df["trial"])) == [("nsga2/seed=1", 0), ("nsga2/seed=1", 1), ("table1", 0)]
+    assert not list(tmp_path.glob("*.csv")) and df["feasible"].all()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
