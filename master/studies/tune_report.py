@@ -34,6 +34,7 @@ from ..config import RunSpec
 from ..results.files import atomic_write
 from ..results.metrics import metric_unit
 from .pareto import feasible_front, hypervolume, non_dominated
+from .report import _q
 from .study import RunsCsv
 from .tune_spec import TABLE1, UNCOUNTED, Objective, TuneSpec
 
@@ -189,10 +190,6 @@ def validation_of(tune: TuneSpec, row: Any, validation: Any) -> Any:
     params = {p.name: row[p.name] for p in tune.spaces[row["controller"]]}
     ids = [run.run_id for _, run in tune.validation_runs(row["controller"], params)]
     return validation[validation["run_id"].isin(ids)]
-
-
-def _q(x: np.ndarray, p: float) -> float:
-    return float(np.quantile(x, p)) if x.size else math.nan
 
 
 # ------------------------------------------------------------------ reproduction

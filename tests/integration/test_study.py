@@ -6,7 +6,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,10 +19,11 @@ from master.results.csv_file import read_csv
 from master.results.metrics import METRIC_NAMES, run_metrics
 from master.studies.spec import load_study
 from master.studies.study import run_study
+from tests.integration.dask_cluster import dask_cluster
+from tests.integration.dask_cluster import env as _env
 
 pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[2]
-DASK = str(Path(sys.executable).parent / "dask")
 
 SMALL = """
 controllers = ["pid_fontsm", "pid1"]
@@ -40,10 +40,6 @@ seed = 7
 plant.m2 = { uniform = [0.8, 1.2], relative = true }
 "plant.F_c[1]" = { normal = [5.0, 1.0] }
 """
-
-
-def _env() -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
 
 
 def _rows(path: Path) -> set[tuple]:
@@ -93,41 +89,17 @@ def test_small_study_on_a_local_cluster(local_run, small):
     assert "| pid_fontsm | sine | 6 | 0.0 % | 0.0 % |" in summary and "Spearman" in summary
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_the_same_study_on_a_dask_scheduler_and_two_workers(local_run, small, tmp_path):
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    env = {**_env(), "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"}
-    work = tmp_path / "workers"  # no fmus/ and no source tree there: the FMUs come with the tasks
-    work.mkdir()
-    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address",
-                               ":0", "--no-show"], env=env, cwd=work, stderr=subprocess.DEVNULL)]
-    try:
-        for _ in range(2):
-            procs.append(subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
-                                           "--no-dashboard"], env=env, cwd=work, stderr=subprocess.DEVNULL))
-        from dask.distributed import Client
-        with Client(address, timeout=30) as c:
-            c.wait_for_workers(2, timeout=60)
+    with dask_cluster(tmp_path / "workers") as (address, workers):
         out = tmp_path / "cluster"
         r = subprocess.run([sys.executable, "-m", "master.cli", "study", str(small), "--out", str(out),
                             "--scheduler", address], env=_env(), capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
         assert _rows(out / "runs.csv") == _rows(local_run[0] / "runs.csv")
         # a worker that ran FMUs exits normally, with status 0
-        for p in procs[1:]:
+        for p in workers:
             p.send_signal(signal.SIGTERM)
-        assert [p.wait(timeout=30) for p in procs[1:]] == [0, 0]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                p.wait(timeout=30)
+        assert [p.wait(timeout=30) for p in workers] == [0, 0]
 
 
 def test_sigkill_then_resume_gives_the_rows_of_an_uninterrupted_study(local_run, small, tmp_path):

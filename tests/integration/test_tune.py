@@ -8,7 +8,6 @@ import math
 import os
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -22,19 +21,16 @@ from master.cli.main import main
 from master.results.csv_file import read_csv
 from master.results.metrics import METRIC_NAMES, run_metrics
 from master.studies.tune import run_tune
+from tests.integration.dask_cluster import dask_cluster
+from tests.integration.dask_cluster import env as _env
 
 pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[2]
-DASK = str(Path(sys.executable).parent / "dask")
 SMALL = (ROOT / "studies" / "tune_small.toml").read_text()
 ACC, EFFORT = "sum(rms_e_steady)", "max(max_abs_tau)"
 KEY = ["controller", "search", "trial"]
 TDE = [f"controller.{n}[{i}]" for n in ("lambda_1", "K", "phi", "M_bar") for i in (1, 2)]
 PID = [f"controller.{n}[{i}]" for n in ("K_p", "K_i", "K_d") for i in (1, 2)]
-
-
-def _env() -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
 
 
 def _lines(df: pd.DataFrame) -> pd.DataFrame:
@@ -312,27 +308,8 @@ def test_without_out_the_trials_stay_in_memory(files, client, tmp_path):
     assert not list(tmp_path.glob("*.csv")) and df["feasible"].all()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_the_tune_on_a_dask_scheduler_and_two_workers(files, tmp_path):
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    env = {**_env(), "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"}
-    work = tmp_path / "workers"  # no fmus/ and no source tree there: the FMUs come with the tasks
-    work.mkdir()
-    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address",
-                               ":0", "--no-show"], env=env, cwd=work, stderr=subprocess.DEVNULL)]
-    try:
-        for _ in range(2):
-            procs.append(subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
-                                           "--no-dashboard"], env=env, cwd=work, stderr=subprocess.DEVNULL))
-        from dask.distributed import Client
-        with Client(address, timeout=30) as c:
-            c.wait_for_workers(2, timeout=60)
+    with dask_cluster(tmp_path / "workers") as (address, workers):
         out = tmp_path / "cluster"
         r = subprocess.run([sys.executable, "-m", "master.cli", "tune", str(files[1]), "--out", str(out),
                             "--scheduler", address], env=_env(), capture_output=True, text=True, timeout=120)
@@ -344,11 +321,6 @@ def test_the_tune_on_a_dask_scheduler_and_two_workers(files, tmp_path):
         pareto = read_csv(out / "pareto.csv")
         for c in ("tde_smc", "pid1"):
             assert set(pareto[pareto["controller"] == c]["trial"]) == _brute_front(df, c)
-        for p in procs[1:]:
+        for p in workers:
             p.send_signal(signal.SIGTERM)
-        assert [p.wait(timeout=30) for p in procs[1:]] == [0, 0]
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                p.wait(timeout=30)
+        assert [p.wait(timeout=30) for p in workers] == [0, 0]
