@@ -59,7 +59,7 @@ def _measure(controller: str, trials: int, stop_time: float, fmu_dir: str, worke
 
 
 def main() -> None:
-    from master.build.fmus import build_all
+    from master.builder.fmus import build_all
     from master.registry import get_controller
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

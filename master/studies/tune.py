@@ -428,7 +428,7 @@ def run_tune(tune: TuneSpec | str | Path, client: Any = None, out: str | Path | 
     report). ``resume``: continue the tune in ``out``. ``seed`` replaces the file's seeds. Raises
     TuneError for an invalid file, before any run.
     """
-    from ..build.fmus import build_all
+    from ..builder.fmus import build_all
     from ..registry import get_controller
     from ..results.csv_file import read_csv
     from .tune_report import write_report
