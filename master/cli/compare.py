@@ -18,7 +18,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise CliError(f"--jobs {args.jobs} is not allowed: must be an integer >= 1")
     summary = compare(out_dir=args.out, stop_time=args.stop_time, step=args.step,
                       tde_delay_steps=args.tde_delay_steps, coupling=args.coupling, fmu_dir=args.fmu_dir,
-                      jobs=args.jobs, figures=not args.no_plot, log=lambda m: print(m, file=sys.stderr))
+                      jobs=args.jobs, figures=not args.no_plot, log=lambda m: print(m, file=sys.stderr),
+                      force=args.force)
     failed = [r for r in summary["results"] if r["status"] != "ok"]
     print(f"comparison of {len(summary['results'])} runs written to {args.out} in {summary['wall_s']:.1f} s "
           f"({summary['jobs']} processes)")
@@ -41,4 +42,6 @@ def register(subparsers: Any) -> None:
     c.add_argument("--fmu-dir", default=FMU_DIR, help="folder of the FMUs (built there if missing/stale)")
     c.add_argument("--jobs", type=int, default=None, help="parallel processes (default: one per core)")
     c.add_argument("--no-plot", action="store_true", help="skip the figures")
+    c.add_argument("--force", action="store_true",
+                   help="replace the results of another comparison in --out (without it such a folder is refused)")
     c.set_defaults(func=cmd_compare)

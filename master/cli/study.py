@@ -7,17 +7,22 @@ from pathlib import Path
 from typing import Any
 
 from .options import HelpFormatter
+from .paths import CliError
 
 
 def cmd_study(args: argparse.Namespace) -> int:
     from ..studies.study import run_study
+
+    if args.resume and args.force:
+        raise CliError("--resume and --force are not allowed together: --resume continues the study in --out, "
+                       "--force replaces its results")
 
     def log(message: str) -> None:
         print(message, file=sys.stderr)
 
     try:
         df = run_study(args.study, out=args.out, resume=args.resume, scheduler=args.scheduler, workers=args.workers,
-                       fmu_dir=args.fmu_dir, progress=True, log=log)
+                       fmu_dir=args.fmu_dir, progress=True, log=log, force=args.force)
     except KeyboardInterrupt:
         print(f"interrupted: the finished runs are in {Path(args.out) / 'runs.csv'}; --resume continues the study",
               file=sys.stderr)
@@ -30,7 +35,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Any) -> None:
-    """``cable-cosim study STUDY.toml --out DIR [--scheduler ADDR] [--workers N] [--resume]``."""
+    """``cable-cosim study STUDY.toml --out DIR [--scheduler ADDR] [--workers N] [--resume | --force]``."""
     s = subparsers.add_parser("study", formatter_class=HelpFormatter,
                               help="run a parameter sweep or Monte Carlo study (TOML) on Dask")
     s.add_argument("study", help="study file (TOML; see studies/ and master.studies.spec)")
@@ -38,6 +43,9 @@ def register(subparsers: Any) -> None:
     s.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://head:8786 "
                                                      "(default: a local cluster)")
     s.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
-    s.add_argument("--resume", action="store_true", help="skip the runs already in --out/runs.csv")
+    s.add_argument("--resume", action="store_true", help="continue this study in --out: skip the runs already in "
+                                                        "its runs.csv")
+    s.add_argument("--force", action="store_true", help="replace the results --out holds (this study's or another's) "
+                                                       "and start afresh")
     s.add_argument("--fmu-dir", default=None, help="folder of the FMUs (default: the study's fmu_dir or fmus)")
     s.set_defaults(func=cmd_study)

@@ -24,6 +24,7 @@ import csv
 import io
 import json
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -39,17 +40,18 @@ from .spec import Study, StudyError, load_study
 class RunsCsv:
     """``runs.csv``: a header, then one line per run appended and flushed as the run finishes.
 
-    On resume, the complete lines are kept and a last line cut short (no newline) is cut off.
-    ``done`` holds the first column of every line (a study's run_id). ``kind`` names the command in errors.
+    On resume, the complete lines are kept and a last line cut short (no newline) is cut off; with ``fresh``
+    none are (a study's :func:`claim_folder` decides which before). ``done`` holds the first column of every
+    line (a study's run_id). ``kind`` names the command in errors.
     """
 
-    def __init__(self, path: Path, columns: list[str], resume: bool, kind: str = "study") -> None:
+    def __init__(self, path: Path, columns: list[str], resume: bool, kind: str = "study",
+                 fresh: bool = False) -> None:
         self.path = path
         self.columns = columns
         self.done: set[str] = set()
         header = self._line(columns)
-        text = path.read_text() if path.exists() else ""
-        complete = text[: text.rfind("\n") + 1]
+        complete = "" if fresh else held_lines(path)
         if complete and complete.split("\n", 1)[0] + "\n" != header:
             raise StudyError(f"{path} was written by a {kind} with other columns: choose another --out folder")
         if complete != header and complete and not resume:
@@ -98,6 +100,54 @@ class RunsCsv:
             return sum(1 for _ in csv.reader(f)) - 1 - self.kept
 
 
+def held_lines(path: Path) -> str:
+    """The complete lines of a ``runs.csv`` (header included), or "" if there is none."""
+    text = path.read_text() if path.exists() else ""
+    return text[: text.rfind("\n") + 1]
+
+
+#: the files a study writes into its folder (besides ``series/`` and the figures ``steady_rms_*.png``)
+STUDY_FILES = ("runs.csv", "runs.units.json", "study.json", "SUMMARY.md")
+
+
+def claim_folder(out_dir: Path, study: Study, columns: list[str], resume: bool, force: bool) -> bool:
+    """Whether the study starts afresh in ``out_dir``; StudyError for a folder it must not write in.
+
+    The folder holds this study's results when every run in its ``runs.csv`` is one this study plans
+    (a study whose Monte Carlo samples were raised still holds them); those are continued with
+    ``resume``. Another study's results (other columns, or runs this study does not plan) are
+    refused, and so are this study's without ``resume``; ``force`` removes either (the files of
+    :data:`STUDY_FILES`, the figures and ``series/``) and starts afresh.
+    """
+    complete = held_lines(out_dir / "runs.csv")
+    records = list(csv.reader(io.StringIO(complete)))
+    if len(records) <= 1 and (not records or records[0] == columns):
+        return False  # nothing held (a header only): nothing to continue
+    planned = {p.run_id for p in study.runs()}
+    other = [r[0] for r in records[1:] if r and r[0] not in planned]
+    if force:
+        for name in STUDY_FILES:
+            (out_dir / name).unlink(missing_ok=True)
+        for png in out_dir.glob("steady_rms_*.png"):
+            png.unlink()
+        shutil.rmtree(out_dir / "series", ignore_errors=True)
+        return True
+    where = f"--out {out_dir}"
+    if records[0] != columns or other:
+        try:
+            name = json.loads((out_dir / "study.json").read_text()).get("study_file") or "another study file"
+        except (OSError, ValueError, AttributeError):
+            name = "another study file"
+        what = "other columns" if records[0] != columns else f"{len(other)} run(s) that {study.path} does not plan"
+        raise StudyError(f"{where} holds the results of another study ({name}: {what}): choose another --out "
+                         "folder, or pass --force to replace them")
+    if not resume:
+        raise StudyError(f"{where} already holds runs: pass --resume to continue the study ({len(records) - 1} of "
+                         f"its {len(planned)} runs are done), --force to start it again, or choose another --out "
+                         "folder")
+    return False
+
+
 def columns_of(study: Study) -> list[str]:
     return ["run_id", "controller", "scenario", *study.varied, "status", "message", "wall_s", *METRIC_NAMES]
 
@@ -138,15 +188,16 @@ class _Progress:
 
 def run_study(study: Study | str | Path, client: Any = None, out: str | Path | None = None, resume: bool = False,
               scheduler: str | None = None, workers: int | None = None, fmu_dir: str | None = None,
-              progress: bool = False, log: Callable[[str], None] | None = None) -> Any:
+              progress: bool = False, log: Callable[[str], None] | None = None, force: bool = False) -> Any:
     """Run a study; return its runs as a pandas DataFrame (one row per run, the columns of ``runs.csv``).
 
     ``study`` is a path to a study file or a loaded :class:`~master.studies.spec.Study`. ``client``:
     a ``dask.distributed.Client`` to run on (else ``scheduler``'s address, else a LocalCluster of
     ``workers`` processes). ``out``: the results folder (``runs.csv``, ``study.json``,
     ``SUMMARY.md``, figures); None keeps the rows in memory only. ``resume``: skip the runs
-    already in ``out/runs.csv`` (with none left, no cluster is started). Raises StudyError for an
-    invalid study, before any run.
+    already in ``out/runs.csv`` (with none left, no cluster is started); ``force``: replace the results
+    ``out`` holds, this study's or another's (:func:`claim_folder`). Raises StudyError for an invalid
+    study, or a folder that holds results it may not continue or replace, before any run.
     """
     import pandas as pd
 
@@ -168,7 +219,8 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
     table: RunsCsv | None = None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
-        table = RunsCsv(out_dir / "runs.csv", columns, resume)
+        fresh = claim_folder(out_dir, study, columns, resume, force)
+        table = RunsCsv(out_dir / "runs.csv", columns, resume=True, fresh=fresh)  # claim_folder refused the rest
     todo = [p for p in planned if table is None or p.run_id not in table.done]
     fmus = {"CablePlant"} | {get_controller(c).fmu for c in study.controllers}
     build_all(study.fmu_dir, names=fmus, log=log)
