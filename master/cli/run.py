@@ -68,10 +68,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     output.expect_figure(None if args.no_plot else (spec.n_steps() * spec.step, config_title(spec)))
     with output:
         from ..builder.fmus import build_all
+        from ..cosim import columns
+        from ..results.units import column_units, missing_signal_fmus
 
         t0 = time.perf_counter()
-        fmus = build_all(args.fmu_dir, names=("CablePlant", spec.controller_spec.fmu),
+        fmus = build_all(args.fmu_dir, names=("CablePlant", spec.controller_spec.fmu,
+                                              *missing_signal_fmus(args.fmu_dir)),
                          log=lambda m: print(m, file=sys.stderr))
+        units = column_units(columns(spec), args.fmu_dir, spec)
         build_check_s = time.perf_counter() - t0
         with RunDir(args.out) as work, stop_on_signals(stop) as caught:
             sink = CsvSink(work.path / "rows.csv", output, planned_rows=spec.n_steps() + 1,
@@ -80,7 +84,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             during_run = list(caught)
             result.timing.update(build_check_s=build_check_s, csv_s=sink.close_s)
             paths = write_run(result, args.out, plot=not args.no_plot, metrics=sink.metrics(),
-                              stem=args.name or run_stem(spec), csv=sink.path, work=work.path, output=output)
+                              stem=args.name or run_stem(spec), csv=sink.path, work=work.path, output=output,
+                              units=units)
     m = sink.metrics()
     if result.status == "interrupted" and during_run:
         print(f"interrupted by {signal.Signals(during_run[0]).name}: {result.message}; the {result.n_rows} "

@@ -221,8 +221,10 @@ def versions() -> dict[str, str]:
     return dict(_versions())
 
 
-def sidecar(result, csv_name: str, metrics: dict[str, Any]) -> dict[str, Any]:
-    """The JSON sidecar of a run: status, configuration, parameter values, versions, timing and ``metrics``.
+def sidecar(result, csv_name: str, metrics: dict[str, Any], units: Mapping[str, str | None] | None = None
+            ) -> dict[str, Any]:
+    """The JSON sidecar of a run: status, configuration, parameter values, versions, timing, ``metrics`` and
+    the ``units`` of the CSV's columns (:func:`master.results.units.column_units`).
 
     ``time_reached_s`` is the time of the last row in the CSV; ``config.overrides`` holds the --set values.
     """
@@ -243,6 +245,7 @@ def sidecar(result, csv_name: str, metrics: dict[str, Any]) -> dict[str, Any]:
         "timing": {**result.timing, "simulated_s": sim_time,
                    "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None},
         "metrics": metrics,
+        "units": None if units is None else dict(units),
     }
 
 
@@ -275,7 +278,7 @@ def name_set(out_dir: Path, name: str) -> dict[str, Path]:
 
 def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None, *,
               stem: str | None = None, csv: Path | None = None, work: Path | None = None,
-              output: OutputProcess | None = None) -> dict[str, Path]:
+              output: OutputProcess | None = None, units: Mapping[str, str | None] | None = None) -> dict[str, Path]:
     """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths.
 
     The files are ``<stem>.*`` for an "ok" run, else ``<stem>_<status>.*``
@@ -284,7 +287,8 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     otherwise the CSV is written from ``result.data``. ``output``: the
     :class:`master.output.OutputProcess` that wrote ``csv``; it draws the figure from the rows
     it kept while the sidecar is put together. ``metrics`` default to
-    :func:`master.results.metrics.metrics_of`. The sidecar's timing gets ``figure_s``, how long the
+    :func:`master.results.metrics.metrics_of`; ``units``: the columns' units for the sidecar
+    (:func:`master.results.units.column_units`). The sidecar's timing gets ``figure_s``, how long the
     figure took after the loop [s] (and ``figure_draw_s``, the drawing in the
     output process). Files are made in ``work`` (default: a :class:`RunDir` of
     ``out_dir``) and renamed into ``out_dir``; the stale files of the name set
@@ -293,7 +297,8 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     out_dir = Path(out_dir)
     if work is None:
         with RunDir(out_dir) as rd:
-            return write_run(result, out_dir, plot, metrics, stem=stem, csv=csv, work=rd.path, output=output)
+            return write_run(result, out_dir, plot, metrics, stem=stem, csv=csv, work=rd.path, output=output,
+                             units=units)
     stem = stem or run_stem(result.spec)
     name = stem if result.ok else f"{stem}_{result.status}"
     made = name_set(Path(work), name)
@@ -308,7 +313,7 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     t0 = time.perf_counter()
     if drawn and output is not None:
         output.draw(made["png"], run_title(result))
-    meta = sidecar(result, made["csv"].name, metrics)
+    meta = sidecar(result, made["csv"].name, metrics, units)
     if drawn:
         if output is not None:
             meta["timing"]["figure_draw_s"] = output.wait_drawn()

@@ -28,8 +28,9 @@ from ..errors import ConfigError
 from ..registry import controllers as registered
 from ..registry import get_controller
 from ..results import figures
-from ..results.files import atomic_write, run_table, write_run
+from ..results.files import atomic_write, run_table, versions, write_run
 from ..results.metrics import METRIC_COLUMNS, METRICS, STEADY_FROM, metrics_of, run_metrics
+from ..results.units import column_units, missing_signal_fmus, table_units, write_units
 from .engine import PlannedRun
 
 SCENARIOS_ORDER = ("sine", "triangle")
@@ -80,7 +81,8 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         r = {"controller": run.spec.controller, "scenario": run.spec.scenario, "wall_s": row["wall_s"],
              "csv": None, "json": None, "status": row["status"], "message": row["message"], "rows": 0}
         if result is not None:
-            paths = write_run(result, out_dir, plot=False, metrics=metrics_of(result), stem=stem)
+            paths = write_run(result, out_dir, plot=False, metrics=metrics_of(result), stem=stem,
+                              units=column_units(result.columns, fmu_dir, run.spec))
             r.update(csv=str(paths["csv"]), json=str(paths["json"]), rows=len(result.data))
             if len(result.data):
                 tables[(r["scenario"], r["controller"])] = (run_table(result), json.loads(paths["json"].read_text()))
@@ -97,8 +99,8 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
 
     # the cluster first: its workers start while the FMUs are checked (and built if stale)
     with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
-        build_all(fmu_dir, names={"CablePlant"} | {get_controller(name).fmu for name in controllers},
-                  log=(lambda m: log(m)) if log else None)
+        build_all(fmu_dir, names=["CablePlant", *dict.fromkeys(get_controller(name).fmu for name in controllers),
+                                  *missing_signal_fmus(fmu_dir)], log=(lambda m: log(m)) if log else None)
         if figures:
             drawing = FigureTasks(c, scenarios, controllers, out_dir)
         execute(planned, c, fmu_dir, True, on_done)
@@ -107,8 +109,9 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         write_metrics(rows, out_dir)
         report = write_report(rows, tables, out_dir, planned[0].spec, wall, jobs)
         fig_paths = drawing.write() if drawing is not None else []
-    summary = {**configuration, "results": sorted(runs, key=lambda r: (r["scenario"], r["controller"])),
-               "wall_s": wall, "jobs": jobs, "figures": [str(p) for p in fig_paths], "report": str(report)}
+    summary = {**configuration, "versions": versions(),
+               "results": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall, "jobs": jobs,
+               "figures": [str(p) for p in fig_paths], "report": str(report)}
     atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
     return summary
 
@@ -157,7 +160,9 @@ def _fmt(v) -> str:
 
 
 def write_metrics(rows, out_dir: Path) -> None:
+    """``metrics.csv`` (with its units in ``metrics.units.json``) and ``metrics.md``."""
     cols = ["scenario", "controller", "joint", *METRIC_COLUMNS]
+    order = list(registered())
 
     def csv_writer(f):
         f.write(",".join(cols) + "\n")
@@ -165,6 +170,7 @@ def write_metrics(rows, out_dir: Path) -> None:
             f.write(",".join("" if r[c] is None else (repr(r[c]) if isinstance(r[c], float) else str(r[c]))
                              for c in cols) + "\n")
     atomic_write(out_dir / "metrics.csv", csv_writer)
+    write_units(out_dir / "metrics.csv", table_units(cols, sorted({r["controller"] for r in rows}, key=order.index)))
     atomic_write(out_dir / "metrics.md", lambda f: f.write(markdown_table(rows)))
 
 

@@ -33,6 +33,7 @@ from typing import Any
 
 from ..results.files import atomic_write, strict_json, versions, write_run
 from ..results.metrics import METRIC_NAMES, metrics_of
+from ..results.units import column_units, missing_signal_fmus, table_units, write_units
 from .engine import PlannedRun, execute, fmu_payloads, open_client
 from .spec import Study, StudyError, load_study
 
@@ -222,8 +223,11 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
         fresh = claim_folder(out_dir, study, columns, resume, force)
         table = RunsCsv(out_dir / "runs.csv", columns, resume=True, fresh=fresh)  # claim_folder refused the rest
     todo = [p for p in planned if table is None or p.run_id not in table.done]
-    fmus = {"CablePlant"} | {get_controller(c).fmu for c in study.controllers}
-    build_all(study.fmu_dir, names=fmus, log=log)
+    fmus = ["CablePlant", *dict.fromkeys(get_controller(c).fmu for c in study.controllers)]
+    build_all(study.fmu_dir, names=[*fmus, *(missing_signal_fmus(study.fmu_dir) if study.save_series else [])],
+              log=log)
+    if out_dir is not None:
+        write_units(out_dir / "runs.csv", table_units(columns, study.controllers, study.scenarios))
     meta: dict[str, Any] = {"study_file": study.path, "study": study.text, "runs": len(planned),
                             "runs_submitted": len(todo), "resumed": len(planned) - len(todo), "versions": versions(),
                             "fmus": {n: sha for n, (sha, _) in fmu_payloads(study.fmu_dir, fmus).items()},
@@ -247,7 +251,8 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
             loop_s.append(outcome["timing"]["loop_s"])
         if outcome["result"] is not None and out_dir is not None:
             result = outcome["result"]
-            write_run(result, out_dir / "series" / run.run_id, plot=False, metrics=metrics_of(result))
+            write_run(result, out_dir / "series" / run.run_id, plot=False, metrics=metrics_of(result),
+                      units=column_units(result.columns, study.fmu_dir, run.spec))
         bar.update(row["status"])
 
     try:

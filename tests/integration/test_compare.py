@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from importlib import metadata
 
 import numpy as np
 import pandas as pd
@@ -36,6 +37,13 @@ def test_every_file_is_written(compare_dir):
             assert len(pngs) == 1 and pngs[0].stat().st_size > 5000, (num, pngs)
     for name in ("metrics.csv", "metrics.md", "REPORT.md", "compare.json"):
         assert (compare_dir / name).stat().st_size > 100
+    summary = json.loads((compare_dir / "compare.json").read_text())
+    assert summary["versions"]["cable-cosim"] == metadata.version("cable-cosim")
+    units = json.loads((compare_dir / "metrics.units.json").read_text())["units"]
+    assert list(units) == list(pd.read_csv(compare_dir / "metrics.csv").columns)
+    assert (units["scenario"], units["joint"], units["rms_e_steady"], units["t_reach"], units["chattering"]) \
+        == (None, None, "rad", "s", "N.m")
+    assert units["k_hat_max"] == "rad/s2 for pid_fontsm, rad/s for pid_nftsm"  # the laws' k_hat outputs
     report = (compare_dir / "REPORT.md").read_text()
     assert "smallest steady-phase tracking error" in report and "singular element" in report
     header = next(line for line in report.splitlines() if line.startswith("| scenario |"))

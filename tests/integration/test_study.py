@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
 import pandas as pd
@@ -84,7 +85,14 @@ def test_small_study_on_a_local_cluster(local_run, small):
     plants = df.groupby(["controller", "tde_delay_steps"])["plant.m2"].apply(lambda x: tuple(sorted(x)))
     assert len(set(plants)) == 1 and len(plants) == 4
     meta = json.loads((out / "study.json").read_text())
-    assert meta["status"] == "finished" and meta["runs"] == 12 and "versions" in meta and "cluster" in meta
+    assert meta["status"] == "finished" and meta["runs"] == 12 and "cluster" in meta
+    assert meta["versions"]["cable-cosim"] == metadata.version("cable-cosim")
+    units = json.loads((out / "runs.units.json").read_text())
+    assert units["table"] == "runs.csv" and list(units["units"]) == list(df.columns)
+    assert {k: units["units"][k] for k in ("run_id", "status", "wall_s", "tde_delay_steps", "plant.m2",
+                                           "plant.F_c[1]", "rms_e_steady[1]", "max_abs_tau[2]")} \
+        == {"run_id": None, "status": None, "wall_s": "s", "tde_delay_steps": "steps", "plant.m2": "kg",
+            "plant.F_c[1]": "N.m", "rms_e_steady[1]": "rad", "max_abs_tau[2]": "N.m"}
     summary = (out / "SUMMARY.md").read_text()
     assert "| pid_fontsm | sine | 6 | 0.0 % | 0.0 % |" in summary and "Spearman" in summary
 

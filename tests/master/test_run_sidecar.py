@@ -47,7 +47,7 @@ def test_the_top_level_keys_and_their_types(sidecar, fmu_dir):
     meta, out = sidecar
     types = {"status": str, "message": str, "fmu_log": str, "csv": str, "rows": int, "time_reached_s": float,
              "config": dict, "run_id": str, "controller_fmu": str, "parameters": dict, "versions": dict,
-             "timing": dict, "metrics": dict}
+             "timing": dict, "metrics": dict, "units": dict}
     assert set(meta) == set(types)
     for key, kind in types.items():
         assert type(meta[key]) is kind, (key, meta[key])
@@ -83,6 +83,25 @@ def test_the_parameters_are_the_fmus_defaults(sidecar, fmu_dir):
         for name, value in given.items():
             assert type(value) in (int, float), (name, value)
             assert value == float(fmu[name]), (name, value, fmu[name])
+
+
+def test_the_units_of_every_column_are_those_of_the_fmus_model_descriptions(sidecar, fmu_dir):
+    """Every CSV column, in order, with the unit its FMU declares (read here with fmpy): the plant's, the
+    controller's, the Reference FMU's (reference.*) and the TdeDelay FMU's (tde.*)."""
+    from fmpy import read_model_description
+
+    meta, out = sidecar
+    declared = {}
+    for component, fmu in (("plant", "CablePlant"), ("controller", "PidFontsm"), ("reference", "Reference"),
+                           ("tde", "TdeDelay")):
+        for v in read_model_description(str(fmu_dir / f"{fmu}.fmu")).modelVariables:
+            declared[f"{component}.{v.name}"] = v.unit
+    columns = list(read_csv(out / meta["csv"]).columns)
+    assert list(meta["units"]) == columns
+    assert meta["units"]["time"] == "s"
+    assert {c: meta["units"][c] for c in columns[1:]} == {c: declared[c] for c in columns[1:]}
+    assert (meta["units"]["plant.q[1]"], meta["units"]["controller.tau[2]"], meta["units"]["tde.ddq_delayed[1]"]) \
+        == ("rad", "N.m", "rad/s2")
 
 
 def test_versions_name_every_package_with_its_installed_version(sidecar):
