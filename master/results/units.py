@@ -96,8 +96,7 @@ def metric_unit(metric: str, controllers: Iterable[str] = ()) -> str:
     if not base.startswith("k_hat"):
         return fmi_spelling(METRICS[base][0])
     listed = list(controllers) or list(registered())
-    per_law = [(c, _output_unit(c, "k_hat")) for c in listed]
-    per_law = [(c, u) for c, u in per_law if u is not None]
+    per_law = [(c, u) for c in listed if (u := _output_unit(c, "k_hat")) is not None]
     if len({u for _, u in per_law}) == 1:
         return per_law[0][1]
     return ", ".join(f"{u} for {c}" for c, u in per_law)
