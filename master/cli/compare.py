@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import COUPLINGS
-from .options import DEFAULTS, FMU_DIR, HelpFormatter
+from .options import DEFAULTS, FMU_DIR, HelpFormatter, add_output_options, selection_from_args
 from .paths import CliError
 
 
@@ -16,15 +16,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.jobs is not None and args.jobs < 1:
         raise CliError(f"--jobs {args.jobs} is not allowed: must be an integer >= 1")
+    selection = selection_from_args(args)
     summary = compare(out_dir=args.out, stop_time=args.stop_time, step=args.step,
                       tde_delay_steps=args.tde_delay_steps, coupling=args.coupling, fmu_dir=args.fmu_dir,
                       jobs=args.jobs, figures=not args.no_plot, log=lambda m: print(m, file=sys.stderr),
-                      force=args.force)
+                      force=args.force, output=selection)
     failed = [r for r in summary["results"] if r["status"] != "ok"]
     print(f"comparison of {len(summary['results'])} runs written to {args.out} in {summary['wall_s']:.1f} s "
           f"({summary['jobs']} processes)")
     print(f"  report  {summary['report']}")
-    print(f"  metrics {Path(args.out) / 'metrics.csv'} and metrics.md; {len(summary['figures'])} figures")
+    print(f"  metrics {Path(args.out) / 'metrics.csv'} and metrics.md; {len(summary['figures'])} figures"
+          + ("" if args.no_plot or selection.is_default else " (drawn from the full-rate runs)"))
     for r in failed:
         print(f"error: {r['scenario']} {r['controller']}: {r['status']}: {r['message']}", file=sys.stderr)
     return 2 if failed else 0
@@ -44,4 +46,5 @@ def register(subparsers: Any) -> None:
     c.add_argument("--no-plot", action="store_true", help="skip the figures")
     c.add_argument("--force", action="store_true",
                    help="replace the results of another comparison in --out (without it such a folder is refused)")
+    add_output_options(c, "each run's data file")
     c.set_defaults(func=cmd_compare)

@@ -8,6 +8,7 @@ from signal_fmu.reference import SCENARIOS
 
 from ..config import COUPLINGS, FMU_DIR, RunSpec, parse_set
 from ..registry import controllers
+from ..results.selection import FORMATS, OutputSelection
 
 DEFAULTS = RunSpec()
 COUPLING_HELP = ("gauss-seidel: the sampled controller's torque acts over the same step (the paper); jacobi: every "
@@ -57,3 +58,22 @@ def spec_from_args(args: argparse.Namespace, **fields: Any) -> RunSpec:
     fields.setdefault("coupling", getattr(args, "coupling", DEFAULTS.coupling))
     return RunSpec(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time, step=args.step,
                    tde_delay_steps=args.tde_delay_steps, overrides=parse_set(args.set), **fields)
+
+
+def add_output_options(parser: argparse.ArgumentParser, what: str = "the run's data file") -> None:
+    """Add --output-interval, --variables and --format: what ``what`` holds (:mod:`master.results.selection`)."""
+    parser.add_argument("--output-interval", type=float, default=None, metavar="DT",
+                        help=f"{what} holds the rows at t = k DT and the last row only; DT a whole multiple of the "
+                             "step [s] (default: every step); metrics and figures use every step")
+    parser.add_argument("--variables", nargs="+", default=None, metavar="NAME",
+                        help=f"the columns of {what} (time is always kept): component.variable with or without an "
+                             "index (plant.q: plant.q[1] and plant.q[2]) or a shell-style pattern ('controller.*'); "
+                             "default: every column")
+    parser.add_argument("--format", choices=FORMATS, default="csv",
+                        help=f"the format of {what}: csv, or parquet (the same values, the units in its schema "
+                             "metadata)")
+
+
+def selection_from_args(args: argparse.Namespace) -> OutputSelection:
+    """The output selection of the options of :func:`add_output_options`."""
+    return OutputSelection(args.output_interval, tuple(args.variables or ()), args.format)

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from ..cosim import StopRequest
-from .options import DEFAULTS, HelpFormatter, add_run_options, spec_from_args
+from .options import DEFAULTS, HelpFormatter, add_output_options, add_run_options, selection_from_args, spec_from_args
 from .paths import CliError
 
 
@@ -51,7 +51,7 @@ _IMPORTED = time.perf_counter()
 def cmd_run(args: argparse.Namespace) -> int:
     from fmu_support.paramspec import flat_dict
 
-    from ..cosim import run
+    from ..cosim import columns, run
     from ..results.figures import config_title
     from ..results.files import CsvSink, RunDir, run_stem, write_run
     from ..results.output import OutputProcess
@@ -61,6 +61,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.name is not None and (not args.name or args.name.startswith(".") or "/" in args.name
                                   or args.name != args.name.strip()):
         raise CliError(f"--name {args.name!r} is not allowed: give a file stem without '/' or a leading '.'")
+    selection = selection_from_args(args)
+    plan = selection.plan(columns(spec), spec.step)  # names and interval checked before anything runs
     stop = StopRequest()
     # the CSV and the figure are written by a child process beside the loop (entry() forks it before the heavy
     # imports); it imports matplotlib and lays the figure out while the FMUs are checked and loaded and the loop runs
@@ -68,7 +70,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     output.expect_figure(None if args.no_plot else (spec.n_steps() * spec.step, config_title(spec)))
     with output:
         from ..builder.fmus import build_all
-        from ..cosim import columns
         from ..results.units import column_units, missing_signal_fmus
 
         t0 = time.perf_counter()
@@ -78,21 +79,24 @@ def cmd_run(args: argparse.Namespace) -> int:
         units = column_units(columns(spec), args.fmu_dir, spec)
         build_check_s = time.perf_counter() - t0
         with RunDir(args.out) as work, stop_on_signals(stop) as caught:
-            sink = CsvSink(work.path / "rows.csv", output, planned_rows=spec.n_steps() + 1,
-                           controller_params=flat_dict(spec.controller_params))
+            sink = CsvSink(work.path / f"rows{selection.suffix}", output, planned_rows=spec.n_steps() + 1,
+                           controller_params=flat_dict(spec.controller_params), plan=plan,
+                           units={c: units[c] for c in plan.columns(columns(spec))})
             result = run(spec, fmu_paths=fmus, sink=sink, stop=stop, progress=progress)
             during_run = list(caught)
             result.timing.update(build_check_s=build_check_s, csv_s=sink.close_s)
             paths = write_run(result, args.out, plot=not args.no_plot, metrics=sink.metrics(),
-                              stem=args.name or run_stem(spec), csv=sink.path, work=work.path, output=output,
-                              units=units)
+                              stem=args.name or run_stem(spec, selection), streamed=sink.path, work=work.path,
+                              output=output, units=units, selection=selection)
     m = sink.metrics()
+    data = paths[selection.format]
+    rows = f"the {result.n_rows} completed rows" if plan.full else \
+        f"{sink.rows_written} of the {result.n_rows} completed rows"
     if result.status == "interrupted" and during_run:
-        print(f"interrupted by {signal.Signals(during_run[0]).name}: {result.message}; the {result.n_rows} "
-              f"completed rows are in {paths['csv']}", file=sys.stderr)
+        print(f"interrupted by {signal.Signals(during_run[0]).name}: {result.message}; {rows} are in {data}",
+              file=sys.stderr)
     elif not result.ok:
-        print(f"error: run {result.status}: {result.message}; the {result.n_rows} rows completed before that "
-              f"are in {paths['csv']}", file=sys.stderr)
+        print(f"error: run {result.status}: {result.message}; {rows} are in {data}", file=sys.stderr)
     if caught and not during_run:
         print(f"{signal.Signals(caught[0]).name} received while the results were written: they are complete",
               file=sys.stderr)
@@ -137,4 +141,5 @@ def register(subparsers: Any) -> None:
                    help="progress bar on stderr: --progress or 'on' always, 'off' never, 'auto' when stderr is a "
                         "terminal and the run takes > 2 s")
     r.add_argument("--no-plot", action="store_true", help="do not write the tracking-error PNG")
+    add_output_options(r)
     r.set_defaults(func=cmd_run)

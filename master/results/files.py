@@ -31,12 +31,14 @@ from typing import Any
 
 import numpy as np
 
-from ..config import RunSpec
+from ..config import RunSpec, run_id
 from ..cosim import BLOCK_ROWS
-from .csv_file import csv_header, csv_writer, format_rows, read_csv
+from .csv_file import csv_header, format_rows
+from .data_file import DataWriter, read_table, write_table
 from .figures import plot_tracking_error, run_title
 from .metrics import RunningMetrics, metrics_of
 from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess
+from .selection import OutputSelection, RowPlan
 
 
 def file_mode() -> int:
@@ -80,6 +82,16 @@ def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
         for k0 in range(0, len(data), BLOCK_ROWS):
             f.write(format_rows(data[k0:k0 + BLOCK_ROWS]))
     atomic_write(path, w)
+
+
+def write_data(path: Path, columns: list[str], data: np.ndarray, plan: RowPlan | None = None,
+               units: Mapping[str, str | None] | None = None) -> int:
+    """Write a run's data file (CSV, or Parquet for such a ``plan``) of ``data``, the rows and columns of ``plan``
+    (default: all, :func:`write_csv`); return the rows written."""
+    if plan is None or plan.full:
+        write_csv(path, columns, data)
+        return len(data)
+    return write_table(path, columns, data, plan, units, BLOCK_ROWS)
 
 
 TMP_DIR = ".cable-cosim-tmp"
@@ -144,40 +156,44 @@ def _stale(folder: Path) -> bool:
 
 
 class CsvSink:
-    """A :class:`master.cosim.Sink` that writes the rows to a CSV as they come and computes the run's metrics.
+    """A :class:`master.cosim.Sink` that writes the rows to a data file as they come and computes the run's metrics.
 
-    With ``output`` (a :class:`master.results.output.OutputProcess`) the rows go to that process, which formats
-    and writes them and keeps the run figure's columns of the run's ``planned_rows`` rows; the loop
-    then only copies each block into a pipe. ``close`` returns once the CSV is complete and keeps
-    its duration in ``close_s`` [s]. ``metrics()`` gives every metric of the rows written
+    The file holds the rows and columns of ``plan`` (:class:`master.results.selection.RowPlan`; default all, as
+    CSV) with the columns' ``units`` (Parquet keeps them); the metrics are those of every row given. With
+    ``output`` (a :class:`master.results.output.OutputProcess`) the rows go to that process, which writes
+    them and keeps the run figure's columns of the run's ``planned_rows`` rows; the loop then only copies
+    each block into a pipe. ``close`` returns once the file is complete and keeps its duration in
+    ``close_s`` [s]. ``metrics()`` gives every metric of the rows given
     (:class:`master.results.metrics.RunningMetrics`; ``controller_params`` gives M_bar).
     """
 
     def __init__(self, path: Path | str, output: OutputProcess | None = None, planned_rows: int = 0,
-                 controller_params: Mapping[str, Any] | None = None) -> None:
+                 controller_params: Mapping[str, Any] | None = None, plan: RowPlan | None = None,
+                 units: Mapping[str, str | None] | None = None) -> None:
         self.path = Path(path)
-        self._f: Any = None
+        self._writer: DataWriter | None = None
         self._output = output
         self._planned_rows = planned_rows
         self._params = dict(controller_params or {})
         self._metrics: RunningMetrics | None = None
+        self._plan = plan
+        self._units = dict(units) if units is not None else None
         self.rows = 0
         self.close_s = 0.0
 
     def open(self, columns: list[str]) -> None:
         self._metrics = RunningMetrics(columns, self._params)
         if self._output is not None:
-            self._output.open_csv(self.path, columns, self._planned_rows)
+            self._output.open_csv(self.path, columns, self._planned_rows, self._plan, self._units)
         else:
-            csv_writer()  # a missing CSV writer fails here, before the loop
-            self._f = open(self.path, "w", newline="")
-            self._f.write(csv_header(columns))
+            self._writer = DataWriter(self.path, columns, self._plan, self._units)
 
     def write(self, block: np.ndarray) -> None:
         if self._output is not None:
             self._output.write_rows(block)
         else:
-            self._f.write(format_rows(block))
+            assert self._writer is not None
+            self._writer.write(block)
         self.rows += len(block)
         assert self._metrics is not None
         self._metrics.add(block)
@@ -186,22 +202,26 @@ class CsvSink:
         t0 = time.perf_counter()
         if self._output is not None:
             self._output.close_csv()
-        else:
-            self._f.close()
+        elif self._writer is not None:
+            self._writer.close()
         self.close_s = time.perf_counter() - t0
+
+    @property
+    def rows_written(self) -> int:
+        """The rows in the data file: those of the plan of the rows given."""
+        return (self._plan or RowPlan()).rows_written(self.rows)
 
     def metrics(self) -> dict[str, Any]:
         return self._metrics.values() if self._metrics is not None and self.rows else {}
 
 
 def figure_table(result, path: Path, max_rows: int = FIGURE_ROWS) -> Columns:
-    """The run figure's columns of ``result``, read back from its CSV ``path`` in chunks (:class:`FigureRows`)."""
-    import pandas as pd
-
+    """The run figure's columns of ``result``, read back from its data file ``path`` (:class:`FigureRows`)."""
     columns = list(FIGURE_COLUMNS)
     rows = FigureRows(columns, result.n_rows, max_rows)
-    for chunk in pd.read_csv(path, usecols=columns, chunksize=max_rows):
-        rows.add(chunk[columns].to_numpy())
+    table = read_table(path, columns)
+    for k0 in range(0, len(table), max_rows):
+        rows.add(table.iloc[k0:k0 + max_rows].to_numpy())
     return rows.table()
 
 
@@ -221,21 +241,25 @@ def versions() -> dict[str, str]:
     return dict(_versions())
 
 
-def sidecar(result, csv_name: str, metrics: dict[str, Any], units: Mapping[str, str | None] | None = None
-            ) -> dict[str, Any]:
-    """The JSON sidecar of a run: status, configuration, parameter values, versions, timing, ``metrics`` and
-    the ``units`` of the CSV's columns (:func:`master.results.units.column_units`).
+def sidecar(result, data_name: str, metrics: dict[str, Any], units: Mapping[str, str | None] | None = None,
+            selection: OutputSelection | None = None, rows: int | None = None) -> dict[str, Any]:
+    """The JSON sidecar of a run: status, configuration, parameter values, versions, timing, ``metrics``, the
+    ``units`` of the data file's columns (:func:`master.results.units.column_units`) and its ``output``
+    selection (:class:`master.results.selection.OutputSelection`).
 
-    ``time_reached_s`` is the time of the last row in the CSV; ``config.overrides`` holds the --set values.
+    The data file is named under its format (``"csv": "STEM.csv"`` or ``"parquet": "STEM.parquet"``) and holds
+    ``rows`` rows (default: every completed row); ``time_reached_s`` is the time of the run's last completed
+    row; ``config.overrides`` holds the --set values.
     """
     spec = result.spec
     sim_time = result.sim_time
+    selection = selection or OutputSelection()
     return {
         "status": result.status,
         "message": result.message,
         "fmu_log": result.fmu_log,
-        "csv": csv_name,
-        "rows": int(result.n_rows),
+        selection.format: data_name,
+        "rows": int(result.n_rows if rows is None else rows),
         "time_reached_s": sim_time,
         "config": spec.to_dict(),
         "run_id": spec.run_id,
@@ -246,6 +270,7 @@ def sidecar(result, csv_name: str, metrics: dict[str, Any], units: Mapping[str, 
                    "real_time_factor": sim_time / result.wall_time if result.wall_time > 0 else None},
         "metrics": metrics,
         "units": None if units is None else dict(units),
+        "output": selection.to_dict(),
     }
 
 
@@ -263,62 +288,76 @@ def strict_json(obj: Any) -> Any:
 ENDINGS = ("interrupted", "failed", "diverged")  # a run that did not end "ok" writes <stem>_<status>.*
 
 
-def run_stem(spec: RunSpec) -> str:
-    """``<scenario>_<controller>``, with ``_<the run id's first 8 hex digits>`` when any setting differs from the
-    defaults (stop time, step, coupling, L, divergence limit, --set): two configurations never share a stem."""
+def run_stem(spec: RunSpec, selection: OutputSelection | None = None) -> str:
+    """``<scenario>_<controller>``, with ``_<8 hex digits>`` when any setting differs from the defaults: the run
+    id's (stop time, step, coupling, L, divergence limit, --set), or with an output selection (interval,
+    variables, format) the hash of both. Two configurations never share a stem."""
     stem = f"{spec.scenario}_{spec.controller}"
-    return stem if spec.is_default else f"{stem}_{spec.run_id[:8]}"
+    selection = selection or OutputSelection()
+    if selection.is_default:
+        return stem if spec.is_default else f"{stem}_{spec.run_id[:8]}"
+    return f"{stem}_{run_id({'run': spec.to_dict(), 'output': selection.to_dict()})[:8]}"
 
 
 def name_set(out_dir: Path, name: str) -> dict[str, Path]:
-    """The files of one result name: CSV, sidecar and figure."""
-    return {"csv": out_dir / f"{name}.csv", "json": out_dir / f"{name}.json",
+    """The files of one result name: the data file (CSV or Parquet), the sidecar and the figure."""
+    return {"csv": out_dir / f"{name}.csv", "parquet": out_dir / f"{name}.parquet", "json": out_dir / f"{name}.json",
             "png": out_dir / f"{name}_tracking_error.png"}
 
 
 def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None, *,
-              stem: str | None = None, csv: Path | None = None, work: Path | None = None,
-              output: OutputProcess | None = None, units: Mapping[str, str | None] | None = None) -> dict[str, Path]:
-    """Write CSV, sidecar JSON and (if possible) the tracking-error plot; returns the paths.
+              stem: str | None = None, streamed: Path | None = None, work: Path | None = None,
+              output: OutputProcess | None = None, units: Mapping[str, str | None] | None = None,
+              selection: OutputSelection | None = None) -> dict[str, Path]:
+    """Write the data file, the sidecar JSON and (if possible) the tracking-error plot; returns the paths by kind
+    (``csv`` or ``parquet``, ``json``, ``png``).
 
-    The files are ``<stem>.*`` for an "ok" run, else ``<stem>_<status>.*``
-    (``stem`` defaults to :func:`run_stem`). ``csv``: the run's CSV already
-    streamed into ``work`` (:class:`CsvSink`), then ``metrics`` must be given;
-    otherwise the CSV is written from ``result.data``. ``output``: the
-    :class:`master.output.OutputProcess` that wrote ``csv``; it draws the figure from the rows
-    it kept while the sidecar is put together. ``metrics`` default to
-    :func:`master.results.metrics.metrics_of`; ``units``: the columns' units for the sidecar
-    (:func:`master.results.units.column_units`). The sidecar's timing gets ``figure_s``, how long the
-    figure took after the loop [s] (and ``figure_draw_s``, the drawing in the
-    output process). Files are made in ``work`` (default: a :class:`RunDir` of
-    ``out_dir``) and renamed into ``out_dir``; the stale files of the name set
-    are removed, and an "ok" run also removes its stem's partial results.
+    The files are ``<stem>.*`` for an "ok" run, else ``<stem>_<status>.*`` (``stem`` defaults to
+    :func:`run_stem`). The data file holds the rows, columns and format of ``selection`` (default: every
+    row and column, CSV); ``streamed``: that file already written into ``work`` as the run went
+    (:class:`CsvSink` with the selection's plan), then ``metrics`` must be given; otherwise it is written
+    from ``result.data``. ``output``: the :class:`master.results.output.OutputProcess` that wrote it; it
+    draws the figure from the rows it kept while the sidecar is put together. ``metrics`` default to
+    :func:`master.results.metrics.metrics_of` (every row, whatever the selection keeps); ``units``: the
+    columns' units (:func:`master.results.units.column_units`). The sidecar's timing gets ``figure_s``, how
+    long the figure took after the loop [s] (and ``figure_draw_s``, the drawing in the output process).
+    Files are made in ``work`` (default: a :class:`RunDir` of ``out_dir``) and renamed into ``out_dir``; the
+    stale files of the name set are removed, and an "ok" run also removes its stem's partial results.
     """
     out_dir = Path(out_dir)
     if work is None:
         with RunDir(out_dir) as rd:
-            return write_run(result, out_dir, plot, metrics, stem=stem, csv=csv, work=rd.path, output=output,
-                             units=units)
-    stem = stem or run_stem(result.spec)
+            return write_run(result, out_dir, plot, metrics, stem=stem, streamed=streamed, work=rd.path,
+                             output=output, units=units, selection=selection)
+    selection = selection or OutputSelection()
+    plan = selection.plan(result.columns, result.spec.step, strict=False)
+    kept = plan.columns(result.columns)
+    kept_units = None if units is None else {c: units.get(c) for c in kept}
+    stem = stem or run_stem(result.spec, selection)
     name = stem if result.ok else f"{stem}_{result.status}"
     made = name_set(Path(work), name)
-    if csv is None:
-        write_csv(made["csv"], result.columns, result.data)
+    for kind in SUFFIX_KINDS:
+        if kind != selection.format:
+            del made[kind]
+    data_path = made[selection.format]
+    if streamed is None:
+        rows = write_data(data_path, result.columns, result.data, plan, kept_units)
         if metrics is None:
             metrics = metrics_of(result)
     else:
-        os.replace(csv, made["csv"])
+        os.replace(streamed, data_path)
+        rows = plan.rows_written(result.n_rows)
     assert metrics is not None
     drawn = plot and result.n_rows > 1
     t0 = time.perf_counter()
     if drawn and output is not None:
         output.draw(made["png"], run_title(result))
-    meta = sidecar(result, made["csv"].name, metrics, units)
+    meta = sidecar(result, data_path.name, metrics, kept_units, selection, rows)
     if drawn:
         if output is not None:
             meta["timing"]["figure_draw_s"] = output.wait_drawn()
         else:
-            table = result if csv is None else figure_table(result, made["csv"])
+            table = result if streamed is None else figure_table(result, data_path)
             plot_tracking_error(table, made["png"], run_title(result))
         meta["timing"]["figure_s"] = time.perf_counter() - t0
     else:
@@ -338,13 +377,21 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
     return {kind: final[kind] for kind in made}
 
 
+SUFFIX_KINDS = ("csv", "parquet")  # the kinds of a run's data file in name_set
+
+
 def read_result(path: Path | str) -> tuple[Any, dict[str, Any]]:
     """A run's results: its table (a pandas DataFrame, every float exactly as written) and its sidecar.
 
-    ``path`` is the run's CSV or its sidecar (``STEM.csv`` or ``STEM.json``); the other file is found
-    beside it by the sidecar's ``csv`` entry.
+    ``path`` is the run's data file or its sidecar (``STEM.csv``, ``STEM.parquet`` or ``STEM.json``); the
+    other file is found beside it by the sidecar's ``csv`` (or ``parquet``) entry.
     """
     path = Path(path)
     sidecar_path = path if path.suffix == ".json" else path.with_suffix(".json")
     meta = json.loads(sidecar_path.read_text())
-    return read_csv(sidecar_path.with_name(meta["csv"])), meta
+    return read_table(sidecar_path.with_name(data_name(meta))), meta
+
+
+def data_name(meta: Mapping[str, Any]) -> str:
+    """The file name of a run's data file, from its sidecar."""
+    return meta.get("csv") or meta["parquet"]

@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import DependencyError
-from .csv_file import csv_header, csv_writer, format_rows
+from .csv_file import csv_writer
+from .data_file import DataWriter
+from .selection import RowPlan
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
@@ -31,7 +33,8 @@ class OutputProcess:
 
     Forked (multiprocessing's "fork") before the run starts, it has what the parent has imported and
     no FMU. The loop sends it each block of rows through a pipe (:class:`CsvSink` with ``output``);
-    the child formats and writes them beside the loop and keeps the figure's columns
+    the child formats and writes them beside the loop (:class:`master.results.data_file.DataWriter`: the rows
+    and columns of the run's output selection, as CSV or Parquet) and keeps the figure's columns
     (:class:`FigureRows`). With ``figure`` it imports matplotlib at once, in a thread; told the
     figure to expect (:meth:`expect_figure`), it lays it out meanwhile
     (:class:`master.figures.TrackingFigure`), so that after the loop only the data are put in and drawn
@@ -74,9 +77,11 @@ class OutputProcess:
         """The run figure to lay out ahead: ``(t_end [s], title)`` of the run as planned, or None for no figure."""
         self._send(("layout", layout))
 
-    def open_csv(self, path: Path, columns: list[str], planned_rows: int) -> None:
-        """Open the CSV and write its header; an error of the child's (no pyarrow, a bad path) is raised here."""
-        self._send(("open", str(path), columns, planned_rows))
+    def open_csv(self, path: Path, columns: list[str], planned_rows: int, plan: RowPlan | None = None,
+                 units: dict[str, str | None] | None = None) -> None:
+        """Open the data file (CSV or Parquet, the rows and columns of ``plan``, default all) and write its header;
+        an error of the child's (no pyarrow, a bad path) is raised here."""
+        self._send(("open", str(path), columns, planned_rows, plan, units))
         self._reply()
 
     def write_rows(self, block: np.ndarray) -> None:
@@ -139,7 +144,7 @@ def _output_child(jobs: Any, replies: Any, parent_ends: tuple[Any, Any], figure:
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     draft = _FigureDraft() if figure else None
-    f: Any = None
+    writer: DataWriter | None = None
     rows: FigureRows | None = None
     width = 0
     error: BaseException | None = None
@@ -164,18 +169,19 @@ def _output_child(jobs: Any, replies: Any, parent_ends: tuple[Any, Any], figure:
                     if layout is None:  # no figure: the draft ends once matplotlib is imported
                         draft = None
                 elif kind == "open":
-                    _, path, columns, planned_rows = message
+                    _, path, columns, planned_rows, plan, units = message
                     width = len(columns)
                     rows = FigureRows(columns, planned_rows) if draft is not None else None
-                    f = open(path, "w", newline="")
-                    f.write(csv_header(columns))
+                    writer = DataWriter(path, columns, plan, units)
                 elif kind == "rows":
                     block = np.frombuffer(message[1], dtype=np.float64).reshape(-1, width)
-                    f.write(format_rows(block))
+                    assert writer is not None
+                    writer.write(block)
                     if rows is not None:
                         rows.add(block)
                 elif kind == "close":
-                    f.close()
+                    assert writer is not None
+                    writer.close()
                 elif kind == "draw":
                     _, path, title = message
                     t0 = time.perf_counter()

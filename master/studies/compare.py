@@ -30,6 +30,7 @@ from ..registry import get_controller
 from ..results import figures
 from ..results.files import atomic_write, run_table, versions, write_run
 from ..results.metrics import METRIC_COLUMNS, METRICS, STEADY_FROM, metrics_of, run_metrics
+from ..results.selection import OutputSelection
 from ..results.units import column_units, missing_signal_fmus, table_units, write_units
 from .engine import PlannedRun
 
@@ -48,11 +49,16 @@ FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, 
 def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, step: float = 1e-3,
             tde_delay_steps: int = 1, coupling: str = "gauss-seidel", fmu_dir: str = "fmus",
             controllers=None, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
-            figures: bool = True, log=print, client=None, force: bool = False) -> dict[str, Any]:
+            figures: bool = True, log=print, client=None, force: bool = False,
+            output: OutputSelection | None = None) -> dict[str, Any]:
     """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the runs.
 
-    ``jobs`` local worker processes run the 10 runs (or ``client``'s cluster); each run's CSV and
-    sidecar are the files of ``cable-cosim run``, written atomically as the run finishes. With
+    ``jobs`` local worker processes run the 10 runs (or ``client``'s cluster); each run's data file and
+    sidecar are the files of ``cable-cosim run``, written atomically as the run finishes; ``output``: the
+    rows, columns and format those files keep (:class:`master.results.selection.OutputSelection`; a name
+    of ``variables`` must select a column of at least one run). Metrics, figures and report are those of
+    the full-rate runs, whatever the files keep. ``force``: replace another comparison's results in
+    ``out_dir`` (:func:`claim_folder`). With
     ``figures`` each figure is a task on the same cluster, submitted as soon as the runs it draws
     are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
@@ -68,7 +74,9 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ConfigError(f"jobs = {jobs!r} is not allowed: must be an integer >= 1")
     jobs = jobs or max(1, min(len(planned), os.cpu_count() or 1))
-    configuration = {"runs": [p.spec.to_dict() for p in planned]}
+    output = output or OutputSelection()
+    check_selection(output, planned)
+    configuration = {"runs": [p.spec.to_dict() for p in planned], "output": output.to_dict()}
     claim_folder(out_dir, configuration, force)
     t0 = time.perf_counter()
     runs: list[dict] = []
@@ -82,12 +90,12 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
              "csv": None, "json": None, "status": row["status"], "message": row["message"], "rows": 0}
         if result is not None:
             paths = write_run(result, out_dir, plot=False, metrics=metrics_of(result), stem=stem,
-                              units=column_units(result.columns, fmu_dir, run.spec))
-            r.update(csv=str(paths["csv"]), json=str(paths["json"]), rows=len(result.data))
+                              units=column_units(result.columns, fmu_dir, run.spec), selection=output)
+            r.update(csv=str(paths[output.format]), json=str(paths["json"]), rows=len(result.data))
             if len(result.data):
                 tables[(r["scenario"], r["controller"])] = (run_table(result), json.loads(paths["json"].read_text()))
         else:
-            for stale in (out_dir / f"{stem}.csv", out_dir / f"{stem}.json"):
+            for stale in (out_dir / f"{stem}.csv", out_dir / f"{stem}.parquet", out_dir / f"{stem}.json"):
                 stale.unlink(missing_ok=True)
         runs.append(r)
         if drawing is not None:
@@ -126,14 +134,28 @@ def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int 
             for s in scenarios for c in run_order(chosen, s)]
 
 
+def check_selection(output: OutputSelection, planned: list[PlannedRun]) -> None:
+    """ConfigError (one line) for an output selection that does not fit the runs: an interval that is not a
+    multiple of the step, a variable that selects no column of any run."""
+    from ..cosim import columns
+
+    if planned:
+        output.stride(planned[0].spec.step)
+    output.keep(list(dict.fromkeys(c for p in planned for c in columns(p.spec))))
+
+
 def claim_folder(out_dir: Path, configuration: dict[str, Any], force: bool) -> None:
-    """Refuse an ``out_dir`` that holds another comparison's results (its compare.json) unless ``force``."""
+    """Refuse an ``out_dir`` that holds another comparison's results (its compare.json: other runs or another
+    output selection) unless ``force``."""
     previous = out_dir / "compare.json"
     try:
-        held = json.loads(previous.read_text()).get("runs")
+        data = json.loads(previous.read_text())
+        held: Any = {"runs": data.get("runs"), "output": data.get("output", OutputSelection().to_dict())}
+        if held["runs"] is None:
+            held = None
     except (OSError, ValueError, AttributeError):
         held = None if not previous.exists() else "unreadable"
-    if held is not None and held != configuration["runs"] and not force:
+    if held is not None and held != configuration and not force:
         raise ConfigError(f"--out {out_dir} holds the results of another comparison (its compare.json): choose "
                           "another folder, or pass --force to replace them")
 

@@ -10,6 +10,9 @@ A study file names the runs of a parameter study::
     tde_delay_steps = 1                         # L = n h
     divergence_limit = 100.0                    # rad (optional)
     save_series = false                         # per-run CSV + JSON, as `cable-cosim run` writes
+    output_interval = 0.01                      # s, with save_series: the rows at t = k DT (optional)
+    variables = ["plant.q", "controller.*"]     # with save_series: the columns kept (optional)
+    format = "parquet"                          # with save_series: csv (default) or parquet
 
     [grid]                                      # full factorial over every entry
     "controller.K_p[1]" = [20.0, 40.0]
@@ -52,6 +55,7 @@ from signal_fmu.reference import SCENARIOS
 from ..config import COUPLINGS, FMU_DIR, RunSpec, find_parameter
 from ..errors import ConfigError
 from ..registry import controllers as registered_controllers
+from ..results.selection import OutputSelection
 from .engine import PlannedRun
 
 if sys.version_info >= (3, 11):
@@ -59,8 +63,9 @@ if sys.version_info >= (3, 11):
 else:  # Python 3.10
     import tomli as tomllib
 
+OUTPUT_KEYS = ("output_interval", "variables", "format")  # the data files of save_series (OutputSelection)
 TOP_KEYS = {"controllers", "scenarios", "stop_time", "step", "coupling", "tde_delay_steps", "divergence_limit",
-            "save_series", "fmu_dir", "grid", "monte_carlo", "fixed"}
+            "save_series", "fmu_dir", "grid", "monte_carlo", "fixed", *OUTPUT_KEYS}
 DISTRIBUTIONS = ("uniform", "normal", "lognormal")
 MC_KEYS = {"samples", "seed", "sampling"}
 DELAY = "tde_delay_steps"
@@ -116,6 +121,7 @@ class Study:
     planned: list[PlannedRun] = dataclasses.field(default_factory=list)
     # (controller, scenario, grid point) -> the run_id of each sample, in design order (runs may repeat)
     sample_ids: dict[tuple, list[str]] = dataclasses.field(default_factory=dict)
+    output: OutputSelection = dataclasses.field(default_factory=OutputSelection)  # what save_series files keep
 
     @property
     def varied(self) -> list[str]:
@@ -266,7 +272,34 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
     study = Study(name, text, controllers, scenarios, stop_time, step, coupling, delay, divergence_limit,
                   save_series, fmu_dir, grid, distributions, samples, seed, sampling, fixed, draws)
     study.planned = _expand(study, fail)
+    study.output = _output(data, study, fail)
     return study
+
+
+def _output(data: dict[str, Any], study: Study, fail: Fail) -> OutputSelection:
+    """The output selection of the saved series (``output_interval``, ``variables``, ``format``), checked against
+    the study's runs: each variable must select a column of at least one of them."""
+    from ..cosim import columns
+
+    given = [k for k in OUTPUT_KEYS if k in data]
+    if not given:
+        return OutputSelection()
+    if not study.save_series:
+        fail(given[0], "is only allowed with save_series = true (it chooses what each run's saved file keeps)")
+    variables = data.get("variables", [])
+    if not isinstance(variables, list):
+        fail("variables", f"{variables!r} is not allowed: must be a list of names, e.g. [\"plant.q\", "
+                          "\"controller.*\"]")
+    key = "output_interval"
+    try:
+        selection = OutputSelection(data.get(key), tuple(variables), data.get("format", "csv"))
+        selection.stride(study.step)
+        key = "variables"
+        selection.keep(list(dict.fromkeys(c for p in study.planned for c in columns(p.spec))))
+    except ConfigError as exc:
+        where = "format" if str(exc).startswith("format") else key
+        fail(where, str(exc).replace("--variables ", "").replace("output-interval = ", ""))
+    return selection
 
 
 def _flatten(table: dict[str, Any], is_leaf: Callable[[Any], bool], prefix: str = "") -> dict[str, Any]:

@@ -13,8 +13,9 @@ Without a client, a ``LocalCluster`` (one single-threaded worker process per cor
 - **Results** (``out``): ``runs.csv`` gets one line per finished run, appended and flushed at
   once; ``study.json`` (the study file, versions, cluster, timing) is rewritten atomically;
   ``SUMMARY.md`` and the figures come from :mod:`master.studies.report` at the end. With
-  ``save_series = true`` each run also writes ``series/<run_id>/<scenario>_<controller>.csv``
-  and ``.json``, the files of ``cable-cosim run``, written by the client.
+  ``save_series = true`` each run also writes ``series/<run_id>/<stem>.csv`` (or ``.parquet``)
+  and ``.json``, the files of ``cable-cosim run`` (the rows, columns and format of the study's
+  ``output_interval``, ``variables`` and ``format``), written by the client.
 - **Resume.** ``resume=True`` keeps the complete lines of ``runs.csv`` (a line cut short by a
   kill is dropped) and submits only the runs whose ``run_id`` is not among them.
 """
@@ -252,7 +253,7 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
         if outcome["result"] is not None and out_dir is not None:
             result = outcome["result"]
             write_run(result, out_dir / "series" / run.run_id, plot=False, metrics=metrics_of(result),
-                      units=column_units(result.columns, study.fmu_dir, run.spec))
+                      units=column_units(result.columns, study.fmu_dir, run.spec), selection=study.output)
         bar.update(row["status"])
 
     try:

@@ -47,7 +47,7 @@ def test_the_top_level_keys_and_their_types(sidecar, fmu_dir):
     meta, out = sidecar
     types = {"status": str, "message": str, "fmu_log": str, "csv": str, "rows": int, "time_reached_s": float,
              "config": dict, "run_id": str, "controller_fmu": str, "parameters": dict, "versions": dict,
-             "timing": dict, "metrics": dict, "units": dict}
+             "timing": dict, "metrics": dict, "units": dict, "output": dict}
     assert set(meta) == set(types)
     for key, kind in types.items():
         assert type(meta[key]) is kind, (key, meta[key])
@@ -56,6 +56,7 @@ def test_the_top_level_keys_and_their_types(sidecar, fmu_dir):
     assert meta["rows"] == 501 == len(read_csv(out / meta["csv"]))
     assert meta["time_reached_s"] == 0.5
     assert meta["controller_fmu"] == "PidFontsm.fmu"
+    assert meta["output"] == {"output_interval": None, "variables": None, "format": "csv"}
 
 
 def test_the_config_is_the_run_config_given_and_its_id_its_hash(sidecar, fmu_dir):
