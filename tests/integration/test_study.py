@@ -12,12 +12,13 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from master.cli.main import main
 from master.results.csv_file import read_csv
-from master.results.metrics import METRIC_NAMES, run_metrics
+from master.results.metrics import METRIC_NAMES, metrics_of, run_metrics
 from master.studies.spec import load_study
 from master.studies.study import run_study
 from tests.integration.dask_cluster import dask_cluster
@@ -161,6 +162,12 @@ def test_without_resume_an_existing_runs_csv_is_kept(local_run, small, capsys):
     ('tde_delay_steps = 0\n', "error: study file bad.toml: pid1 sine: tde-delay-steps = 0 is not allowed"),
     ('step = "long"\n', "error: study file bad.toml: step: 'long' is not allowed: must be a number"),
     ('[grid\n', "error: study file bad.toml: not valid TOML"),
+    ('output_interval = 0.01\n', "error: study file bad.toml: output_interval: is only allowed with save_series = "
+                                 "true"),
+    ('save_series = true\nvariables = ["plant.qq"]\n', "error: study file bad.toml: variables: plant.qq is not "
+                                                       "allowed: it names no recorded column; did you mean plant.q?"),
+    ('save_series = true\noutput_interval = 0.0015\n', "error: study file bad.toml: output_interval: 0.0015 is not "
+                                                       "allowed: must be a whole multiple of the step h = 0.001 s"),
 ])
 def test_validation_errors_are_one_line_and_exit_2(tmp_path, capsys, body, message):
     path = tmp_path / "bad.toml"
@@ -231,3 +238,30 @@ def test_a_sobol_study_ranks_its_parameters_with_salib(tmp_path, client, fmu_dir
     assert "Sobol indices" in summary
     assert "| pid1 | sine | plant.m2 |" in summary.split("Sobol indices")[1]
     assert "| pid1 | sine | plant.F_v[1] |" in summary.split("Sobol indices")[1]
+
+
+def test_saved_series_keep_the_studys_output_selection(tmp_path, client, fmu_dir):
+    """save_series with output_interval, variables and format: each run's Parquet file holds the rows at
+    t = k DT of the run (made again here in this process), the selected columns and their units; the metrics
+    in runs.csv are those of the full-rate run."""
+    import pyarrow.parquet as pq
+
+    from master import RunSpec, run
+
+    path = tmp_path / "series.toml"
+    path.write_text(f'fmu_dir = "{fmu_dir}"\ncontrollers = ["pid1"]\nscenarios = ["sine"]\nstop_time = 0.2\n'
+                    'save_series = true\noutput_interval = 0.05\nvariables = ["plant.q", "controller.tau[2]"]\n'
+                    'format = "parquet"\n[grid]\n"plant.m2" = [1.0, 1.5]\n')
+    df = run_study(path, client=client, out=tmp_path / "out")
+    for _, row in df.iterrows():
+        (data,) = (tmp_path / "out" / "series" / row.run_id).glob("*.parquet")
+        table = pq.read_table(data)
+        assert table.column_names == ["time", "plant.q[1]", "plant.q[2]", "controller.tau[2]"]
+        spec = RunSpec(controller="pid1", stop_time=0.2, overrides={"plant.m2": row["plant.m2"]})
+        full = run(spec, fmu_dir)
+        expected = full.data[::50][:, [full.columns.index(c) for c in table.column_names]]
+        assert np.array_equal(np.column_stack([table[c].to_numpy() for c in table.column_names]), expected)
+        assert json.loads(table.schema.metadata[b"units"])["plant.q[1]"] == "rad"
+        meta = json.loads(data.with_suffix(".json").read_text())
+        assert meta["rows"] == 5 and meta["output"]["format"] == "parquet"
+        assert row["rms_e[1]"] == meta["metrics"]["rms_e[1]"] == metrics_of(full)["rms_e[1]"]
