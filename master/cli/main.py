@@ -31,13 +31,13 @@ def version() -> str:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    from . import build, compare, export, info, run, study, tune
+    from . import animate, build, compare, export, info, plot, run, study, tune
     from .options import HelpFormatter
 
     p = argparse.ArgumentParser(prog="cable-cosim", formatter_class=HelpFormatter, description=DESCRIPTION)
     p.add_argument("-V", "--version", action="version", version=f"cable-cosim {version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (build, run, compare, study, tune, info, export):
+    for module in (build, run, compare, study, tune, plot, animate, info, export):
         module.register(sub)
     return p
 

@@ -58,6 +58,15 @@ def check_fmu_file(path: str) -> None:
         raise CliError(f"{path} is not allowed: it is not an FMU (not a zip archive)")
 
 
+def check_result_file(path: str) -> None:
+    """Make sure ``path`` is a run's data file (or sidecar) that exists."""
+    p = Path(path)
+    if not p.exists():
+        raise CliError(f"{path}: no such file; give a run's data file, e.g. results/sine_pid_fontsm.csv")
+    if not p.is_file() or p.suffix not in (".csv", ".parquet", ".json"):
+        raise CliError(f"{path} is not allowed: give a run's data file (.csv or .parquet) or its sidecar (.json)")
+
+
 def check_paths(args: argparse.Namespace) -> None:
     """Check every output path of the command (and the FMU of ``info``) before anything runs."""
     command = args.command
@@ -70,3 +79,7 @@ def check_paths(args: argparse.Namespace) -> None:
         check_file_target(args.out, "--out")
     if command == "info":
         check_fmu_file(args.fmu)
+    if command in ("plot", "animate"):
+        check_result_file(args.result)
+        if args.out:
+            (check_folder if command == "plot" else check_file_target)(args.out, "--out")

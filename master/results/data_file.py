@@ -137,6 +137,15 @@ def read_table(path: Path | str, columns: Sequence[str] | None = None) -> Any:
     return pd.read_csv(path, usecols=list(columns), **kw)[list(columns)]
 
 
+def data_columns(path: Path | str) -> list[str]:
+    """The column names of a data file (its CSV header or Parquet schema), read without its rows."""
+    path = Path(path)
+    if path.suffix == ".parquet":
+        return list(parquet_module().read_schema(str(path)).names)
+    with open(path, newline="") as f:
+        return f.readline().rstrip("\r\n").split(",")
+
+
 def parquet_units(path: Path | str) -> dict[str, str | None]:
     """The units a Parquet data file carries in its schema metadata."""
     schema = parquet_module().read_schema(str(path))

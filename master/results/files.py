@@ -24,7 +24,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -33,8 +33,9 @@ import numpy as np
 
 from ..config import RunSpec, run_id
 from ..cosim import BLOCK_ROWS
+from ..errors import ConfigError
 from .csv_file import csv_header, format_rows
-from .data_file import DataWriter, read_table, write_table
+from .data_file import DataWriter, data_columns, read_table, write_table
 from .figures import plot_tracking_error, run_title
 from .metrics import RunningMetrics, metrics_of
 from .output import FIGURE_COLUMNS, FIGURE_ROWS, Columns, FigureRows, OutputProcess
@@ -380,16 +381,40 @@ def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str,
 SUFFIX_KINDS = ("csv", "parquet")  # the kinds of a run's data file in name_set
 
 
-def read_result(path: Path | str) -> tuple[Any, dict[str, Any]]:
+def read_result(path: Path | str, columns: Sequence[str] | None = None) -> tuple[Any, dict[str, Any]]:
     """A run's results: its table (a pandas DataFrame, every float exactly as written) and its sidecar.
 
     ``path`` is the run's data file or its sidecar (``STEM.csv``, ``STEM.parquet`` or ``STEM.json``); the
-    other file is found beside it by the sidecar's ``csv`` (or ``parquet``) entry.
+    other file is found beside it by the sidecar's ``csv`` (or ``parquet``) entry. ``columns``: only
+    those (a ConfigError names the first the file does not hold).
     """
     path = Path(path)
     sidecar_path = path if path.suffix == ".json" else path.with_suffix(".json")
-    meta = json.loads(sidecar_path.read_text())
-    return read_table(sidecar_path.with_name(data_name(meta))), meta
+    try:
+        meta = json.loads(sidecar_path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no sidecar {sidecar_path.name} beside it (it holds the run's configuration)") \
+            from None
+    except ValueError as exc:
+        raise ConfigError(f"{sidecar_path} is not a run's sidecar: not JSON ({exc})") from None
+    if not isinstance(meta, dict) or not ("csv" in meta or "parquet" in meta) or "config" not in meta:
+        raise ConfigError(f"{sidecar_path} is not a run's sidecar: it names no data file or configuration")
+    data = sidecar_path.with_name(data_name(meta))
+    if columns is not None:
+        held = data_columns(data)
+        missing = [c for c in columns if c not in held]
+        if missing:
+            output = meta.get("output") or {}
+            kept = f" (written with --variables {' '.join(output['variables'])})" if output.get("variables") else ""
+            raise ConfigError(f"{data.name} has no column {missing[0]}{kept}: this needs {', '.join(columns)}")
+    return read_table(data, columns), meta
+
+
+def run_title_of(meta: Mapping[str, Any]) -> str:
+    """The run figure's title of a run from its sidecar (as :func:`master.results.figures.run_title` makes it)."""
+    from .figures import config_title
+
+    return config_title(RunSpec(**meta["config"]), meta["status"], float(meta["time_reached_s"]))
 
 
 def data_name(meta: Mapping[str, Any]) -> str:
