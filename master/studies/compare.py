@@ -9,7 +9,8 @@ writes into the output folder:
 - the figures that correspond to the paper's Figures 3-16 (``fig03_...png``), drawn by tasks
   on the same Dask cluster as the runs they draw finish;
 - ``REPORT.md``: the paper's claims of section 4.2, one by one, against what
-  this simulation shows (verdicts computed from the metrics, with numbers).
+  this simulation shows (:mod:`master.studies.compare_report`: verdicts computed from the
+  metrics, with numbers, each naming its figure).
 """
 from __future__ import annotations
 
@@ -29,9 +30,10 @@ from ..registry import controllers as registered
 from ..registry import get_controller
 from ..results import figures
 from ..results.files import atomic_write, run_table, versions, write_run
-from ..results.metrics import METRIC_COLUMNS, METRICS, STEADY_FROM, metrics_of, run_metrics
+from ..results.metrics import METRIC_COLUMNS, STEADY_FROM, metrics_of, run_metrics
 from ..results.selection import OutputSelection
 from ..results.units import column_units, missing_signal_fmus, table_units, write_units
+from .compare_report import markdown_table, write_report
 from .engine import PlannedRun
 
 SCENARIOS_ORDER = ("sine", "triangle")
@@ -115,7 +117,9 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
         wall = time.perf_counter() - t0
         rows = metrics_rows(tables)
         write_metrics(rows, out_dir)
-        report = write_report(rows, tables, out_dir, planned[0].spec, wall, jobs)
+        report = write_report(rows, tables, out_dir, planned[0].spec, wall, jobs, drawn=figures,
+                              planned={s: [p.spec.controller for p in planned if p.spec.scenario == s]
+                                       for s in scenarios})
         fig_paths = drawing.write() if drawing is not None else []
     summary = {**configuration, "versions": versions(),
                "results": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall, "jobs": jobs,
@@ -173,14 +177,6 @@ def metrics_rows(tables) -> list[dict[str, Any]]:
     return rows
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, int):
-        return str(v)
-    return f"{v:.4g}"
-
-
 def write_metrics(rows, out_dir: Path) -> None:
     """``metrics.csv`` (with its units in ``metrics.units.json``) and ``metrics.md``."""
     cols = ["scenario", "controller", "joint", *METRIC_COLUMNS]
@@ -194,27 +190,6 @@ def write_metrics(rows, out_dir: Path) -> None:
     atomic_write(out_dir / "metrics.csv", csv_writer)
     write_units(out_dir / "metrics.csv", table_units(cols, sorted({r["controller"] for r in rows}, key=order.index)))
     atomic_write(out_dir / "metrics.md", lambda f: f.write(markdown_table(rows)))
-
-
-def markdown_table(rows, cols=("rms_e", "rms_e_steady", "max_abs_e_steady", "t_reach", "rms_tau", "max_abs_tau",
-                               "rms_tau_steady", "max_abs_tau_steady", "chattering", "k_hat_final", "k_hat_max",
-                               "tde_err_max", "tde_err_rms_steady", "singular_max", "singular_gt_10",
-                               "singular_gt_100")) -> str:
-    """The metrics as a Markdown table, each metric's unit in its column header."""
-    units = {c: "rad/s² or rad/s" if c.startswith("k_hat") else METRICS[c][0] for c in cols}
-    head = ["scenario", "controller", "joint", *(f"{c} [{units[c]}]" for c in cols)]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        lines.append("| " + " | ".join([r["scenario"], r["controller"], str(r["joint"])]
-                                       + [_fmt(r[c]) for c in cols]) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def metric_definitions() -> str:
-    """The definitions of the metrics table, as a Markdown list."""
-    lines = [f"- `{name}` [{u}]: {text}." for name, (u, text) in METRICS.items()]
-    return ("Per joint, over the recorded rows t_k = k h (t_0 = 0 included); an empty cell: not defined for "
-            "that controller.\n\n" + "\n".join(lines) + "\n")
 
 
 # -------------------------------------------------------------------- figures
@@ -417,127 +392,3 @@ def _van_zoom(table, title, half_width=0.04):
         axes[-1][j - 1].set_xlabel("time t [s]")
     figures.grid_title(fig, title)
     return fig
-
-
-# -------------------------------------------------------------------- report
-def _get(rows, s, c, j, key):
-    for r in rows:
-        if r["scenario"] == s and r["controller"] == c and r["joint"] == j:
-            return r[key]
-    return None
-
-
-COUPLING_NAMES = {"gauss-seidel": "Gauss-Seidel", "jacobi": "Jacobi", "dependency": "dependency-ordered"}
-
-
-def write_report(rows, tables, out_dir: Path, spec: RunSpec, wall: float, jobs: int) -> Path:
-    """``REPORT.md``: the paper's claims of section 4.2, one by one, against the runs of ``spec``'s settings."""
-    L = []
-    n_l = spec.tde_delay_steps
-    L.append("# The paper's comparison (section 4), reproduced through the FMUs\n")
-    L.append(f"Generated by `cable-cosim compare`: {spec.stop_time:g} s per run, h = {spec.step * 1e3:g} ms, "
-             f"L = {n_l} step{'s' if n_l > 1 else ''}, {COUPLING_NAMES[spec.coupling]} coupling, Table 1 parameters "
-             f"unchanged. Wall time of the whole comparison: "
-             f"{wall:.1f} s with {jobs} parallel process(es). The metrics (`metrics.csv`, `metrics.md`) are defined "
-             f"at the end of this report. Verdicts below are computed from the metrics.\n")
-    names = {c: spec.label for c, spec in registered().items()}
-    present = sorted({c for (_, c) in tables})
-    for s in SCENARIOS_ORDER:
-        if not any((s, c) in tables for c in registered()):
-            continue
-        L.append(f"\n## Simulation {'one (sine)' if s == 'sine' else 'two (triangle)'}\n")
-        # claim 1
-        L.append("**Claim: the proposed control gives the smallest steady-phase tracking error.**\n")
-        for j in (1, 2):
-            vals = {c: _get(rows, s, c, j, "rms_e_steady") for c in registered() if (s, c) in tables}
-            vals = {c: v for c, v in vals.items() if v is not None}
-            if not vals:
-                L.append(f"- joint {j}: no steady phase in this run (t <= 2 s).\n")
-                continue
-            order = sorted(vals, key=vals.__getitem__)
-            rank = ", ".join(f"{names[c]} {vals[c]:.3g} rad" for c in order)
-            verdict = "holds" if order[0] == "pid_fontsm" else f"does NOT hold: smallest is {names[order[0]]}"
-            L.append(f"- joint {j}, steady RMS of e (ascending): {rank}. The claim {verdict}.\n")
-        # claim 2: PIDs fastest at start, oscillating, worst in steady phase
-        L.append("\n**Claim: the PIDs converge fastest at the start but oscillate there, and are the worst in the "
-                 "steady phase.**\n")
-        for j in (1, 2):
-            reach = {c: _get(rows, s, c, j, "t_reach") for c in registered() if (s, c) in tables}
-            steady = {c: _get(rows, s, c, j, "rms_e_steady") for c in registered() if (s, c) in tables}
-            if not reach:
-                continue
-            rtxt = ", ".join(f"{names[c]} {reach[c]:.3g} s" if reach[c] is not None else f"{names[c]} never"
-                             for c in reach)
-            fastest = min((c for c in reach if reach[c] is not None), key=lambda c: reach[c], default=None)
-            pids = [c for c in ("pid1", "pid2") if c in reach]
-            fast_ok = fastest in pids
-            st = {c: v for c, v in steady.items() if v is not None}
-            worst2 = sorted(st, key=st.__getitem__)[-2:] if len(st) >= 2 else []
-            worst_ok = bool(pids) and set(worst2) == set(pids)
-            L.append(f"- joint {j}, first time |e| < 0.01 rad: {rtxt}. Fastest: "
-                     f"{names[fastest] if fastest else 'none'} -> fastest-start part "
-                     f"{'holds' if fast_ok else 'does NOT hold'}; the two worst steady RMS are "
-                     f"{', '.join(names[c] for c in worst2)} -> worst-steady part "
-                     f"{'holds' if worst_ok else 'does NOT hold'}.\n")
-        for c in ("pid1", "pid2"):
-            if (s, c) in tables:
-                table = tables[(s, c)][0]
-                t = np.asarray(table["time"])
-                e = np.asarray(table["reference.qd[1]"] - table["plant.q[1]"])
-                early = t < 2.0
-                sign_changes = int(np.count_nonzero(np.diff(np.sign(e[early])) != 0))
-                L.append(f"- {names[c]}, joint 1, t < 2 s: e changes sign {sign_changes} times, "
-                         f"min e {e[early].min():.3g} rad (overshoot below zero), peak |tau| "
-                         f"{_get(rows, s, c, 1, 'max_abs_tau'):.4g} N.m.\n")
-        # claim 3: Van's k_hat grows
-        if (s, "pid_nftsm") in tables:
-            table = tables[(s, "pid_nftsm")][0]
-            L.append("\n**Claim: Van's adaptive gain never decreases and keeps growing (over-estimation).**\n")
-            for j in (1, 2):
-                k = np.asarray(table[f"controller.k_hat[{j}]"])
-                t = np.asarray(table["time"])
-                nondecr = bool(np.all(np.diff(k) >= 0))
-                half = t >= t[-1] / 2
-                slope = (k[-1] - k[half][0]) / (t[-1] - t[half][0]) if half.sum() > 1 else float("nan")
-                L.append(f"- joint {j}: k_hat from {k[0]:.4g} to {k[-1]:.4g} (max {k.max():.4g}); non-decreasing: "
-                         f"{'yes' if nondecr else 'NO'}; mean growth rate over the second half of the run "
-                         f"{slope:.3g} rad/s².\n")
-            L.append("\n**Claim: Van's singular element |de|^(1-c_bar_2) spikes when de crosses zero.**\n")
-            for j in (1, 2):
-                de = np.asarray(table[f"reference.dqd[{j}]"] - table[f"plant.dq[{j}]"])
-                sg = np.asarray(table[f"controller.singular_term[{j}]"])
-                crossings = np.flatnonzero(np.diff(np.sign(de)) != 0)
-                at_cross = np.maximum(sg[crossings], sg[crossings + 1]) if crossings.size else np.array([])
-                med = float(np.median(sg))
-                L.append(f"- joint {j}: de crosses zero {crossings.size} times; |de|^(1-c2) max "
-                         f"{sg.max():.4g}, median {med:.3g}, median at a crossing "
-                         f"{(float(np.median(at_cross)) if at_cross.size else float('nan')):.3g}; steps above 10: "
-                         f"{_get(rows, s, 'pid_nftsm', j, 'singular_gt_10')}, above 100: "
-                         f"{_get(rows, s, 'pid_nftsm', j, 'singular_gt_100')}.\n")
-        # claim 5: proposed k_hat
-        if (s, "pid_fontsm") in tables:
-            table, meta = tables[(s, "pid_fontsm")]
-            L.append("\n**Claim: the proposed k_hat rises when |s2| is large and falls quickly when |s2| < Phi.**\n")
-            for j in (1, 2):
-                k = np.asarray(table[f"controller.k_hat[{j}]"])
-                s2 = np.abs(np.asarray(table[f"controller.s2[{j}]"]))
-                phi = meta["parameters"]["controller"][f"Phi[{j}]"]
-                dk = np.diff(k)
-                big, small = s2[:-1] >= phi, s2[:-1] < phi
-                inside = (k[:-1] > meta["parameters"]["controller"][f"k_1_min[{j}]"]) & \
-                    (k[:-1] < meta["parameters"]["controller"][f"k_1_max[{j}]"])
-                up = np.mean(dk[big] > 0) if big.any() else float("nan")
-                down = np.mean(dk[small & inside] < 0) if (small & inside).any() else float("nan")
-                L.append(f"- joint {j}: steps with |s2| >= Phi: {int(big.sum())}, k_hat rose in {100 * up:.0f} % "
-                         f"of them; steps with |s2| < Phi strictly inside the bounds: {int((small & inside).sum())}, "
-                         f"k_hat fell in {100 * down:.0f} % of them; k_hat range [{k.min():.4g}, {k.max():.4g}], "
-                         f"final {k[-1]:.4g}.\n")
-    L.append("\n## Metrics\n\n")
-    L.append(markdown_table(rows))
-    L.append("\n" + metric_definitions())
-    if present:
-        L.append("\nControllers: " + "; ".join(f"`{c}` = {names[c]}" for c in registered() if c in present)
-                 + ".\n")
-    p = out_dir / "REPORT.md"
-    atomic_write(p, lambda f: f.write("".join(L)))
-    return p

@@ -15,7 +15,8 @@ import pytest
 
 from master.config import RunSpec
 from master.results.csv_file import read_csv
-from master.studies.compare import metrics_rows, write_metrics, write_report
+from master.studies.compare import metrics_rows, write_metrics
+from master.studies.compare_report import write_report
 
 pytestmark = pytest.mark.fmu
 
@@ -106,6 +107,7 @@ def test_compare_without_figures_imports_no_matplotlib_and_reports_what_its_csvs
     again.mkdir()
     rows = metrics_rows(tables)
     write_metrics(rows, again)
-    write_report(rows, tables, again, RunSpec(stop_time=2.1), summary["wall_s"], summary["jobs"])
+    write_report(rows, tables, again, RunSpec(stop_time=2.1), summary["wall_s"], summary["jobs"], drawn=False,
+                 planned={s: [c for (sc, c) in tables if sc == s] for s in ("sine", "triangle")})
     for name in ("REPORT.md", "metrics.csv", "metrics.md"):
         assert (again / name).read_text() == (tmp_path / name).read_text(), name
