@@ -49,6 +49,7 @@ class RunResult:
     timing: dict[str, float]
     n_rows: int = -1  # -1: len(data)
     fmu_log: str = ""  # the failing FMU's last log messages, tracebacks included
+    divergence: dict[str, Any] | None = None  # a diverged run: when, what, the limit and the state (Divergence)
 
     def __post_init__(self) -> None:
         if self.n_rows < 0:
@@ -167,7 +168,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     the run ends with status "interrupted" after the rows completed so far. ``progress``: a bar on
     stderr (None: when stderr is a terminal, once the run has taken 2 s).
     """
-    from .coupling import STEPS, ClosedLoop, Divergence
+    from .coupling import STEPS, ClosedLoop, Divergence, plant_divergence
     from .fmi import FmuError, FmuInstance
 
     fmu = spec.controller_spec.fmu
@@ -180,6 +181,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     stopped = (stop if stop is not None else StopRequest()).is_set
 
     status, message, fmu_log = "ok", "", ""
+    divergence: dict[str, Any] | None = None
     k = k_done = -1
     written = last = 0  # rows given to the sink; the first row of the last block
     timing = {}
@@ -229,12 +231,15 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     except _Stopped:
         status, message, k_done = "interrupted", f"stopped at t = {k * h:.6g} s (step {k} of {n})", k
     except Divergence as exc:
-        status, message, k_done = "diverged", str(exc), k
+        status, message, k_done, divergence = "diverged", str(exc), k, exc.details
     except FmuError as exc:
-        # the plant FMU refuses a step whose state runs away (PlantDiverged): the run diverged
-        status = "diverged" if "PlantDiverged" in exc.reason else "failed"
-        message = f"at t = {k * h:.6g} s (step {k}): {exc}" if k >= 0 else str(exc)
         fmu_log = exc.log
+        if "PlantDiverged" in exc.reason:  # the plant FMU refuses a step whose state runs away: the run diverged
+            diverged = plant_divergence(exc.reason, k * h)
+            status, message, divergence = "diverged", str(diverged), diverged.details
+        else:
+            status = "failed"
+            message = f"at t = {k * h:.6g} s (step {k}): {exc}" if k >= 0 else str(exc)
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user" + (f" at t = {k * h:.6g} s" if k >= 0 else "")
     finally:
@@ -250,13 +255,14 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     timing["wall_s"] = wall
     if sink is None:
         return RunResult(spec, names, data[: k_done + 1].copy(), status, message, wall, timing,
-                         fmu_log=fmu_log)
+                         fmu_log=fmu_log, divergence=divergence)
     if k_done + 1 > written:
         sink.write(data[written: k_done + 1])
         last = written
     block = data[last: k_done + 1].copy()
     sink.close(status)
-    return RunResult(spec, names, block, status, message, wall, timing, n_rows=k_done + 1, fmu_log=fmu_log)
+    return RunResult(spec, names, block, status, message, wall, timing, n_rows=k_done + 1, fmu_log=fmu_log,
+                     divergence=divergence)
 
 
 class _Stopped(Exception):

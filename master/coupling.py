@@ -50,6 +50,7 @@ sample t_k); the torque in row k is the one applied over [t_k, t_k + h].
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -64,7 +65,49 @@ NO_TDE = (0.0, 0.0, 0.0, 0.0)
 
 
 class Divergence(Exception):
-    """The plant's state or the controller's torque left the admissible range (the message says how)."""
+    """The plant's state or the controller's torque left the admissible range.
+
+    The message is one short line: when, which joint's quantity, its value and the limit. ``details`` holds
+    the same as data and the state at that time (``{"t": s, "variable": "plant.q[1]", "value": .., "limit":
+    "|q| < 100 rad", "state": {name: value}}``), for the run's sidecar.
+    """
+
+    def __init__(self, message: str, details: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.details = details or {}
+
+
+#: the plant state of PlantDiverged's message, in its order, with its units
+PLANT_STATE = (("q[1]", "rad"), ("q[2]", "rad"), ("dq[1]", "rad/s"), ("dq[2]", "rad/s"), ("theta[1]", "rad"),
+               ("theta[2]", "rad"), ("dtheta[1]", "rad/s"), ("dtheta[2]", "rad/s"))
+
+
+def plant_divergence(reason: str, t: float) -> Divergence:
+    """The :class:`Divergence` of the plant FMU's PlantDiverged error ``reason`` (its step from ``t`` [s]): the
+    first state variable beyond the plant's bound (or not finite), with the state and torque it reports."""
+    from plant_fmu.kernels import MAX_STATE
+
+    def number(text: str) -> float:
+        try:
+            return float(text)
+        except ValueError:
+            return math.nan
+
+    state_text = re.search(r"rad/s: \[([^\]]*)\]", reason)
+    values = [number(v) for v in state_text.group(1).split(",")] if state_text else []
+    tau = re.search(r"\(tau = ([^,]+), ([^ ]+) N\.m\)", reason)
+    state = {f"plant.{name}": v for (name, _), v in zip(PLANT_STATE, values)}
+    if tau:
+        state.update({"controller.tau[1]": number(tau.group(1)), "controller.tau[2]": number(tau.group(2))})
+    where = f"the plant diverged in the step from t = {t:.6g} s"
+    for (name, unit), v in zip(PLANT_STATE, values):
+        if not abs(v) <= MAX_STATE:
+            base, joint = name[:-3], name[-2]
+            limit = f"|{base}| <= {MAX_STATE:g} {unit}"
+            return Divergence(f"{where}: joint {joint} {base} = {v:.4g} {unit}, beyond the plant's bound {limit}",
+                              {"t": t, "variable": f"plant.{name}", "value": v, "limit": limit, "state": state})
+    cause = reason.split(": ", 1)[-1] if "Error:" in reason else "its arithmetic failed"
+    return Divergence(f"{where}: {cause}", {"t": t, "variable": None, "value": None, "limit": None, "state": state})
 
 
 class ClosedLoop:
@@ -132,12 +175,27 @@ class ClosedLoop:
         """Raise Divergence unless |q_i| < limit, dq finite and tau finite."""
         q1, q2, dq1, dq2 = y
         limit, isfinite = self.limit, math.isfinite
-        if not (abs(q1) < limit and abs(q2) < limit and isfinite(dq1) and isfinite(dq2)):
-            raise Divergence(f"the plant diverged at t = {k * self.h:.6g} s: q = ({q1:.6g}, {q2:.6g}) rad, "
-                             f"dq = ({dq1:.6g}, {dq2:.6g}) rad/s (limit |q| < {limit} rad)")
-        if not (isfinite(tau[0]) and isfinite(tau[1])):
-            raise Divergence(f"the controller's torque is not finite at t = {k * self.h:.6g} s: "
-                             f"tau = ({tau[0]!r}, {tau[1]!r}) N.m")
+        if not (abs(q1) < limit and abs(q2) < limit and isfinite(dq1) and isfinite(dq2)
+                and isfinite(tau[0]) and isfinite(tau[1])):
+            raise self.divergence(k, y, tau)
+
+    def divergence(self, k: int, y: tuple[float, float, float, float], tau: tuple[float, float]) -> Divergence:
+        """The Divergence that :meth:`check` raises at row k: the first quantity out of range, the state in
+        its details."""
+        t, (q1, q2, dq1, dq2) = k * self.h, y
+        state = {"plant.q[1]": q1, "plant.q[2]": q2, "plant.dq[1]": dq1, "plant.dq[2]": dq2,
+                 "controller.tau[1]": tau[0], "controller.tau[2]": tau[1]}
+        checks = [(f"plant.q[{i}]", v, f"|q| < {self.limit:g} rad", abs(v) < self.limit) for i, v in ((1, q1), (2, q2))]
+        checks += [(f"plant.dq[{i}]", v, "finite", math.isfinite(v)) for i, v in ((1, dq1), (2, dq2))]
+        checks += [(f"controller.tau[{i}]", v, "finite", math.isfinite(v)) for i, v in ((1, tau[0]), (2, tau[1]))]
+        name, value, limit = next((n, v, lim) for n, v, lim, ok in checks if not ok)
+        component, _, variable = name.partition(".")
+        base, joint = variable[:-3], variable[-2]
+        unit = {"q": "rad", "dq": "rad/s", "tau": "N.m"}[base]
+        who = "the plant diverged" if component == "plant" else "the controller's torque is not finite"
+        beyond = f"beyond the limit {limit}" if limit != "finite" else "not finite"
+        return Divergence(f"{who} at t = {t:.6g} s: joint {joint} {base} = {value:.4g} {unit}, {beyond}",
+                          {"t": t, "variable": name, "value": value, "limit": limit, "state": state})
 
     def apply_torque(self, k: int, tau: tuple[float, float]) -> None:
         """tau (row k's) over [t_k, t_k + h]: into the TDE buffer and the plant's input."""

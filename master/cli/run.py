@@ -90,13 +90,14 @@ def cmd_run(args: argparse.Namespace) -> int:
                               output=output, units=units, selection=selection)
     m = sink.metrics()
     data = paths[selection.format]
-    rows = f"the {result.n_rows} completed rows" if plan.full else \
-        f"{sink.rows_written} of the {result.n_rows} completed rows"
+    completed = f"{result.n_rows} completed row{'s' if result.n_rows != 1 else ''}"
+    rows = f"the {completed}" if plan.full else f"{sink.rows_written} of the {completed}"
     if result.status == "interrupted" and during_run:
         print(f"interrupted by {signal.Signals(during_run[0]).name}: {result.message}; {rows} are in {data}",
               file=sys.stderr)
     elif not result.ok:
-        print(f"error: run {result.status}: {result.message}; {rows} are in {data}", file=sys.stderr)
+        print(f"error: run {result.status}: {result.message}; {rows} are in {data}, details in "
+              f"{paths['json'].name}", file=sys.stderr)
     if caught and not during_run:
         print(f"{signal.Signals(caught[0]).name} received while the results were written: they are complete",
               file=sys.stderr)

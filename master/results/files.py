@@ -248,7 +248,9 @@ def sidecar(result, data_name: str, metrics: dict[str, Any], units: Mapping[str,
     ``units`` of the data file's columns (:func:`master.results.units.column_units`) and its ``output``
     selection (:class:`master.results.selection.OutputSelection`).
 
-    The data file is named under its format (``"csv": "STEM.csv"`` or ``"parquet": "STEM.parquet"``) and holds
+    ``divergence``: for a diverged run, when, which variable, its value and limit, and the state then
+    (:class:`master.coupling.Divergence`); ``fmu_log``: the failing FMU's last messages in full. The data
+    file is named under its format (``"csv": "STEM.csv"`` or ``"parquet": "STEM.parquet"``) and holds
     ``rows`` rows (default: every completed row); ``time_reached_s`` is the time of the run's last completed
     row; ``config.overrides`` holds the --set values.
     """
@@ -259,6 +261,7 @@ def sidecar(result, data_name: str, metrics: dict[str, Any], units: Mapping[str,
         "status": result.status,
         "message": result.message,
         "fmu_log": result.fmu_log,
+        "divergence": getattr(result, "divergence", None),
         selection.format: data_name,
         "rows": int(result.n_rows if rows is None else rows),
         "time_reached_s": sim_time,

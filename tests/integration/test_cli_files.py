@@ -90,11 +90,18 @@ def test_every_run_removes_the_stale_files_of_its_name_set(fmu_dir, tmp_path):
     (tmp_path / "x_diverged_tracking_error.png").write_text("stale")
     bad = run(fmu_dir, tmp_path, "--no-plot", "--name", "x", "--stop-time", "2", "--divergence-limit", "10",
               "--set", "controller.M_bar[1]=50", "--set", "controller.M_bar[2]=50")
-    assert bad.returncode == 2 and bad.stderr.startswith("error: run diverged")
+    assert bad.returncode == 2 and bad.stderr.startswith("error: run diverged: the plant diverged ")
+    assert bad.stderr.count("\n") == 1, bad.stderr  # one line; the state and the FMU's log in the JSON
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{STEM}.csv", f"{STEM}.json", "x_diverged.csv",
                                                          "x_diverged.json"]
     meta = json.loads((tmp_path / "x_diverged.json").read_text())
     assert meta["status"] == "diverged" and meta["rows"] == len(read_csv(tmp_path / "x_diverged.csv"))
+    divergence = meta["divergence"]
+    assert divergence["t"] == meta["time_reached_s"]  # the step from the last row written is the one refused
+    assert divergence["state"][divergence["variable"]] == divergence["value"] and len(divergence["state"]) >= 6
+    assert f"{divergence['value']:.4g}" in meta["message"] and divergence["limit"] in meta["message"]
+    assert len(meta["message"]) < 130 and meta["message"] in bad.stderr
+    assert "PlantDiverged" in meta["fmu_log"] or divergence["variable"].startswith(("plant.q", "controller.tau"))
 
 
 @pytest.mark.parametrize("flag", [["--progress"], ["--progress", "on"]])

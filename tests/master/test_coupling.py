@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ctypes
+import math
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import pytest
 from controller_fmu.base import INPUT_NAMES
 from master.config import COUPLINGS
 from master.cosim import PLANT_OUTPUTS, TDE_OUTPUTS
-from master.coupling import STEPS, ClosedLoop, Divergence, dependency_order
+from master.coupling import STEPS, ClosedLoop, Divergence, dependency_order, plant_divergence
 from signal_fmu.reference import REFERENCE_OUTPUTS
 from signal_fmu.tde_buffer import TdeBuffer
 
@@ -115,6 +116,45 @@ def test_divergence_is_raised_at_the_row_it_is_seen(coupling):
     STEPS[coupling](loop, 0)
     with pytest.raises(Divergence, match=r"the plant diverged at t = 0.001 s"):
         STEPS[coupling](loop, 1)
+
+
+@pytest.mark.parametrize("y, tau, message, variable", [
+    ((1.5, 0.0, 0.0, 0.0), (1.0, 1.0), "the plant diverged at t = 0.002 s: joint 1 q = 1.5 rad, beyond the limit "
+                                       "|q| < 1.25 rad", "plant.q[1]"),
+    ((0.0, -2.0, 0.0, 0.0), (1.0, 1.0), "the plant diverged at t = 0.002 s: joint 2 q = -2 rad, beyond the limit "
+                                        "|q| < 1.25 rad", "plant.q[2]"),
+    ((0.0, 0.0, 0.0, float("nan")), (1.0, 1.0), "the plant diverged at t = 0.002 s: joint 2 dq = nan rad/s, not "
+                                                "finite", "plant.dq[2]"),
+    ((0.0, 0.0, 0.0, 0.0), (float("inf"), 1.0), "the controller's torque is not finite at t = 0.002 s: joint 1 tau "
+                                                "= inf N.m, not finite", "controller.tau[1]"),
+])
+def test_a_divergence_is_one_short_line_with_the_state_in_its_details(y, tau, message, variable):
+    data = np.zeros((3, len(COLUMNS)))
+    loop = ClosedLoop(Fmu("plant", []), Fmu("controller", []), TdeBuffer(1, H), data, COLUMNS, H, 1.25)
+    with pytest.raises(Divergence) as exc:
+        loop.check(2, y, tau)
+    assert str(exc.value) == message
+    details = exc.value.details
+    assert details["t"] == 2 * H and details["variable"] == variable
+    expected = {"plant.q[1]": y[0], "plant.q[2]": y[1], "plant.dq[1]": y[2], "plant.dq[2]": y[3],
+                "controller.tau[1]": tau[0], "controller.tau[2]": tau[1]}
+    assert {k: repr(v) for k, v in details["state"].items()} == {k: repr(v) for k, v in expected.items()}  # nan too
+    loop.check(2, (1.2, -1.2, 1e300, -1e300), (1e300, -1e300))  # inside the limits: no divergence
+
+
+def test_the_plants_divergence_names_the_first_state_beyond_its_bound():
+    reason = ("plant: do_step raised PlantDiverged: the plant diverged in the step from t = 0.004 s (tau = "
+              "-69572065.6, 551403960.1 N.m): plant state is not finite or beyond |q|, |dq|, |theta|, |dtheta| <= "
+              "1e+09 rad, rad/s: [-758.7, 2777.1, -38403822518.5, 78390367251.3, -20.3, 959.1, -178719.4, nan]")
+    d = plant_divergence(reason, 0.004)
+    assert str(d) == ("the plant diverged in the step from t = 0.004 s: joint 1 dq = -3.84e+10 rad/s, beyond the "
+                      "plant's bound |dq| <= 1e+09 rad/s")
+    assert d.details["variable"] == "plant.dq[1]" and d.details["value"] == -38403822518.5
+    state = d.details["state"]
+    assert list(state)[:8] == ["plant.q[1]", "plant.q[2]", "plant.dq[1]", "plant.dq[2]", "plant.theta[1]",
+                               "plant.theta[2]", "plant.dtheta[1]", "plant.dtheta[2]"]
+    assert state["plant.theta[2]"] == 959.1 and math.isnan(state["plant.dtheta[2]"])
+    assert (state["controller.tau[1]"], state["controller.tau[2]"]) == (-69572065.6, 551403960.1)
 
 
 def test_every_coupling_has_a_step():
