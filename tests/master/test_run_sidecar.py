@@ -45,9 +45,9 @@ def parameters_of(fmu: Path) -> dict[str, str]:
 
 def test_the_top_level_keys_and_their_types(sidecar, fmu_dir):
     meta, out = sidecar
-    types = {"status": str, "message": str, "fmu_log": str, "divergence": type(None), "csv": str, "rows": int, "time_reached_s": float,
-             "config": dict, "run_id": str, "controller_fmu": str, "parameters": dict, "versions": dict,
-             "timing": dict, "metrics": dict, "units": dict, "output": dict}
+    types = {"status": str, "message": str, "fmu_log": str, "divergence": type(None), "csv": str, "rows": int,
+             "time_reached_s": float, "config": dict, "run_id": str, "controller_fmu": str, "parameters": dict,
+             "versions": dict, "timing": dict, "metrics": dict, "units": dict, "output": dict}
     assert set(meta) == set(types)
     for key, kind in types.items():
         assert type(meta[key]) is kind, (key, meta[key])
