@@ -7,8 +7,12 @@
   indices from SALib when the study samples with ``sampling = "sobol"``).
 - ``steady_rms_box.png``: box plots of the steady RMS error per controller and scenario, one
   panel per joint, log axis.
-- ``steady_rms_vs_<name>.png``: the steady RMS error of joint 1 against each varied parameter
-  (colour: controller, marker: scenario).
+- ``steady_rms_vs_<name>.png``: the steady RMS error of joint 1 against each varied parameter, of a
+  grid or a Monte Carlo study (colour: controller, marker: scenario).
+
+An empty cell of SUMMARY.md says why it is empty: a rho needs at least 3 ok runs in which both the
+parameter and the error take more than one value; Sobol indices need a ``sampling = "sobol"`` design
+whose every run ended ok.
 """
 from __future__ import annotations
 
@@ -48,21 +52,37 @@ def summary_rows(df, study: Study) -> list[dict[str, Any]]:
 
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
     import pandas as pd
-    if len(x) < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+    if _undefined(x, y):
         return math.nan
     return float(pd.Series(x).rank().corr(pd.Series(y).rank()))
 
 
+def _undefined(x: np.ndarray, y: np.ndarray) -> str:
+    """Why Spearman's rho of (x, y) is not defined ("" if it is)."""
+    if len(x) < 3:
+        return f"{len(x)} ok run(s) with a steady-phase error: Spearman's rho needs at least 3"
+    if np.ptp(x) == 0:
+        return "the parameter takes one value in these runs"
+    if np.ptp(y) == 0:
+        return "the error takes one value in these runs"
+    return ""
+
+
 def influence(df, study: Study) -> list[dict[str, Any]]:
-    """Spearman rank correlation of each varied parameter with the steady RMS error, per controller x scenario."""
+    """Spearman rank correlation of each varied parameter with the steady RMS error, per controller x scenario;
+    ``note`` says why a rho is empty (NaN)."""
     out = []
     for c, s in ((c, s) for c in study.controllers for s in study.scenarios):
         ok = df[(df["controller"] == c) & (df["scenario"] == s) & (df["status"] == "ok")]
         for name in study.varied:
             r: dict[str, Any] = {"controller": c, "scenario": s, "parameter": name}
+            why = {}
             for j in (1, 2):
                 sub = ok[[name, f"{METRIC}[{j}]"]].dropna()
-                r[f"rho[{j}]"] = _spearman(sub[name].to_numpy(dtype=float), sub[f"{METRIC}[{j}]"].to_numpy(dtype=float))
+                x, y = sub[name].to_numpy(dtype=float), sub[f"{METRIC}[{j}]"].to_numpy(dtype=float)
+                r[f"rho[{j}]"] = _spearman(x, y)
+                why[j] = _undefined(x, y)
+            r["note"] = why[1] if why[1] == why[2] else "; ".join(f"joint {j}: {w}" for j, w in why.items() if w)
             out.append(r)
     return out
 
@@ -114,21 +134,34 @@ def write_report(df, study: Study, out_dir: Path) -> list[Path]:
         lines.append(f"| {r['controller']} | {r['scenario']} | {r['runs']} | {100 * r['failed'] / n:.1f} % "
                      f"| {100 * r['diverged'] / n:.1f} % | " + " | ".join(
                          _g(r[f"{k}[{j}]"]) for j in (1, 2) for k in ("median", "p90", "max")) + " |")
-    if study.varied and len(df) > 2:
+    if not study.varied:
+        lines += ["", "No parameter varies between the runs: there is no influence to rank."]
+    elif len(df) > 2:
         lines += ["", "Influence on the steady RMS error: Spearman rank correlation over the ok runs, per controller "
-                      "and scenario, strongest (joint 1) first:", "",
-                  "| controller | scenario | parameter | rho[1] | rho[2] |", "|---|---|---|---|---|"]
+                      "and scenario, strongest (joint 1) first; an empty rho: the note says why:", "",
+                  "| controller | scenario | parameter | rho[1] | rho[2] | note |", "|---|---|---|---|---|---|"]
         order = {c: k for k, c in enumerate(study.controllers)}
         for r in sorted(influence(df, study), key=lambda r: (order[r["controller"]], r["scenario"],
                                                              -abs(np.nan_to_num(r["rho[1]"])))):
             lines.append(f"| {r['controller']} | {r['scenario']} | {r['parameter']} | {_g(r['rho[1]'])} "
-                         f"| {_g(r['rho[2]'])} |")
+                         f"| {_g(r['rho[2]'])} | {r['note']} |")
+    else:
+        lines += ["", f"Influence of the parameters: not ranked: Spearman's rank correlation needs at least 3 runs "
+                      f"per controller and scenario, and this study has {len(df)} run(s)."]
     if study.sampling == "sobol":
         idx = sobol_indices(df, study)
         lines += ["", "Sobol indices of log10 steady RMS error, joint 1 (SALib, first order S1 and total ST):", "",
                   "| controller | scenario | parameter | S1 | ST |", "|---|---|---|---|---|"]
         for r in idx:
             lines.append(f"| {r['controller']} | {r['scenario']} | {r['parameter']} | {_g(r['S1'])} | {_g(r['ST'])} |")
+        done = {(r["controller"], r["scenario"]) for r in idx}
+        left = [f"{c} {s}" for c in study.controllers for s in study.scenarios if (c, s) not in done]
+        if left:
+            lines += ["", f"No Sobol indices for {', '.join(left)}: SALib's estimator needs every run of the design "
+                          "to end ok with a steady phase, and some did not."]
+    elif study.varied:
+        lines += ["", "Sobol indices: computed for a Monte Carlo study with sampling = \"sobol\" (SALib's design) "
+                      "only; this study " + ("is a grid" if not study.distributions else "samples at random") + "."]
     atomic_write(out_dir / "SUMMARY.md", lambda f: f.write("\n".join(lines) + "\n"))
     return make_figures(df, study, out_dir)
 
@@ -163,7 +196,7 @@ def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
     fig.suptitle(f"{study.path}: steady-phase RMS error per controller and scenario (ok runs)", fontsize=9)
     save(fig, "steady_rms_box.png")
 
-    if study.distributions:
+    if study.varied:
         for name in study.varied:
             fig = new_figure(figsize=(6.5, 4.2))
             ax = fig.subplots()

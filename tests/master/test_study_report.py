@@ -198,11 +198,11 @@ def test_summary_md_lists_the_influences_strongest_first(spearman_case):
     study, df, text = spearman_case
     table = summary_table(text, "| controller | scenario | parameter | rho[1] | rho[2] |")
     expected = {(r["controller"], r["parameter"]): r for r in influence(df, study)}
-    assert table[0] == ["pid1", "sine", "plant.m2", "-1", "1"]
+    assert table[0] == ["pid1", "sine", "plant.m2", "-1", "1", ""]
     assert [c[0] for c in table] == ["pid1", "pid1", "tde_smc", "tde_smc"]
     for cells in table:
         r = expected[(cells[0], cells[2])]
-        assert cells[3:] == [g(r["rho[1]"]), g(r["rho[2]"])]
+        assert cells[3:] == [g(r["rho[1]"]), g(r["rho[2]"]), ""]
     for a, b in ((table[0], table[1]), (table[2], table[3])):
         assert abs(float(a[3])) >= abs(float(b[3]))
 
@@ -255,3 +255,30 @@ def test_summary_md_prints_the_sobol_indices(sobol_case):
     table = summary_table(text, "| controller | scenario | parameter | S1 | ST |")
     assert table == [[r["controller"], r["scenario"], r["parameter"], g(r["S1"]), g(r["ST"])]
                      for r in sobol_indices(df, study)]
+
+
+# ------------------------------------------------------------------ a grid study
+@pytest.mark.parametrize("values", [[1.0, 1.5], [1.0, 1.25, 1.5]])
+def test_a_grid_study_draws_the_error_against_its_parameter_and_says_why_a_rho_is_empty(tmp_path, values):
+    study = parse_study({"controllers": ["pid1", "tde_smc"], "scenarios": ["sine"], "stop_time": 3.0,
+                         "grid": {"plant": {"m2": values}}}, "grid.toml")
+    df = runs_table(study, lambda spec: (1e-3 * spec["varied"]["plant.m2"], 2e-3))  # joint 2 constant
+    paths = write_report(df, study, tmp_path)
+    assert tmp_path / "steady_rms_vs_plant.m2.png" in paths and (tmp_path / "steady_rms_vs_plant.m2.png").is_file()
+    text = (tmp_path / "SUMMARY.md").read_text()
+    assert 'Sobol indices: computed for a Monte Carlo study with sampling = "sobol"' in text and "is a grid" in text
+    if len(values) == 2:  # 2 runs per controller: no rho, and the note says why
+        table = summary_table(text, "| controller | scenario | parameter | rho[1] | rho[2] | note |")
+        assert table[0] == ["pid1", "sine", "plant.m2", "", "",
+                            "2 ok run(s) with a steady-phase error: Spearman's rho needs at least 3"]
+    else:
+        table = summary_table(text, "| controller | scenario | parameter | rho[1] | rho[2] | note |")
+        assert table[0] == ["pid1", "sine", "plant.m2", "1", "", "joint 2: the error takes one value in these runs"]
+
+
+def test_a_study_of_two_runs_says_why_nothing_is_ranked(tmp_path):
+    study = parse_study({"controllers": ["pid1"], "scenarios": ["sine"], "stop_time": 3.0,
+                         "grid": {"plant": {"m2": [1.0, 1.5]}}}, "two.toml")
+    write_report(runs_table(study, lambda spec: (1e-3, 2e-3)), study, tmp_path)
+    assert "Influence of the parameters: not ranked: Spearman's rank correlation needs at least 3 runs per " \
+           "controller and scenario, and this study has 2 run(s)." in (tmp_path / "SUMMARY.md").read_text()
