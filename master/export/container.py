@@ -6,7 +6,9 @@ outputs, ``plant_q_1`` for ``plant.q[1]`` (:func:`port_name`).
 """
 from __future__ import annotations
 
+import logging
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -15,6 +17,35 @@ from pathlib import Path
 from ..config import RunSpec
 from ..errors import ConfigError
 from .loop import COMPONENTS, LoopSpec, connections, recorded_signals, start_value_text
+
+
+class ToolboxLog(logging.Handler):
+    """Hands fmu-manipulation-toolbox's warnings and errors to ``log``, named as the toolbox's.
+
+    Its "Loop of links through the embedded FMU 'X'" warnings are expected for this loop and are told
+    once, with what they mean (:meth:`summary`).
+    """
+
+    LOOP = re.compile(r"Loop of links through the embedded FMU '([^']+)'")
+
+    def __init__(self, log: Callable[[str], None] | None) -> None:
+        super().__init__(logging.WARNING)
+        self.log = log
+        self.loops: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        message = record.getMessage()
+        if (loop := self.LOOP.match(message)) is not None:
+            self.loops.append(loop.group(1))
+        elif self.log is not None:
+            self.log(f"fmu-manipulation-toolbox: {message}")
+
+    def summary(self) -> None:
+        if self.loops and self.log is not None:
+            self.log(f"fmu-manipulation-toolbox: the loops of links through {' and '.join(self.loops)} are cut for "
+                     "the container's initialization, as expected: the feedback plant -> controller -> plant and "
+                     "controller -> TdeDelay -> controller starts from the FMUs' start values, the initial exchange "
+                     "of every Jacobi engine (the results match 'cable-cosim run --coupling jacobi')")
 
 
 def port_name(component: str, variable: str) -> str:
@@ -35,8 +66,6 @@ def export_container(run: RunSpec, out: Path | str, fmu_dir: Path | str = "fmus"
     except ImportError:  # pragma: no cover - depends on the installation
         raise ConfigError("export-container needs fmu-manipulation-toolbox: pip install fmu-manipulation-toolbox") \
             from None
-    import logging
-
     out = Path(out).resolve()
     if out.suffix != ".fmu":
         raise ConfigError(f"--out {str(out)!r} is not allowed: a container FMU's file name must end in .fmu")
@@ -64,13 +93,19 @@ def export_container(run: RunSpec, out: Path | str, fmu_dir: Path | str = "fmus"
             for name, value in spec.parameters[comp].items():
                 node.add_start_value(names[comp], name, start_value_text(value))
         fmt_logger = logging.getLogger("fmu_manipulation_toolbox")
-        level = fmt_logger.level
+        level, propagate = fmt_logger.level, fmt_logger.propagate
+        handler = ToolboxLog(log)
+        fmt_logger.addHandler(handler)
+        fmt_logger.propagate = False  # its warnings reach ``log`` explained, not Python's bare last-resort handler
         if log is None:
             fmt_logger.setLevel(logging.ERROR)
         try:
             node.make_fmu(tmp)
         finally:
+            fmt_logger.removeHandler(handler)
             fmt_logger.setLevel(level)
+            fmt_logger.propagate = propagate
+        handler.summary()
         built = tmp / f"{identifier}.fmu"
         tmp_dest = out.with_name(f".{out.name}.tmp{os.getpid()}")
         shutil.copyfile(built, tmp_dest)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -143,8 +144,21 @@ def load_study(path: Path | str, fmu_dir: str | None = None) -> Study:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"study file {path.name}: not valid TOML: {exc}") from None
+        raise StudyError(f"study file {path.name}: not valid TOML: {exc}{_toml_hint(str(exc), text)}") from None
     return parse_study(data, path.name, text, fmu_dir)
+
+
+def _toml_hint(message: str, text: str) -> str:
+    """A hint for the TOML error ``message`` of ``text``: a key with an index (``controller.K_p[1] = 50``) must be
+    quoted (``"controller.K_p[1]" = 50``), for TOML reads ``[`` as the start of a table's name."""
+    where = re.search(r"at line (\d+)", message)
+    lines = text.splitlines()
+    if where is None or not 1 <= int(where.group(1)) <= len(lines):
+        return ""
+    key = re.match(r"\s*([A-Za-z0-9_.\-]+\[[^\]=]*\][^=\s]*)\s*=", lines[int(where.group(1)) - 1])
+    if key is None:
+        return ""
+    return f"; a name with an index must be quoted: write \"{key.group(1)}\" = ..."
 
 
 def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu_dir: str | None = None, *,

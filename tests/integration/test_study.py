@@ -162,6 +162,9 @@ def test_without_resume_an_existing_runs_csv_is_kept(local_run, small, capsys):
     ('tde_delay_steps = 0\n', "error: study file bad.toml: pid1 sine: tde-delay-steps = 0 is not allowed"),
     ('step = "long"\n', "error: study file bad.toml: step: 'long' is not allowed: must be a number"),
     ('[grid\n', "error: study file bad.toml: not valid TOML"),
+    ('[grid]\ncontroller.K_p[1] = [20, 40]\n', "error: study file bad.toml: not valid TOML: Expected '=' after a key "
+                                               "in a key/value pair (at line 5, column 15); a name with an index must "
+                                               "be quoted: write \"controller.K_p[1]\" = ..."),
     ('output_interval = 0.01\n', "error: study file bad.toml: output_interval: is only allowed with save_series = "
                                  "true"),
     ('save_series = true\nvariables = ["plant.qq"]\n', "error: study file bad.toml: variables: plant.qq is not "

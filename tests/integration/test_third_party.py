@@ -285,7 +285,7 @@ def test_fmpy_ssp_runner_starts_every_connection_at_zero(mixed_ssp, mixed_ours):
 
 # ------------------------------------------------------------- container FMU
 @pytest.mark.parametrize("mt", [False, True], ids=["mono-thread", "multi-thread"])
-def test_container_fmu_of_the_loop_runs_in_fmpy_like_our_jacobi_master(fmu_dir, tmp_path, mixed_ours, mt):
+def test_container_fmu_of_the_loop_runs_in_fmpy_like_our_jacobi_master(fmu_dir, tmp_path, mixed_ours, mt, capsys):
     """The container steps its FMUs in parallel mode: set inputs, doStep, get outputs, for all (Jacobi),
     after initializing them in link order and propagating the initial outputs (initial exchange)."""
     pytest.importorskip("fmu_manipulation_toolbox", reason="fmu-manipulation-toolbox cannot be installed here")
@@ -298,6 +298,11 @@ def test_container_fmu_of_the_loop_runs_in_fmpy_like_our_jacobi_master(fmu_dir, 
     argv = ["export-container", "--stop-time", repr(T), "--step", repr(H), "--fmu-dir", str(fmu_dir),
             "--out", str(out)] + (["--mt"] if mt else []) + _set_args(MIXED)
     assert main(argv) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert not [line for line in err if line.startswith("Loop of links")]  # the toolbox's lines, explained once:
+    toolbox = [line for line in err if line.startswith("fmu-manipulation-toolbox: ")]
+    assert len(toolbox) == 1 and "loops of links through tde.fmu and controller.fmu are cut for the container's " \
+        "initialization, as expected" in toolbox[0], err
     assert validate_fmu(str(out)) == []
     columns, ours = mixed_ours
     outputs = {c: port_name(*c.split(".", 1)) for c in columns if c != "time"}
