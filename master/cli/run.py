@@ -55,6 +55,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..results.figures import config_title
     from ..results.files import CsvSink, RunDir, run_stem, write_run
     from ..results.output import OutputProcess
+    from ..results.space import Need, check_space, is_no_space, no_space
 
     progress = {"auto": None, "on": True, "off": False}[args.progress]
     spec = spec_from_args(args, divergence_limit=args.divergence_limit)  # before any build: bad input fails fast
@@ -63,6 +64,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError(f"--name {args.name!r} is not allowed: give a file stem without '/' or a leading '.'")
     selection = selection_from_args(args)
     plan = selection.plan(columns(spec), spec.step)  # names and interval checked before anything runs
+    need = Need(plan.rows_written(spec.n_steps() + 1), len(plan.columns(columns(spec))), selection.format)
+    check_space(args.out, need)
     stop = StopRequest()
     # the CSV and the figure are written by a child process beside the loop (entry() forks it before the heavy
     # imports); it imports matplotlib and lays the figure out while the FMUs are checked and loaded and the loop runs
@@ -78,16 +81,21 @@ def cmd_run(args: argparse.Namespace) -> int:
                          log=lambda m: print(m, file=sys.stderr))
         units = column_units(columns(spec), args.fmu_dir, spec)
         build_check_s = time.perf_counter() - t0
-        with RunDir(args.out) as work, stop_on_signals(stop) as caught:
-            sink = CsvSink(work.path / f"rows{selection.suffix}", output, planned_rows=spec.n_steps() + 1,
-                           controller_params=flat_dict(spec.controller_params), plan=plan,
-                           units={c: units[c] for c in plan.columns(columns(spec))})
-            result = run(spec, fmu_paths=fmus, sink=sink, stop=stop, progress=progress)
-            during_run = list(caught)
-            result.timing.update(build_check_s=build_check_s, csv_s=sink.close_s)
-            paths = write_run(result, args.out, plot=not args.no_plot, metrics=sink.metrics(),
-                              stem=args.name or run_stem(spec, selection), streamed=sink.path, work=work.path,
-                              output=output, units=units, selection=selection)
+        try:
+            with RunDir(args.out) as work, stop_on_signals(stop) as caught:
+                sink = CsvSink(work.path / f"rows{selection.suffix}", output, planned_rows=spec.n_steps() + 1,
+                               controller_params=flat_dict(spec.controller_params), plan=plan,
+                               units={c: units[c] for c in plan.columns(columns(spec))})
+                result = run(spec, fmu_paths=fmus, sink=sink, stop=stop, progress=progress)
+                during_run = list(caught)
+                result.timing.update(build_check_s=build_check_s, csv_s=sink.close_s)
+                paths = write_run(result, args.out, plot=not args.no_plot, metrics=sink.metrics(),
+                                  stem=args.name or run_stem(spec, selection), streamed=sink.path, work=work.path,
+                                  output=output, units=units, selection=selection)
+        except OSError as exc:  # the files are made in the run's own folder: a full disk replaced nothing
+            if is_no_space(exc):
+                raise no_space(args.out, need, "nothing was written into it, the earlier results are kept") from None
+            raise
     m = sink.metrics()
     data = paths[selection.format]
     completed = f"{result.n_rows} completed row{'s' if result.n_rows != 1 else ''}"

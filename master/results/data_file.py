@@ -85,6 +85,16 @@ class DataWriter:
         else:
             self._f.close()
 
+    def abort(self) -> None:
+        """Close the file without writing what is pending (after an error; the file is then incomplete)."""
+        for f in (self._f, self._parquet):
+            try:
+                if f is not None:
+                    f.close()
+            except Exception:
+                pass
+        self._f = self._parquet = None
+
     def _put(self, rows: np.ndarray) -> None:
         if not len(rows):
             return

@@ -192,6 +192,8 @@ def _output_child(jobs: Any, replies: Any, parent_ends: tuple[Any, Any], figure:
                     value = time.perf_counter() - t0
             except Exception as exc:
                 error = exc
+                if writer is not None:  # the file is given up: its space is freed when the parent removes it
+                    writer.abort()
         if kind in ("open", "close", "draw"):
             reply = ("error", error) if error is not None else ("ok", value)
             try:

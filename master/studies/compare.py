@@ -32,6 +32,7 @@ from ..results import figures
 from ..results.files import atomic_write, run_table, versions, write_run
 from ..results.metrics import METRIC_COLUMNS, STEADY_FROM, metrics_of, run_metrics
 from ..results.selection import OutputSelection
+from ..results.space import Need, check_space, is_no_space, no_space
 from ..results.units import column_units, missing_signal_fmus, table_units, write_units
 from .compare_report import markdown_table, write_report
 from .engine import PlannedRun
@@ -80,6 +81,8 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     check_selection(output, planned)
     configuration = {"runs": [p.spec.to_dict() for p in planned], "output": output.to_dict()}
     claim_folder(out_dir, configuration, force)
+    need = results_need(planned, output, figures)
+    check_space(out_dir, need, "nothing was run")
     t0 = time.perf_counter()
     runs: list[dict] = []
     tables: dict[tuple[str, str], tuple[dict[str, np.ndarray], dict]] = {}  # (scenario, controller) -> (table, sidecar)
@@ -107,25 +110,48 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                 f"{r['wall_s'] or 0.0:6.1f} s  ({time.perf_counter() - t0:6.1f} s elapsed)"
                 + (f"  {r['message']}" if r["status"] != "ok" else ""))
 
-    # the cluster first: its workers start while the FMUs are checked (and built if stale)
-    with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
-        build_all(fmu_dir, names=["CablePlant", *dict.fromkeys(get_controller(name).fmu for name in controllers),
-                                  *missing_signal_fmus(fmu_dir)], log=(lambda m: log(m)) if log else None)
-        if figures:
-            drawing = FigureTasks(c, scenarios, controllers, out_dir)
-        execute(planned, c, fmu_dir, True, on_done)
-        wall = time.perf_counter() - t0
-        rows = metrics_rows(tables)
-        write_metrics(rows, out_dir)
-        report = write_report(rows, tables, out_dir, planned[0].spec, wall, jobs, drawn=figures,
-                              planned={s: [p.spec.controller for p in planned if p.spec.scenario == s]
-                                       for s in scenarios})
-        fig_paths = drawing.write() if drawing is not None else []
-    summary = {**configuration, "versions": versions(),
-               "results": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall, "jobs": jobs,
-               "figures": [str(p) for p in fig_paths], "report": str(report)}
-    atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
+    try:
+        # the cluster first: its workers start while the FMUs are checked (and built if stale)
+        with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
+            build_all(fmu_dir, names=["CablePlant", *dict.fromkeys(get_controller(name).fmu for name in controllers),
+                                      *missing_signal_fmus(fmu_dir)], log=(lambda m: log(m)) if log else None)
+            if figures:
+                drawing = FigureTasks(c, scenarios, controllers, out_dir)
+            execute(planned, c, fmu_dir, True, on_done)
+            wall = time.perf_counter() - t0
+            rows = metrics_rows(tables)
+            write_metrics(rows, out_dir)
+            report = write_report(rows, tables, out_dir, planned[0].spec, wall, jobs, drawn=figures,
+                                  planned={s: [p.spec.controller for p in planned if p.spec.scenario == s]
+                                           for s in scenarios})
+            fig_paths = drawing.write() if drawing is not None else []
+        summary = {**configuration, "versions": versions(),
+                   "results": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall,
+                   "jobs": jobs, "figures": [str(p) for p in fig_paths], "report": str(report)}
+        atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
+    except OSError as exc:  # every file is written whole, then renamed into place
+        if is_no_space(exc):
+            raise no_space(out_dir, need, f"the files of the {len(runs)} run(s) written before are complete, no "
+                                          "file is half written and the others are as they were") from None
+        raise
     return summary
+
+
+FIGURE_BYTES = 400_000  # a comparison figure's PNG, at most
+SIDECAR_BYTES = 20_000  # a run's JSON sidecar, at most
+
+
+def results_need(planned: list[PlannedRun], output: OutputSelection, figures: bool) -> Need:
+    """The space a comparison's files need: each run's data file and sidecar, the figures, the metrics and report."""
+    from ..cosim import columns
+
+    needs = []
+    for p in planned:
+        plan = output.plan(columns(p.spec), p.spec.step, strict=False)
+        needs.append(Need(plan.rows_written(p.spec.n_steps() + 1), len(plan.columns(columns(p.spec))),
+                          output.format, extra=SIDECAR_BYTES))
+    shown = sum(len(scenario_figures(s)) for s in {p.spec.scenario for p in planned}) if figures else 0
+    return Need.total(needs, extra=shown * FIGURE_BYTES + 200_000)
 
 
 def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int = 1, coupling: str = "gauss-seidel",

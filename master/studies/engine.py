@@ -33,6 +33,7 @@ import contextlib
 import dataclasses
 import hashlib
 import inspect
+import logging
 import os
 import shutil
 import tempfile
@@ -160,7 +161,9 @@ def open_client(client: Any = None, scheduler: str | None = None, workers: int |
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
                           "distributed.scheduler.worker-saturation": 1.0}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+        # silence_logs: the workers' warnings (such as those of the tasks cancelled when a command stops) stay off
+        # the command's stderr, whose failures are one line; a run's own failure is its row
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
                                dashboard_address=":0" if dashboard else None)
     try:
         with Client(cluster) as c:

@@ -34,6 +34,7 @@ from typing import Any
 
 from ..results.files import atomic_write, strict_json, versions, write_run
 from ..results.metrics import METRIC_NAMES, metrics_of
+from ..results.space import Need, check_space, is_no_space, no_space
 from ..results.units import column_units, missing_signal_fmus, table_units, write_units
 from .engine import PlannedRun, execute, fmu_payloads, open_client
 from .spec import Study, StudyError, load_study
@@ -150,6 +151,26 @@ def claim_folder(out_dir: Path, study: Study, columns: list[str], resume: bool, 
     return False
 
 
+SERIES_SIDECAR_BYTES = 20_000  # a saved run's JSON sidecar, at most
+RUNS_CSV_LINE_BYTES = 1_000  # a line of runs.csv, at most
+
+
+def series_need(todo: list[PlannedRun], study: Study) -> Need:
+    """The space the runs ``todo`` need in the study's folder: their lines of runs.csv and, with save_series,
+    their data files and sidecars."""
+    from ..cosim import columns
+
+    lines = RUNS_CSV_LINE_BYTES * len(todo) + 100_000  # and study.json, SUMMARY.md, the figures
+    if not study.save_series or not todo:
+        return Need(0, 0, study.output.format, extra=lines)
+    needs = []
+    for p in todo:
+        plan = study.output.plan(columns(p.spec), p.spec.step, strict=False)
+        needs.append(Need(plan.rows_written(p.spec.n_steps() + 1), len(plan.columns(columns(p.spec))),
+                          study.output.format, extra=SERIES_SIDECAR_BYTES))
+    return Need.total(needs, extra=lines)
+
+
 def columns_of(study: Study) -> list[str]:
     return ["run_id", "controller", "scenario", *study.varied, "status", "message", "wall_s", *METRIC_NAMES]
 
@@ -222,8 +243,12 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         fresh = claim_folder(out_dir, study, columns, resume, force)
+        held = set() if fresh else {r[0] for r in list(csv.reader(io.StringIO(held_lines(out_dir / "runs.csv"))))[1:]}
+        need = series_need([p for p in planned if p.run_id not in held], study)
+        check_space(out_dir, need, "nothing was run")
         table = RunsCsv(out_dir / "runs.csv", columns, resume=True, fresh=fresh)  # claim_folder refused the rest
     todo = [p for p in planned if table is None or p.run_id not in table.done]
+    need = series_need(todo, study)
     fmus = ["CablePlant", *dict.fromkeys(get_controller(c).fmu for c in study.controllers)]
     build_all(study.fmu_dir, names=[*fmus, *(missing_signal_fmus(study.fmu_dir) if study.save_series else [])],
               log=log)
@@ -268,6 +293,12 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
     except KeyboardInterrupt:
         meta["status"] = "interrupted"
         raise
+    except OSError as exc:
+        if out_dir is not None and is_no_space(exc):  # runs.csv keeps each run's line whole, as it is appended
+            meta["status"] = "no space left on device"
+            raise no_space(out_dir, need, f"the {len(rows)} run(s) done are in runs.csv (--resume continues the "
+                                          "study once there is room)") from None
+        raise
     finally:
         bar.close()
         wall = time.perf_counter() - t0
@@ -276,7 +307,11 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
         done = len(rows) if table is None else table.runs_added()
         meta["timing"] = {"wall_s": wall, "runs_done": done,
                           "runs_per_minute": 60.0 * done / wall if wall > 0 else None, "loop_s_sum": sum(loop_s)}
-        write_meta()
+        try:
+            write_meta()
+        except OSError as exc:
+            if not is_no_space(exc):
+                raise
     if out_dir is None:
         df = pd.DataFrame(rows, columns=columns)
     else:
