@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..config import RunSpec, run_id
-from ..cosim import BLOCK_ROWS
+from ..cosim import BLOCK_ROWS, RunResult
 from ..errors import ConfigError
 from .csv_file import csv_header, format_rows
 from .data_file import DataWriter, data_columns, read_table, write_table
@@ -216,7 +216,7 @@ class CsvSink:
         return self._metrics.values() if self._metrics is not None and self.rows else {}
 
 
-def figure_table(result, path: Path, max_rows: int = FIGURE_ROWS) -> Columns:
+def figure_table(result: RunResult, path: Path, max_rows: int = FIGURE_ROWS) -> Columns:
     """The run figure's columns of ``result``, read back from its data file ``path`` (:class:`FigureRows`)."""
     columns = list(FIGURE_COLUMNS)
     rows = FigureRows(columns, result.n_rows, max_rows)
@@ -242,7 +242,7 @@ def versions() -> dict[str, str]:
     return dict(_versions())
 
 
-def sidecar(result, data_name: str, metrics: dict[str, Any], units: Mapping[str, str | None] | None = None,
+def sidecar(result: RunResult, data_name: str, metrics: dict[str, Any], units: Mapping[str, str | None] | None = None,
             selection: OutputSelection | None = None, rows: int | None = None) -> dict[str, Any]:
     """The JSON sidecar of a run: status, configuration, parameter values, versions, timing, ``metrics``, the
     ``units`` of the data file's columns (:func:`master.results.units.column_units`) and its ``output``
@@ -309,7 +309,7 @@ def name_set(out_dir: Path, name: str) -> dict[str, Path]:
             "png": out_dir / f"{name}_tracking_error.png"}
 
 
-def write_run(result, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None, *,
+def write_run(result: RunResult, out_dir: Path | str, plot: bool = True, metrics: dict[str, Any] | None = None, *,
               stem: str | None = None, streamed: Path | None = None, work: Path | None = None,
               output: OutputProcess | None = None, units: Mapping[str, str | None] | None = None,
               selection: OutputSelection | None = None) -> dict[str, Path]:

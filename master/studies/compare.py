@@ -51,8 +51,9 @@ FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, 
 
 def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, step: float = 1e-3,
             tde_delay_steps: int = 1, coupling: str = "gauss-seidel", fmu_dir: str = "fmus",
-            controllers=None, scenarios=SCENARIOS_ORDER, jobs: int | None = None,
-            figures: bool = True, log=print, client=None, force: bool = False,
+            controllers: Iterable[str] | None = None, scenarios: Iterable[str] = SCENARIOS_ORDER,
+            jobs: int | None = None, figures: bool = True, log: Callable[[str], None] | None = print,
+            client: Any = None, force: bool = False,
             output: OutputSelection | None = None) -> dict[str, Any]:
     """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the runs.
 

@@ -68,7 +68,7 @@ def _undefined(x: np.ndarray, y: np.ndarray) -> str:
     return ""
 
 
-def influence(df, study: Study) -> list[dict[str, Any]]:
+def influence(df: Any, study: Study) -> list[dict[str, Any]]:
     """Spearman rank correlation of each varied parameter with the steady RMS error, per controller x scenario;
     ``note`` says why a rho is empty (NaN)."""
     out = []
@@ -118,7 +118,7 @@ def _g(v: float) -> str:
     return "" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3g}"
 
 
-def write_report(df, study: Study, out_dir: Path) -> list[Path]:
+def write_report(df: Any, study: Study, out_dir: Path) -> list[Path]:
     """Write SUMMARY.md and the figures into ``out_dir``; return the figure paths."""
     rows = summary_rows(df, study)
     lines = [f"# Study {study.path}", "",
