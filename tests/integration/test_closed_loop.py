@@ -206,13 +206,16 @@ def test_divergence_stops_cleanly_and_keeps_the_rows(fmu_dir, tmp_path):
 
 def test_an_fmu_error_mid_run_stops_cleanly_with_the_fmu_message(fmu_dir, tmp_path):
     # no master-side limit: the plant FMU itself refuses the step where its state runs away (fmi2Error),
-    # and the run ends as diverged with the FMU's one-line reason; the full log goes to the sidecar
+    # and the run ends as diverged with one short line: the first state beyond the plant's bound; the FMU's
+    # full log and the state go to the sidecar
     res = run(RunSpec(stop_time=2.0, divergence_limit=1e308,
                       overrides={"controller.M_bar[1]": 50.0, "controller.M_bar[2]": 50.0}),
               str(fmu_dir), progress=False)
     assert res.status == "diverged" and "\n" not in res.message and "PlantDiverged" in res.fmu_log
-    assert "plant state is not finite" in res.message and "doStep(t = " in res.message
-    k_fail = int(round(float(res.message.split("at t = ")[1].split(" s")[0]) / H))
+    assert "plant state is not finite" in res.fmu_log and "beyond the plant's bound" in res.message
+    assert res.message.startswith("the plant diverged in the step from t = ") and len(res.message) < 130
+    assert res.divergence is not None and abs(res.divergence["value"]) > 1e9
+    k_fail = int(round(float(res.message.split("from t = ")[1].split(" s")[0]) / H))
     assert len(res.data) == k_fail + 1  # every row up to the failing step, none after
     assert np.isfinite(res.data[:, 1:]).all()
     paths = write_run(res, tmp_path, plot=False)
