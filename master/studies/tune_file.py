@@ -77,7 +77,7 @@ from ..config import FMU_DIR, RunSpec, find_parameter
 from ..errors import ConfigError
 from ..registry import choices_hint, get_controller
 from ..results.metrics import METRIC_COLUMNS, STEADY_FROM
-from .spec import Study, _flatten, parse_study, tomllib
+from .spec import Study, _flatten, _toml_hint, parse_study, tomllib
 from .tune_spec import (
     TABLE1,
     Constraint,
@@ -121,7 +121,7 @@ def load_tune(path: Path | str, fmu_dir: str | None = None, seed: int | None = N
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise TuneError(f"tuning file {path.name}: not valid TOML: {exc}") from None
+        raise TuneError(f"tuning file {path.name}: not valid TOML: {exc}{_toml_hint(str(exc), text)}") from None
     return parse_tune(data, path.name, text, fmu_dir, seed)
 
 
