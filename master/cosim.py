@@ -37,12 +37,12 @@ class RunResult:
     """The recorded table of one run (row k at t_k) and how the run ended.
 
     ``data`` holds every completed row, or, for a run given a ``sink``, the
-    last block written to it; ``n_rows`` counts the completed rows either way.
+    last chunk written to it; ``n_rows`` counts the completed rows either way.
     """
 
     spec: RunSpec
     columns: list[str]
-    data: np.ndarray  # rows completed (with a sink: the last block), all columns
+    data: np.ndarray  # rows completed (with a sink: the last chunk), all columns
     status: str  # "ok" | "failed" | "diverged" | "interrupted"
     message: str
     wall_time: float
@@ -87,26 +87,26 @@ class StopRequest:
 
 
 class Sink(Protocol):
-    """Where ``run`` streams the completed rows: ``open``, then ``write`` per block, then ``close``."""
+    """Where ``run`` streams the completed rows: ``open``, then ``write`` per chunk, then ``close``."""
 
     def open(self, columns: list[str]) -> None: ...
 
-    def write(self, block: np.ndarray) -> None: ...  # float64, shape (m, len(columns))
+    def write(self, chunk: np.ndarray) -> None: ...  # float64, shape (m, len(columns))
 
     def close(self, status: str) -> None: ...
 
 
-BLOCK_ROWS = 1000  # rows per block streamed to a sink, and per progress update
+CHUNK_ROWS = 1000  # rows per chunk streamed to a sink, and per progress update
 # reserve no swap for the rows not yet reached (Linux MAP_NORESERVE, which older mmap modules do not name)
 _NORESERVE = getattr(mmap, "MAP_NORESERVE", 0x4000 if sys.platform.startswith("linux") else 0)
 
 
 class _Table:
-    """The result table of n + 1 rows that ClosedLoop fills, prepared block by block.
+    """The result table of n + 1 rows that ClosedLoop fills, prepared chunk by chunk.
 
     Without a sink it is an ordinary array. With a sink it is an anonymous
-    memory map reserved for all rows: a block's pages are released once the
-    block is written, so the resident memory stays that of a few blocks.
+    memory map reserved for all rows: a chunk's pages are released once the
+    chunk is written, so the resident memory stays that of a few chunks.
     """
 
     def __init__(self, n_rows: int, columns: list[str], reference: Any, h: float, streamed: bool) -> None:
@@ -161,9 +161,9 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     a missing or corrupt FMU fails the run). ``instances``: an instantiated ``(plant, controller)`` pair of
     :class:`master.fmi.FmuInstance`, reset and initialized here and left to the
     caller (not freed); by default the FMUs are instantiated and freed here.
-    ``sink``: receives the completed rows in blocks of ``BLOCK_ROWS`` as the run
+    ``sink``: receives the completed rows in chunks of ``CHUNK_ROWS`` as the run
     proceeds, then ``close(status)``; ``RunResult.data`` then holds only the
-    last block, and ``timing`` gets ``sink_s``, the time spent in ``write``
+    last chunk, and ``timing`` gets ``sink_s``, the time spent in ``write``
     (part of ``loop_s``). ``stop``: checked once per step (between FMU calls); when set,
     the run ends with status "interrupted" after the rows completed so far. ``progress``: a bar on
     stderr (None: when stderr is a terminal, once the run has taken 2 s).
@@ -183,7 +183,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     status, message, fmu_log = "ok", "", ""
     divergence: dict[str, Any] | None = None
     k = k_done = -1
-    written = last = 0  # rows given to the sink; the first row of the last block
+    written = last = 0  # rows given to the sink; the first row of the last chunk
     timing = {}
     plant = ctrl = None
     bar = _progress_bar(n, progress)
@@ -211,8 +211,8 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
         loop = ClosedLoop(plant, ctrl, TdeBuffer(spec.tde_delay_steps, h), data, names, h, spec.divergence_limit)
         timing["setup_s"] = time.perf_counter() - wall0
         loop0 = time.perf_counter()
-        for k0 in range(0, n + 1, BLOCK_ROWS):
-            k1 = min(k0 + BLOCK_ROWS, n + 1)
+        for k0 in range(0, n + 1, CHUNK_ROWS):
+            k1 = min(k0 + CHUNK_ROWS, n + 1)
             table.prepare(k0, k1)
             for k in range(k0, k1):
                 step(loop, k)
@@ -222,7 +222,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
                 w0 = time.perf_counter()
                 sink.write(data[k0:k1])
                 timing["sink_s"] = timing.get("sink_s", 0.0) + time.perf_counter() - w0
-                table.release(k0)  # the rows before this block; this block is kept as the last one
+                table.release(k0)  # the rows before this chunk; this chunk is kept as the last one
                 last, written = k0, k1
             bar.set_postfix_str(f"t = {(k1 - 1) * h:.3f} s", refresh=False)
             bar.update(min(k1, n) - bar.n)
@@ -259,9 +259,9 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     if k_done + 1 > written:
         sink.write(data[written: k_done + 1])
         last = written
-    block = data[last: k_done + 1].copy()
+    chunk = data[last: k_done + 1].copy()
     sink.close(status)
-    return RunResult(spec, names, block, status, message, wall, timing, n_rows=k_done + 1, fmu_log=fmu_log,
+    return RunResult(spec, names, chunk, status, message, wall, timing, n_rows=k_done + 1, fmu_log=fmu_log,
                      divergence=divergence)
 
 

@@ -123,25 +123,25 @@ class ClosedLoop:
                  columns: Sequence[str], h: float, limit: float) -> None:
         if data.dtype != np.float64 or not data.flags.c_contiguous:
             raise ValueError("the result table must be a C-contiguous float64 array")
-        block: dict[str, list[str]] = {}
+        names: dict[str, list[str]] = {}  # component -> its recorded variables, in column order
         for c in columns:
             comp, _, name = c.partition(".")
-            block.setdefault(comp, []).append(name)
+            names.setdefault(comp, []).append(name)
         col = list(columns).index
         self.plant, self.controller, self.tde = plant, controller, tde
         self.n, self.h, self.limit = data.shape[0] - 1, h, limit
-        self.y = plant.real_port(block["plant"])  # q, dq first
+        self.y = plant.real_port(names["plant"])  # q, dq first
         self.tau = plant.real_port(["tau[1]", "tau[2]"])
         self.u = controller.real_port(INPUT_NAMES)
-        self.out = controller.real_port(block["controller"])  # tau first
+        self.out = controller.real_port(names["controller"])  # tau first
         self.y0, self.d0, self.out0 = col("plant.q[1]"), col("tde.tau_delayed[1]"), col("controller.tau[1]")
         self.u0 = col("reference.qd[1]")
         if [c.partition(".")[2] for c in columns[self.u0: self.u0 + 10]] != list(INPUT_NAMES[:10]) \
-                or list(INPUT_NAMES[10:]) != block["tde"] or block["controller"][:2] != ["tau[1]", "tau[2]"]:
+                or list(INPUT_NAMES[10:]) != names["tde"] or names["controller"][:2] != ["tau[1]", "tau[2]"]:
             raise ValueError("columns: reference, q, dq must be adjacent in the controller's input order")
         self.ncol = data.shape[1]
         self.values = data.data.cast("B").cast("d")  # values[k * ncol + j]: data[k, j] as a Python float
-        # address of a block in row k: its address in row 0 + k * row_bytes
+        # address of a column span in row k: its address in row 0 + k * row_bytes
         address0, self._row_bytes = data.ctypes.data, 8 * self.ncol
         self._y_at, self._out_at = address0 + 8 * self.y0, address0 + 8 * self.out0
         self.tde_pending = NO_TDE  # Jacobi: the TDE signals the controller gets at the next exchange

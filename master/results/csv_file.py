@@ -17,21 +17,21 @@ import numpy as np
 from ..errors import DependencyError
 
 
-def format_rows(block: np.ndarray) -> str:
-    """The CSV rows of a 2-D float block: each value as the shortest decimal text that reads back to the same
+def format_rows(chunk: np.ndarray) -> str:
+    """The CSV rows of a 2-D float chunk: each value as the shortest decimal text that reads back to the same
     double (the digits of Python's ``repr``), ``nan``, ``inf`` and ``-inf`` for the others.
 
     pyarrow's CSV writer formats them (about 4 us a row of 35 values, against 14 us for ``%`` with ``%.17g``);
     it is imported at the first call. The columns reach it as buffers (``pa.array`` of an ndarray would
     import pandas).
     """
-    rows, cols = block.shape
+    rows, cols = chunk.shape
     if not rows:
         return ""
     csv = csv_writer()
     import pyarrow as pa
 
-    columns = np.ascontiguousarray(block.T, dtype=np.float64)
+    columns = np.ascontiguousarray(chunk.T, dtype=np.float64)
     arrays = [pa.Array.from_buffers(pa.float64(), rows, [None, pa.py_buffer(c)]) for c in columns]  # no copy
     batch = pa.RecordBatch.from_arrays(arrays, names=_column_names(cols))
     out = pa.BufferOutputStream()

@@ -1,9 +1,9 @@
-"""A run's data file, written block by block as the run proceeds: CSV or Parquet, thinned by a row plan.
+"""A run's data file, written chunk by chunk as the run proceeds: CSV or Parquet, thinned by a row plan.
 
 :class:`DataWriter` takes the run's full-rate rows and writes those of its
 :class:`master.results.selection.RowPlan`:
 
-- CSV: the header, then each block's rows as :func:`master.results.csv_file.format_rows` formats them
+- CSV: the header, then each chunk's rows as :func:`master.results.csv_file.format_rows` formats them
   (every float exactly);
 - Parquet: one float64 column per kept column, in row groups of up to :data:`ROW_GROUP` rows (pyarrow),
   each field with its unit in the field metadata (``unit``) and every unit in the schema metadata
@@ -70,9 +70,9 @@ class DataWriter:
             self._f = open(self.path, "w", newline="")
             self._f.write(csv_header(self.columns))
 
-    def write(self, block: np.ndarray) -> None:
+    def write(self, chunk: np.ndarray) -> None:
         """The next rows of the run (full rate, every column)."""
-        rows = block if self._filter is None else self._filter.take(block)
+        rows = chunk if self._filter is None else self._filter.take(chunk)
         self._put(rows)
 
     def close(self) -> None:

@@ -16,13 +16,21 @@ import os
 import textwrap
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..config import RunSpec
 from ..registry import controllers, get_controller
 from .metrics import STEADY_FROM
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ..cosim import RunResult
+
+Windows = list[tuple[float, float, str]]  # (start, end, label) of each phase panel
 
 DPI = 120
 # zlib level of the PNGs: these line plots come out about 8 % larger than at Pillow's default of 6, in a tenth of
@@ -78,7 +86,7 @@ def import_matplotlib() -> None:
     import matplotlib.figure  # noqa: F401
 
 
-def new_figure(**kw: Any):
+def new_figure(**kw: Any) -> Any:
     """A matplotlib ``Figure(**kw)`` on the Agg canvas; it needs no closing (nothing but its owner refers to it)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -96,8 +104,9 @@ def phase_windows(t_end: float) -> list[tuple[float, float, str]]:
     return [(0.0, t_end, "whole run")]
 
 
-def fixed_grid(rows: int, cols: int, width: float, height: float, title: str, *, width_ratios=None,
-               col_gap: float = 0.55, bottom: float = 0.9, left: float = 0.95, sharex: bool | str = "col"):
+def fixed_grid(rows: int, cols: int, width: float, height: float, title: str, *,
+               width_ratios: Sequence[float] | None = None, col_gap: float = 0.55, bottom: float = 0.9,
+               left: float = 0.95, sharex: bool | str = "col") -> tuple[Figure, Any]:
     """A figure of ``rows`` x ``cols`` axes (``axes[row][column]``) laid out with fixed margins [in].
 
     A layout engine would cost more than the drawing. The margins leave room for the title's lines
@@ -115,7 +124,7 @@ def fixed_grid(rows: int, cols: int, width: float, height: float, title: str, *,
 
 
 def phase_grid(ylabels: Sequence[str], t_end: float, title: str, extra: Sequence[str] = (),
-               row_height: float = 1.9, width: float = 10.0):
+               row_height: float = 1.9, width: float = 10.0) -> tuple[Figure, Any, Windows]:
     """A figure with one row per quantity and one column per phase window (plus ``extra`` columns).
 
     Returns ``(fig, axes, windows)``, ``axes[row][column]``; the rows share each column's time axis.
@@ -138,31 +147,31 @@ def phase_grid(ylabels: Sequence[str], t_end: float, title: str, extra: Sequence
     return fig, axes, windows
 
 
-def grid_title(fig, title: str) -> None:
+def grid_title(fig: Figure, title: str) -> None:
     """Set the title of a :func:`fixed_grid` figure (its room is laid out for the title's number of lines)."""
     fig.suptitle(title, fontsize=10, y=1.0 - 0.08 / fig.get_figheight(), va="top")
 
 
-def plot_windows(row_axes, windows, t: np.ndarray, y: np.ndarray, **kw) -> None:
+def plot_windows(row_axes: Sequence[Axes], windows: Windows, t: np.ndarray, y: np.ndarray, **kw: Any) -> None:
     """Plot y(t) in each window's axis, only the samples inside it (so each axis scales to its own window)."""
     for ax, (t0, t1, _) in zip(row_axes, windows):
         sel = (t >= t0) & (t <= t1)
         ax.plot(t[sel], y[sel], **kw)
 
 
-def window_lines(row_axes, windows, **kw) -> list[Any]:
+def window_lines(row_axes: Sequence[Axes], windows: Windows, **kw: Any) -> list[Any]:
     """An empty line in each window's axis, for :func:`set_window_data`."""
     return [ax.plot([], [], **kw)[0] for ax, _ in zip(row_axes, windows)]
 
 
-def set_window_data(lines, windows, t: np.ndarray, y: np.ndarray) -> None:
+def set_window_data(lines: Sequence[Any], windows: Windows, t: np.ndarray, y: np.ndarray) -> None:
     """Give each window's line the samples of y(t) inside its window, as :func:`plot_windows` plots them."""
     for line, (t0, t1, _) in zip(lines, windows):
         sel = (t >= t0) & (t <= t1)
         line.set_data(t[sel], y[sel])
 
 
-def legend_below(fig, axes, ncol: int = 3) -> None:
+def legend_below(fig: Figure, axes: Any, ncol: int = 3) -> None:
     """One legend for the figure, in the room :func:`fixed_grid` leaves below the axes, from the labelled lines
     of every axis (first label wins)."""
     seen: dict[str, Any] = {}
@@ -174,7 +183,7 @@ def legend_below(fig, axes, ncol: int = 3) -> None:
                    fontsize=8, frameon=False)
 
 
-def save(fig, path: Path, dpi: float = DPI) -> Path:
+def save(fig: Figure, path: Path, dpi: float = DPI) -> Path:
     """Write the figure as PNG (:func:`png_bytes`) under a temporary name in the same folder, then rename it
     into place."""
     path = Path(path)
@@ -188,7 +197,7 @@ def save(fig, path: Path, dpi: float = DPI) -> Path:
     return path
 
 
-def png_bytes(fig, dpi: float = DPI) -> bytes:
+def png_bytes(fig: Figure, dpi: float = DPI) -> bytes:
     """The figure as PNG bytes at ``dpi``."""
     import io
 
@@ -197,7 +206,7 @@ def png_bytes(fig, dpi: float = DPI) -> bytes:
     return buf.getvalue()
 
 
-def run_title(result) -> str:
+def run_title(result: RunResult) -> str:
     """The run figure's title: controller, reference, step, and whatever differs from the defaults."""
     return config_title(result.spec, result.status, float(result.data[-1, 0]) if len(result.data) else 0.0)
 
@@ -218,12 +227,12 @@ def config_title(cfg: RunSpec, status: str = "ok", t_last: float = 0.0) -> str:
     return title
 
 
-def plot_tracking_error(result, path: Path, title: str | None = None) -> None:
+def plot_tracking_error(result: Any, path: Path, title: str | None = None) -> None:
     """Write the run figure (:func:`tracking_figure`) as PNG."""
     save(tracking_figure(result, title), path)
 
 
-def tracking_figure(result, title: str | None = None):
+def tracking_figure(result: Any, title: str | None = None) -> Figure:
     """The run figure: qd and q per joint, the tracking error e = qd - q, the motor torque tau.
 
     ``result`` needs only ``column(name)``; ``title`` defaults to :func:`run_title` of ``result``.
@@ -260,7 +269,7 @@ class TrackingFigure:
         """Whether a run whose last row is at ``t_end`` [s], titled ``title``, has this figure's layout."""
         return phase_windows(t_end) == self.windows and title.count("\n") == self.title_lines
 
-    def fill(self, result, title: str):
+    def fill(self, result: Any, title: str) -> Figure:
         """Put the columns of ``result`` (``column(name)``) into the lines, scale the axes, set the title."""
         t = result.column("time")
         for i in (1, 2):

@@ -24,7 +24,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..config import RunSpec, run_id
-from ..cosim import BLOCK_ROWS, RunResult
+from ..cosim import CHUNK_ROWS, RunResult
 from ..errors import ConfigError
 from .csv_file import csv_header, format_rows
 from .data_file import DataWriter, data_columns, read_table, write_table
@@ -49,7 +49,7 @@ def file_mode() -> int:
     return 0o666 & ~mask
 
 
-def atomic_write(path: Path, write, binary: bool = False) -> None:
+def atomic_write(path: Path, write: Callable[[Any], Any], binary: bool = False) -> None:
     """Write ``path`` through ``write(f)`` into a temporary file beside it, then rename it into place.
 
     ``f`` is a text file, or with ``binary`` a bytes file.
@@ -70,18 +70,23 @@ def atomic_write(path: Path, write, binary: bool = False) -> None:
         raise
 
 
-def run_table(result) -> dict[str, np.ndarray]:
+def writing(data: str | bytes) -> Callable[[Any], Any]:
+    """A ``write`` for :func:`atomic_write` that writes ``data`` (text, or bytes with ``binary``)."""
+    return lambda f: f.write(data)
+
+
+def run_table(result: Any) -> dict[str, np.ndarray]:
     """A run's recorded table as its CSV holds it (every float exactly): column name -> values (views of
     ``result.data``), the mapping :mod:`master.metrics` and the comparison figures read."""
     return {name: result.data[:, j] for j, name in enumerate(result.columns)}
 
 
 def write_csv(path: Path, columns: list[str], data: np.ndarray) -> None:
-    """Write a results CSV atomically: the header, then the rows block by block (:func:`format_rows`)."""
-    def w(f):
+    """Write a results CSV atomically: the header, then the rows chunk by chunk (:func:`format_rows`)."""
+    def w(f: Any) -> None:
         f.write(csv_header(columns))
-        for k0 in range(0, len(data), BLOCK_ROWS):
-            f.write(format_rows(data[k0:k0 + BLOCK_ROWS]))
+        for k0 in range(0, len(data), CHUNK_ROWS):
+            f.write(format_rows(data[k0:k0 + CHUNK_ROWS]))
     atomic_write(path, w)
 
 
@@ -92,7 +97,7 @@ def write_data(path: Path, columns: list[str], data: np.ndarray, plan: RowPlan |
     if plan is None or plan.full:
         write_csv(path, columns, data)
         return len(data)
-    return write_table(path, columns, data, plan, units, BLOCK_ROWS)
+    return write_table(path, columns, data, plan, units, CHUNK_ROWS)
 
 
 TMP_DIR = ".cable-cosim-tmp"
@@ -163,7 +168,7 @@ class CsvSink:
     CSV) with the columns' ``units`` (Parquet keeps them); the metrics are those of every row given. With
     ``output`` (a :class:`master.results.output.OutputProcess`) the rows go to that process, which writes
     them and keeps the run figure's columns of the run's ``planned_rows`` rows; the loop then only copies
-    each block into a pipe. ``close`` returns once the file is complete and keeps its duration in
+    each chunk into a pipe. ``close`` returns once the file is complete and keeps its duration in
     ``close_s`` [s]. ``metrics()`` gives every metric of the rows given
     (:class:`master.results.metrics.RunningMetrics`; ``controller_params`` gives M_bar).
     """
@@ -189,15 +194,15 @@ class CsvSink:
         else:
             self._writer = DataWriter(self.path, columns, self._plan, self._units)
 
-    def write(self, block: np.ndarray) -> None:
+    def write(self, chunk: np.ndarray) -> None:
         if self._output is not None:
-            self._output.write_rows(block)
+            self._output.write_rows(chunk)
         else:
             assert self._writer is not None
-            self._writer.write(block)
-        self.rows += len(block)
+            self._writer.write(chunk)
+        self.rows += len(chunk)
         assert self._metrics is not None
-        self._metrics.add(block)
+        self._metrics.add(chunk)
 
     def close(self, status: str) -> None:
         t0 = time.perf_counter()

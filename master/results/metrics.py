@@ -1,4 +1,4 @@
-"""The metrics of a run (section 4's comparison), computed from its full-rate table, one block of rows at a time.
+"""The metrics of a run (section 4's comparison), computed from its full-rate table, one chunk of rows at a time.
 
 Every metric is per joint i, over the recorded rows t_k = k h, and named ``metric[i]``
 everywhere (sidecar, runs.csv, trials.csv, reports):
@@ -19,8 +19,8 @@ everywhere (sidecar, runs.csv, trials.csv, reports):
   steps where it exceeds 10 and 100 (``singular_gt_10``, ``singular_gt_100``).
 
 A metric over an empty stretch (the steady phase of a run shorter than 2 s) is None.
-:class:`RunningMetrics` accumulates them block by block, so that a streamed run needs no
-table in memory; over one block its values are those of the whole table's numpy reductions.
+:class:`RunningMetrics` accumulates them chunk by chunk, so that a streamed run needs no
+table in memory; over one chunk its values are those of the whole table's numpy reductions.
 """
 from __future__ import annotations
 
@@ -87,9 +87,9 @@ class _Joint:
         self.k_hat_final = math.nan
         self.gt_10 = self.gt_100 = 0
 
-    def add(self, block: np.ndarray, t: np.ndarray, steady: np.ndarray) -> None:
-        e = block[:, self.qd] - block[:, self.q]
-        tau = block[:, self.tau]
+    def add(self, chunk: np.ndarray, t: np.ndarray, steady: np.ndarray) -> None:
+        e = chunk[:, self.qd] - chunk[:, self.q]
+        tau = chunk[:, self.tau]
         es = e[steady]
         self.e2 += float(np.sum(e * e))
         self.e2_steady += float(np.sum(es * es))
@@ -109,17 +109,17 @@ class _Joint:
         self.dtau2 += float(np.sum(dtau * dtau))
         self.last_tau = float(tau[-1])
         if self.k_hat is not None:
-            k_hat = block[:, self.k_hat]
+            k_hat = chunk[:, self.k_hat]
             self.k_hat_final = float(k_hat[-1])
             self.k_hat_max = max(self.k_hat_max, float(np.max(k_hat)))
         if self.tde is not None:
             h_hat, ddq, m_bar = self.tde
-            err = tau - m_bar * block[:, ddq] - block[:, h_hat]
+            err = tau - m_bar * chunk[:, ddq] - chunk[:, h_hat]
             err_s = err[steady]
             self.tde_max = max(self.tde_max, float(np.max(np.abs(err))))
             self.tde2_steady += float(np.sum(err_s * err_s))
         if self.singular is not None:
-            s = block[:, self.singular]
+            s = chunk[:, self.singular]
             self.singular_max = max(self.singular_max, float(np.max(s)))
             self.gt_10 += int(np.count_nonzero(s > 10.0))
             self.gt_100 += int(np.count_nonzero(s > 100.0))
@@ -145,7 +145,7 @@ class _Joint:
 
 
 class RunningMetrics:
-    """The metrics of a run, fed block by block (:meth:`add`) with the rows of its table.
+    """The metrics of a run, fed chunk by chunk (:meth:`add`) with the rows of its table.
 
     ``columns``: the table's column names; ``controller_params``: the controller's flat parameters
     (``M_bar[i]`` gives the TDE error; without it there is none).
@@ -158,16 +158,16 @@ class RunningMetrics:
                         if f"controller.tau[{i}]" in col}
         self.rows = self.steady_rows = 0
 
-    def add(self, block: np.ndarray) -> None:
+    def add(self, chunk: np.ndarray) -> None:
         """Add the next rows (float64, shape (m, len(columns)))."""
-        if not len(block):
+        if not len(chunk):
             return
-        t = block[:, self._t]
+        t = chunk[:, self._t]
         steady = t > STEADY_FROM
-        self.rows += len(block)
+        self.rows += len(chunk)
         self.steady_rows += int(np.count_nonzero(steady))
         for joint in self._joints.values():
-            joint.add(block, t, steady)
+            joint.add(chunk, t, steady)
 
     def per_joint(self) -> dict[int, dict[str, Any]]:
         """{joint: {metric: value}} of the rows added (a metric a law does not have is absent)."""

@@ -1,7 +1,7 @@
 """The output process of ``cable-cosim run``: the CSV written, and the run figure drawn, beside the loop.
 
 :class:`OutputProcess` is a child process forked before the run; the loop hands it the rows
-block by block (:class:`master.results.files.CsvSink`), it formats them into the CSV
+chunk by chunk (:class:`master.results.files.CsvSink`), it formats them into the CSV
 (:func:`master.results.csv_file.format_rows`) and keeps the figure's columns in bounded memory
 (:class:`FigureRows`), and after the loop it draws the run figure, which it has laid out
 meanwhile (:class:`master.results.figures.TrackingFigure`). This module imports only numpy, so
@@ -32,7 +32,7 @@ class OutputProcess:
     """A child process that writes a run's CSV as its rows come and then draws the run figure from them.
 
     Forked (multiprocessing's "fork") before the run starts, it has what the parent has imported and
-    no FMU. The loop sends it each block of rows through a pipe (:class:`CsvSink` with ``output``);
+    no FMU. The loop sends it each chunk of rows through a pipe (:class:`CsvSink` with ``output``);
     the child formats and writes them beside the loop (:class:`master.results.data_file.DataWriter`: the rows
     and columns of the run's output selection, as CSV or Parquet) and keeps the figure's columns
     (:class:`FigureRows`). With ``figure`` it imports matplotlib at once, in a thread; told the
@@ -50,7 +50,7 @@ class OutputProcess:
         ctx = multiprocessing.get_context("fork")
         jobs_out, self._jobs = ctx.Pipe(duplex=False)
         self._replies, replies_in = ctx.Pipe(duplex=False)
-        try:  # room for a few blocks of rows, so that the loop does not wait while the child is busy
+        try:  # room for a few chunks of rows, so that the loop does not wait while the child is busy
             import fcntl
             fcntl.fcntl(self._jobs.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), 1 << 20)
         except OSError:
@@ -84,8 +84,8 @@ class OutputProcess:
         self._send(("open", str(path), columns, planned_rows, plan, units))
         self._reply()
 
-    def write_rows(self, block: np.ndarray) -> None:
-        self._send(("rows", np.ascontiguousarray(block, dtype=np.float64).tobytes()))
+    def write_rows(self, chunk: np.ndarray) -> None:
+        self._send(("rows", np.ascontiguousarray(chunk, dtype=np.float64).tobytes()))
 
     def close_csv(self) -> None:
         """Wait until the CSV is written and closed."""
@@ -174,11 +174,11 @@ def _output_child(jobs: Any, replies: Any, parent_ends: tuple[Any, Any], figure:
                     rows = FigureRows(columns, planned_rows) if draft is not None else None
                     writer = DataWriter(path, columns, plan, units)
                 elif kind == "rows":
-                    block = np.frombuffer(message[1], dtype=np.float64).reshape(-1, width)
+                    chunk = np.frombuffer(message[1], dtype=np.float64).reshape(-1, width)
                     assert writer is not None
-                    writer.write(block)
+                    writer.write(chunk)
                     if rows is not None:
-                        rows.add(block)
+                        rows.add(chunk)
                 elif kind == "close":
                     assert writer is not None
                     writer.close()
@@ -262,7 +262,7 @@ class Columns:
 
 
 class FigureRows:
-    """The run figure's columns of a run's rows, given block by block (any sizes), in bounded memory.
+    """The run figure's columns of a run's rows, given chunk by chunk (any sizes), in bounded memory.
 
     Up to ``max_rows`` rows are kept whole. A longer run is cut into equal buckets of rows from its
     first row, sized for ``planned_rows`` rows; each bucket keeps its first row and the rows where a
@@ -281,8 +281,8 @@ class FigureRows:
         self._kept: list[np.ndarray] = []
         self._pending = np.empty((0, len(FIGURE_COLUMNS)))  # the rows of the bucket not yet complete
 
-    def add(self, block: np.ndarray) -> None:
-        part = block[:, self._index]
+    def add(self, chunk: np.ndarray) -> None:
+        part = chunk[:, self._index]
         self._rows += len(part)
         if self._whole is not None:
             self._whole.append(part)

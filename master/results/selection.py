@@ -60,24 +60,24 @@ class RowPlan:
 
 
 class RowFilter:
-    """The rows of a :class:`RowPlan`, taken block by block from a run's table as it is written.
+    """The rows of a :class:`RowPlan`, taken chunk by chunk from a run's table as it is written.
 
-    :meth:`take` returns the kept rows (and columns) of the next block; :meth:`finish` the run's last row if
+    :meth:`take` returns the kept rows (and columns) of the next chunk; :meth:`finish` the run's last row if
     it is not a kept one (the file always ends with the last row the run completed).
     """
 
     def __init__(self, plan: RowPlan) -> None:
         self.plan = plan
-        self._next = 0  # the index in the run of the next block's first row
+        self._next = 0  # the index in the run of the next chunk's first row
         self._last: np.ndarray | None = None  # the last row seen, while it is not written
 
-    def take(self, block: np.ndarray) -> np.ndarray:
+    def take(self, chunk: np.ndarray) -> np.ndarray:
         stride, keep = self.plan.stride, self.plan.keep
-        k0, n = self._next, len(block)
+        k0, n = self._next, len(chunk)
         self._next += n
-        rows = block if stride == 1 else block[(-k0) % stride::stride]
+        rows = chunk if stride == 1 else chunk[(-k0) % stride::stride]
         if n:
-            self._last = None if (k0 + n - 1) % stride == 0 else block[-1:].copy()
+            self._last = None if (k0 + n - 1) % stride == 0 else chunk[-1:].copy()
         return rows if keep is None else rows[:, keep]
 
     def finish(self) -> np.ndarray:

@@ -18,7 +18,7 @@ import json
 import os
 import time
 import uuid
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +29,16 @@ from ..errors import ConfigError
 from ..registry import controllers as registered
 from ..registry import get_controller
 from ..results import figures
-from ..results.files import atomic_write, run_table, versions, write_run
+from ..results.files import atomic_write, run_table, versions, write_run, writing
 from ..results.metrics import METRIC_COLUMNS, STEADY_FROM, metrics_of, run_metrics
 from ..results.selection import OutputSelection
 from ..results.space import Need, check_space, is_no_space, no_space
 from ..results.units import column_units, missing_signal_fmus, table_units, write_units
 from .compare_report import markdown_table, write_report
 from .engine import PlannedRun
+
+Table = Mapping[str, np.ndarray]  # a run's columns by name (a dict of arrays or a DataFrame)
+Run = tuple[Table, Mapping[str, Any]]  # (its table, its sidecar)
 
 SCENARIOS_ORDER = ("sine", "triangle")
 
@@ -192,7 +195,7 @@ def claim_folder(out_dir: Path, configuration: dict[str, Any], force: bool) -> N
 
 
 # -------------------------------------------------------------------- metrics
-def metrics_rows(tables) -> list[dict[str, Any]]:
+def metrics_rows(tables: Mapping[tuple[str, str], Run]) -> list[dict[str, Any]]:
     rows = []
     for s in SCENARIOS_ORDER:
         for c in registered():
@@ -204,12 +207,12 @@ def metrics_rows(tables) -> list[dict[str, Any]]:
     return rows
 
 
-def write_metrics(rows, out_dir: Path) -> None:
+def write_metrics(rows: list[dict[str, Any]], out_dir: Path) -> None:
     """``metrics.csv`` (with its units in ``metrics.units.json``) and ``metrics.md``."""
     cols = ["scenario", "controller", "joint", *METRIC_COLUMNS]
     order = list(registered())
 
-    def csv_writer(f):
+    def csv_writer(f: Any) -> None:
         f.write(",".join(cols) + "\n")
         for r in rows:
             f.write(",".join("" if r[c] is None else (repr(r[c]) if isinstance(r[c], float) else str(r[c]))
@@ -225,7 +228,7 @@ def with_output(name: str) -> tuple[str, ...]:
     return tuple(c for c, spec in registered().items() if any(base == name for base, _, _ in spec.law.OUTPUTS))
 
 
-def run_order(controllers, s: str) -> list[str]:
+def run_order(controllers: Iterable[str], s: str) -> list[str]:
     """``controllers`` by the number of the figures of scenario ``s`` that draw them (most first), then table order."""
     uses = [u for _, u, _ in scenario_figures(s)]
     position = list(registered())
@@ -263,7 +266,7 @@ def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., A
     ]
 
 
-def figure_png(s: str, index: int, runs) -> bytes:
+def figure_png(s: str, index: int, runs: Mapping[str, Run]) -> bytes:
     """Figure ``index`` of :func:`scenario_figures` of ``s`` from ``runs``, as PNG bytes (a Dask task)."""
     _, _, draw = scenario_figures(s)[index]
     return figures.png_bytes(draw(runs))
@@ -278,7 +281,7 @@ class FigureTasks:
     returns their paths in the order of the scenarios and of :func:`scenario_figures`.
     """
 
-    def __init__(self, client, scenarios, controllers, out_dir: Path) -> None:
+    def __init__(self, client: Any, scenarios: Iterable[str], controllers: Iterable[str], out_dir: Path) -> None:
         self.client, self.out_dir = client, out_dir
         self.todo = [(s, i, name, tuple(c for c in uses if c in controllers))
                      for s in FIGURES if s in scenarios for i, (name, uses, _) in enumerate(scenario_figures(s))]
@@ -286,7 +289,7 @@ class FigureTasks:
         self.tables: dict[tuple[str, str], Any] = {}  # (scenario, controller) -> the scattered (table, meta)
         self.futures: dict[str, Any] = {}  # file name -> its task
 
-    def finished(self, s: str, c: str, table) -> None:
+    def finished(self, s: str, c: str, table: Run | None) -> None:
         self.done.add((s, c))
         if table is not None:
             self.tables[(s, c)] = self.client.scatter(table, hash=False)
@@ -304,18 +307,20 @@ class FigureTasks:
         names = {fut.key: name for name, fut in self.futures.items()}
         for fut in as_completed(list(self.futures.values())):
             png = fut.result()
-            atomic_write(self.out_dir / names[fut.key], lambda f, png=png: f.write(png), binary=True)
+            atomic_write(self.out_dir / names[fut.key], writing(png), binary=True)
         order = [name for s in FIGURES for name, _, _ in scenario_figures(s)]
         return [self.out_dir / name for name in sorted(self.futures, key=order.index)]
 
 
-def _tde_error(table, meta, j):
+def _tde_error(table: Table, meta: Mapping[str, Any], j: int) -> np.ndarray:
     """The TDE error H - H_hat of joint j: H = tau - M_bar ddq by eq. (4), H_hat by eq. (15)."""
     m_bar = meta["parameters"]["controller"][f"M_bar[{j}]"]
     return table[f"controller.tau[{j}]"] - m_bar * table[f"plant.ddq[{j}]"] - table[f"controller.H_hat[{j}]"]
 
 
-def _per_joint(runs, title, ylabel, series, ref=False, zoom=0.0):
+def _per_joint(runs: Mapping[str, Run], title: str, ylabel: str,
+               series: Callable[[Table, Mapping[str, Any], int], np.ndarray], ref: bool = False,
+               zoom: float = 0.0) -> Any:
     """``series(table, meta, j)`` of every run, one row per joint, transient and steady phase side by side.
 
     ``runs``: {controller: (table, meta)}. With ``ref`` the reference qd is drawn too. With ``zoom`` > 0
@@ -350,7 +355,7 @@ def _per_joint(runs, title, ylabel, series, ref=False, zoom=0.0):
     return fig
 
 
-def _k_hat(runs, adaptive, title):
+def _k_hat(runs: Mapping[str, Run], adaptive: list[str], title: str) -> Any:
     """k_hat of the adaptive laws, one column per law (their gains have different units), one row per joint."""
     fig, axes = figures.fixed_grid(2, len(adaptive), 10.0, 5.6, title, col_gap=1.1, sharex=True)
     for col, c in enumerate(adaptive):
@@ -374,12 +379,12 @@ VAN_SIGNALS = (  # (label, colour) of de = dqd - dq, u_bar (eq. 34) and |de|^(1 
 )
 
 
-def _van_signals(table, j):
+def _van_signals(table: Table, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (np.asarray(table[f"reference.dqd[{j}]"] - table[f"plant.dq[{j}]"]),
             np.asarray(table[f"controller.u_bar[{j}]"]), np.asarray(table[f"controller.singular_term[{j}]"]))
 
 
-def _van(table, title):
+def _van(table: Table, title: str) -> Any:
     """Van's de, u_bar and singular element over the whole run: a row per signal and joint."""
     t = np.asarray(table["time"])
     labels = [f"joint {j}: {name}" for j in (1, 2) for name, _ in VAN_SIGNALS]
@@ -390,7 +395,7 @@ def _van(table, title):
     return fig
 
 
-def _van_zoom(table, title, half_width=0.04):
+def _van_zoom(table: Table, title: str, half_width: float = 0.04) -> Any:
     """De, u_bar and the singular element around the largest steady-phase spike, one column per joint.
 
     Vertical lines mark the zero crossings of de (linear interpolation between samples).

@@ -32,7 +32,7 @@ def _q(x: np.ndarray, p: float) -> float:
     return float(np.quantile(x, p)) if x.size else math.nan
 
 
-def summary_rows(df, study: Study) -> list[dict[str, Any]]:
+def summary_rows(df: Any, study: Study) -> list[dict[str, Any]]:
     """Per controller x scenario: runs, failed share, and median/p90/max steady RMS per joint (ok runs)."""
     rows = []
     for c in study.controllers:
@@ -87,7 +87,7 @@ def influence(df: Any, study: Study) -> list[dict[str, Any]]:
     return out
 
 
-def sobol_indices(df, study: Study) -> list[dict[str, Any]]:
+def sobol_indices(df: Any, study: Study) -> list[dict[str, Any]]:
     """First-order (S1) and total (ST) Sobol indices of log10 steady RMS (joint 1), per controller x scenario.
 
     Needs every run of the design ok (SALib's estimator uses the design's order; design rows that
@@ -166,7 +166,7 @@ def write_report(df: Any, study: Study, out_dir: Path) -> list[Path]:
     return make_figures(df, study, out_dir)
 
 
-def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
+def make_figures(df: Any, study: Study, out_dir: Path) -> list[Path]:
     from ..results.figures import new_figure
     from ..results.figures import save as save_png
 
@@ -175,7 +175,7 @@ def make_figures(df, study: Study, out_dir: Path) -> list[Path]:
     if not (ok[[f"{METRIC}[1]", f"{METRIC}[2]"]].to_numpy(dtype=float) > 0).any():
         return paths  # no steady phase (runs of 2 s or less) or no ok run: nothing to plot
 
-    def save(fig, name):
+    def save(fig: Any, name: str) -> None:
         fig.tight_layout()
         paths.append(save_png(fig, out_dir / name, dpi=100))
 

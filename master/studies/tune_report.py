@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..config import RunSpec
-from ..results.files import atomic_write
+from ..results.files import atomic_write, writing
 from ..results.metrics import metric_unit
 from .pareto import feasible_front, hypervolume, non_dominated
 from .report import _q
@@ -259,7 +259,7 @@ def write_report(tune: TuneSpec, out_dir: Path, meta: dict[str, Any]) -> list[Pa
         records = table[columns].astype(object).where(table[columns].notna(), None).to_dict("records")
         text = RunsCsv.line_of(dict(zip(columns, columns)), columns) + "".join(
             RunsCsv.line_of(r, columns) for r in records)
-        atomic_write(out_dir / name, lambda f, t=text: f.write(t))
+        atomic_write(out_dir / name, writing(text))
         paths.append(out_dir / name)
     meta["fronts"] = summary(tune, trials)
     lines = _report_lines(tune, trials, validation, meta)
