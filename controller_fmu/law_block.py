@@ -5,15 +5,15 @@ Parameters: every field of the law's ``Params`` (flat names, ``K_p[1]`` ...) and
 ``OUTPUTS``, each depending directly on the inputs of its own joint that
 ``feedthrough()`` names; an output that is pure state (``k_hat``) declares every input of
 its joint, because setting one moves it to the next sample. The exchange rule is
-:class:`fmu_support.sampled.SampledBlock`'s; the FMU state is the law's (``get_state``).
+:class:`fmu_support.sampled.SampledBlock`'s; the FMU state is the law's (``get_state``). The FMI 2.0
+wrapper of a law (``pid_fmu.py``) and its FMI 3.0 one (``pid_fmu3.py``) both create this block.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 from typing import Any
 
-from pythonfmu import Fmi2Slave
-
+from fmu_support.block import Slave
 from fmu_support.paramspec import replace_flat
 from fmu_support.sampled import SampledBlock
 
@@ -25,7 +25,7 @@ class LawBlock(SampledBlock):
 
     OWNER = "controller"
 
-    def __init__(self, slave: Fmi2Slave, law_cls: type[ControlLaw]) -> None:
+    def __init__(self, slave: Slave, law_cls: type[ControlLaw]) -> None:
         title = law_cls.__doc__.strip().splitlines()[0] if law_cls.__doc__ else law_cls.name
         super().__init__(slave, description=title.split("; see ")[0])
         self.law_cls = law_cls

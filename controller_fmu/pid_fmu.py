@@ -1,4 +1,4 @@
-"""PythonFMU wrapper ``Pid``: tau = K_p e + K_i int e + K_d de per joint.
+"""PythonFMU wrapper (FMI 2.0) ``Pid``: tau = K_p e + K_i int e + K_d de per joint.
 
 The law is :class:`controller_fmu.pid.PidLaw`; its variables, the exchange rule and the FMU
 state are :class:`controller_fmu.law_block.LawBlock`'s.

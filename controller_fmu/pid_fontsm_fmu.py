@@ -1,4 +1,4 @@
-"""PythonFMU wrapper ``PidFontsm``: the proposed TDE-based adaptive PID-FONTSM control (eqs. 6-16).
+"""PythonFMU wrapper (FMI 2.0) ``PidFontsm``: the proposed TDE-based adaptive PID-FONTSM control (eqs. 6-16).
 
 The law is :class:`controller_fmu.pid_fontsm.PidFontsmLaw`; its variables, the exchange rule and the
 FMU state are :class:`controller_fmu.law_block.LawBlock`'s.

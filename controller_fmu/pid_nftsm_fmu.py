@@ -1,4 +1,4 @@
-"""PythonFMU wrapper ``PidNftsm``: Van's TDE-based adaptive PID-NFTSM control, eqs. (17)-(22).
+"""PythonFMU wrapper (FMI 2.0) ``PidNftsm``: Van's TDE-based adaptive PID-NFTSM control, eqs. (17)-(22).
 
 The law is :class:`controller_fmu.pid_nftsm.PidNftsmLaw`; its variables, the exchange rule and the FMU
 state are :class:`controller_fmu.law_block.LawBlock`'s.

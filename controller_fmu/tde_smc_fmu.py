@@ -1,4 +1,6 @@
-"""PythonFMU wrapper ``TdeSmc``: tau = M_bar (ddqd + lambda_1 de + K sat(s/phi)) + tau(t-L) - M_bar ddq(t-L), eq. (33).
+"""PythonFMU wrapper ``TdeSmc`` (FMI 2.0) of eq. (33).
+
+tau = M_bar (ddqd + lambda_1 de + K sat(s/phi)) + tau(t-L) - M_bar ddq(t-L).
 
 The law is :class:`controller_fmu.tde_smc.TdeSmcLaw`; its variables, the exchange rule and the FMU
 state are :class:`controller_fmu.law_block.LawBlock`'s.

@@ -19,12 +19,17 @@
   :mod:`fmu_support.fmu_state`): everything that determines the future, as plain data.
 
 Errors are exceptions with a message that says what was expected: the FMI library turns
-every exception of an entry point into ``fmi2Error`` logged under ``logStatusError``
-(fmu_support/native/README.md). A refused ``doStep`` (:func:`refusing`) is not retried on
-the same instance: every later ``doStep`` raises until ``fmi2SetFMUstate`` restores a
-state saved earlier (stepping continues from that state's time) or ``fmi2Reset`` starts
-again (setup and initialization). ``doStep`` also raises until an
+every exception of an entry point into ``fmi2Error`` (``fmi3Error``) logged under
+``logStatusError`` (fmu_support/native/README.md). A refused ``doStep`` (:func:`refusing`) is
+not retried on the same instance: every later ``doStep`` raises until ``SetFMUState``
+restores a state saved earlier (stepping continues from that state's time) or ``Reset``
+starts again (setup and initialization). ``doStep`` also raises until an
 ``exitInitializationMode`` has succeeded.
+
+A block knows no FMI version: it declares its variables through the slave's
+:class:`FmiVariables` (``slave.FMI_VARIABLES``), the variable classes of the slave's
+library: :data:`fmu_support.slave.FMI2` (PythonFMU, FMI 2.0) or
+:data:`fmu_support.slave3.FMI3` (PythonFMU3, FMI 3.0). The same block serves both.
 
 Two subclasses implement the exchange rule, each once: :class:`fmu_support.sampled.SampledBlock`
 (the control laws and the TDE buffer) and :class:`fmu_support.continuous.ContinuousBlock`
@@ -37,9 +42,7 @@ import copy
 import functools
 import math
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any, TypeVar
-
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from typing import Any, Protocol, TypeVar, overload
 
 from fmu_support import fmu_state
 from fmu_support.grid import TOLERANCE
@@ -53,6 +56,53 @@ Specs = Sequence[tuple[str, str, str]]
 _isfinite = math.isfinite
 
 B = TypeVar("B", bound="Block")
+
+
+class FmiVariables(Protocol):
+    """The variable classes of one FMI version's slave library, and the names its messages use."""
+
+    #: the floating-point variable type, in messages: "Real" (FMI 2.0), "Float64" (FMI 3.0)
+    real: str
+    #: the FMI functions that messages name
+    exit_initialization_mode: str
+    reset: str
+    set_fmu_state: str
+
+    def independent(self, getter: Callable[[], float]) -> Any:
+        """The independent variable ``time`` (s) of its version, or None (FMI 2.0 has none)."""
+
+    def parameter(self, name: str, integer: bool, description: str, getter: Callable[[], Any],
+                  setter: Callable[[Any], None]) -> Any:
+        """A parameter with variability fixed: an integer or a floating-point one."""
+
+    def real_input(self, name: str, description: str, getter: Callable[[], float],
+                   setter: Callable[[float], None]) -> Any:
+        """A continuous floating-point input."""
+
+    def real_output(self, name: str, description: str, getter: Callable[[], float]) -> Any:
+        """A continuous floating-point output."""
+
+    def is_real(self, var: Any) -> bool:
+        """Whether ``var`` is a floating-point variable."""
+
+    def is_settable(self, var: Any) -> bool:
+        """Whether ``var`` is an input or a parameter."""
+
+    def causality(self, var: Any) -> str:
+        """The causality of ``var``: "input", "output", "parameter", ..."""
+
+
+class Slave(Protocol):
+    """What a block needs of its slave: PythonFMU's ``Fmi2Slave`` or PythonFMU3's ``Fmi3Slave``, with FMI_VARIABLES."""
+
+    FMI_VARIABLES: FmiVariables
+    author: str | None
+    license: str | None
+    description: str | None
+    resources: str | None
+    vars: dict[int, Any]
+
+    def register_variable(self, var: Any, nested: bool = ...) -> Any: ...
 
 
 def _vector(specs: Specs) -> Iterator[tuple[str, str, str, str, int]]:
@@ -110,12 +160,13 @@ class Block:
     #: attributes (plain values) that :meth:`get_state` saves besides x, y and the parameters
     STATE: tuple[str, ...] = ("error", "initialized", "t", "stop")
 
-    def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
+    def __init__(self, slave: Slave, description: str | None = None) -> None:
         slave.author = PROJECT
         slave.license = LICENSE
         if description is not None:
             slave.description = description
         self.slave = slave
+        self.fmi = slave.FMI_VARIABLES
         self.units: dict[str, str] = {}
         self.dependencies: dict[str, list[str]] = {}
         self.parameters: dict[str, Any] = {}  # values of the parameters added one by one
@@ -136,6 +187,10 @@ class Block:
         # the value-reference tuple and plan of the last call (tuple(vrs) is vrs when vrs is a tuple)
         self._get_last: tuple[tuple[int, ...] | None, Callable[..., Any]] = (None, _no_plan)
         self._set_last: tuple[tuple[int, ...] | None, Callable[..., Any]] = (None, _no_plan)
+        time = self.fmi.independent(lambda: self.t)
+        if time is not None:
+            slave.register_variable(time, nested=False)
+            self.units["time"] = "s"
 
     # ------------------------------------------------------------ variables
     def add_parameters(self, defaults: Any) -> dict[str, Any]:
@@ -154,16 +209,16 @@ class Block:
 
     def _add_parameter(self, values: dict[str, Any], name: str, integer: bool, description: str,
                        unit: str) -> None:
+        fmi = self.fmi
+
         def setter(v: Any) -> None:
             if self.initialized:
                 raise ValueError(f"parameter {name} has variability fixed: it can be set only before "
-                                 "fmi2ExitInitializationMode (call fmi2Reset to change it)")
+                                 f"{fmi.exit_initialization_mode} (call {fmi.reset} to change it)")
             values[name] = v
 
-        cls = Integer if integer else Real
-        self.slave.register_variable(cls(
-            name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed, description=description,
-            getter=lambda: values[name], setter=setter), nested=False)
+        self.slave.register_variable(fmi.parameter(name, integer, description, lambda: values[name], setter),
+                                     nested=False)
         self.units[name] = unit
 
     def add_inputs(self, specs: Specs) -> None:
@@ -172,9 +227,8 @@ class Block:
             k = len(self.x)
             self.x.append(0.0)
             self.input_names.append(name)
-            var = Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
-                       description=description, getter=lambda k=k: self.x[k],
-                       setter=lambda v, k=k: self._set_inputs((k,), (v,)))
+            var = self.fmi.real_input(name, description, functools.partial(self._input, k),
+                                      functools.partial(self._set_input, k))
             self.slave.register_variable(var, nested=False)
             self.units[name] = unit
             self._inputs[var.value_reference] = k
@@ -188,8 +242,7 @@ class Block:
         for name, description, unit, base, i in _vector(specs):
             k = len(self.y)
             self.y.append(0.0)
-            var = Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                       description=description, getter=lambda k=k: self._read((k,))[0])
+            var = self.fmi.real_output(name, description, functools.partial(self._output, k))
             self.slave.register_variable(var, nested=False)
             self.units[name] = unit
             self.dependencies[name] = depends(base, i)
@@ -201,6 +254,15 @@ class Block:
         """The outputs that depend on one of the inputs ``idx``."""
         s = set(idx)
         return frozenset(j for j, f in enumerate(self.feeds) if f & s)
+
+    def _input(self, k: int) -> float:
+        return self.x[k]
+
+    def _set_input(self, k: int, value: float) -> None:
+        self._set_inputs((k,), (value,))
+
+    def _output(self, k: int) -> float:
+        return self._read((k,))[0]
 
     def _set_inputs(self, idx: Sequence[int], values: Sequence[float]) -> None:
         for i, v in zip(idx, values):
@@ -229,8 +291,16 @@ class Block:
         raise NotImplementedError
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """fmi2DoStep (subclasses)."""
+        """fmi2DoStep, fmi3DoStep (subclasses)."""
         raise NotImplementedError
+
+    def event_due(self) -> bool:
+        """Whether an event is due at the FMU's time (FMI 3.0 ``eventHandlingNeeded``); a block without events: no."""
+        return False
+
+    def update_discrete_states(self) -> float | None:
+        """fmi3UpdateDiscreteStates: handle what is due at the FMU's time; the time of the next event, or None."""
+        return None
 
     def tolerance(self, step_size: float) -> float:
         """How far a communication point may be from the FMU's time (rounding of the importer's clock), s."""
@@ -240,9 +310,9 @@ class Block:
         """Raise unless the FMU may step: initialized, no earlier error, a finite step > 0 from its own time."""
         if self.error is not None:
             raise RuntimeError(f"doStep is refused after the error {self.error!r}; "
-                               "recover with fmi2SetFMUstate (a state saved earlier) or fmi2Reset")
+                               f"recover with {self.fmi.set_fmu_state} (a state saved earlier) or {self.fmi.reset}")
         if not self.initialized:
-            raise RuntimeError("doStep is refused before fmi2ExitInitializationMode has succeeded")
+            raise RuntimeError(f"doStep is refused before {self.fmi.exit_initialization_mode} has succeeded")
         if not (_isfinite(current_time) and _isfinite(step_size) and step_size > 0.0):
             raise ValueError(f"expected a finite currentCommunicationPoint and a finite communicationStepSize > 0, "
                              f"got {current_time!r} s and {step_size!r} s")
@@ -265,7 +335,7 @@ class Block:
 
     # ---------------------------------------------------------- fast access
     def get_real(self, vrs: Sequence[int]) -> list[float]:
-        """fmi2GetReal."""
+        """fmi2GetReal, fmi3GetFloat64."""
         if vrs is self._get_last[0]:  # the FMI library passes the same tuple for the same value references
             return self._get_last[1]()
         key = tuple(vrs)
@@ -278,7 +348,7 @@ class Block:
         return plan()
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        """fmi2SetReal."""
+        """fmi2SetReal, fmi3SetFloat64."""
         if vrs is self._set_last[0]:
             self._set_last[1](values)
             return
@@ -308,10 +378,10 @@ class Block:
         getters = [self._real(vr).getter for vr in key]
         return lambda: [g() for g in getters]
 
-    def _real(self, vr: int) -> Real:
+    def _real(self, vr: int) -> Any:
         var = self.slave.vars.get(vr)
-        if not isinstance(var, Real):
-            raise TypeError(f"no Real variable has valueReference {vr}")
+        if var is None or not self.fmi.is_real(var):
+            raise TypeError(f"no {self.fmi.real} variable has valueReference {vr}")
         return var
 
     def _plan_set(self, key: tuple[int, ...]) -> Callable[[Sequence[float]], None]:
@@ -328,6 +398,8 @@ class Block:
                 return write_slice
 
             def write(values: Sequence[float]) -> None:
+                if len(values) != len(idx):
+                    raise ValueError(f"{len(values)} values for {len(idx)} value references")
                 for i, v in zip(idx, values):
                     x[i] = v
                 notify(affected)
@@ -335,12 +407,14 @@ class Block:
         setters = []
         for vr in key:
             var = self._real(vr)
-            if var.setter is None or var.causality not in (Fmi2Causality.input, Fmi2Causality.parameter):
-                raise TypeError(f"{var.name} (valueReference {vr}) is an {var.causality.name}: "
+            if var.setter is None or not self.fmi.is_settable(var):
+                raise TypeError(f"{var.name} (valueReference {vr}) is an {self.fmi.causality(var)}: "
                                 "only inputs and parameters can be set")
             setters.append(var.setter)
 
         def write_each(values: Sequence[float]) -> None:
+            if len(values) != len(setters):
+                raise ValueError(f"{len(values)} values for {len(setters)} value references")
             for f, v in zip(setters, values):
                 f(v)
         return write_each
@@ -377,3 +451,33 @@ class Block:
     def state_from_bytes(self, data: bytes) -> dict[str, Any]:
         """fmi2DeSerializeFMUstate: the state of :meth:`state_to_bytes`; refused from another FMU or build."""
         return fmu_state.from_bytes(fmu_state.identity(type(self.slave).__name__, self.slave.resources), data)
+
+
+class BlockCall:
+    """An FMI method of a slave class that is its block's method ``name``.
+
+    On first use on an instance the block's bound method is stored on the instance, where
+    the next lookup (the FMI library looks every call up on the instance) finds it directly:
+    a call goes straight to the block, with nothing in between. :mod:`fmu_support.slave`
+    and :mod:`fmu_support.slave3` name the FMI methods of each version with it.
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.attribute = name
+
+    def __set_name__(self, owner: type, attribute: str) -> None:
+        self.attribute = attribute
+
+    @overload
+    def __get__(self, slave: None, owner: type | None = None) -> BlockCall: ...
+
+    @overload
+    def __get__(self, slave: object, owner: type | None = None) -> Any: ...
+
+    def __get__(self, slave: object | None, owner: type | None = None) -> Any:
+        if slave is None:
+            return self
+        method = getattr(slave.block, self.name)  # type: ignore[attr-defined]
+        slave.__dict__[self.attribute] = method
+        return method

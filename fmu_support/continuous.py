@@ -3,13 +3,9 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
-from fmu_support.block import Block, all_finite, refusing
+from fmu_support.block import Block, Slave, all_finite, refusing
 from fmu_support.grid import TOLERANCE, CommunicationGrid
-
-if TYPE_CHECKING:
-    from pythonfmu import Fmi2Slave
 
 
 class ContinuousBlock(Block):
@@ -22,7 +18,7 @@ class ContinuousBlock(Block):
     Inputs are held constant over each communication step (zero-order hold).
 
     A step must start at the FMU's time (within ``1e-7 max(dt, h0)``, h0 the grid's step, see
-    :class:`fmu_support.grid.CommunicationGrid`; after ``fmi2SetFMUstate``, the restored
+    :class:`fmu_support.grid.CommunicationGrid`; after ``SetFMUState``, the restored
     state's time). Any finite step dt > 0 is then integrated, of any size: a step of the
     grid from the grid's own points, any other (a variable step, a final step shorter than
     h0 down to a rounding remainder such as the 1e-13 s that ends a 2 s run on a clock of
@@ -35,7 +31,7 @@ class ContinuousBlock(Block):
 
     STATE = (*Block.STATE, "grid_state")
 
-    def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
+    def __init__(self, slave: Slave, description: str | None = None) -> None:
         super().__init__(slave, description)
         self.grid = CommunicationGrid(0.0)
 

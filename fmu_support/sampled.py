@@ -3,13 +3,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
-from fmu_support.block import Block, all_finite, refusing, require_finite
+from fmu_support.block import Block, Slave, all_finite, refusing, require_finite
 from fmu_support.grid import TOLERANCE
-
-if TYPE_CHECKING:
-    from pythonfmu import Fmi2Slave
 
 _NONE: frozenset[int] = frozenset()
 _isfinite = math.isfinite
@@ -32,7 +28,7 @@ class SampledBlock(Block):
       gets them one step later, and a master that reads in the order of the declared
       dependencies gets the Gauss-Seidel values.
     - ``doStep(t, dt)`` must start at the FMU's time (within ``1e-7 h``; after
-      ``fmi2SetFMUstate``, the restored state's time). With k the number of samples
+      ``SetFMUState``, the restored state's time). With k the number of samples
       taken so far and t_k the instant of the next one, it is one of:
 
       * a sample step, ``|dt - h| <= 1e-7 h`` (rounding of the importer's clock) from
@@ -61,6 +57,16 @@ class SampledBlock(Block):
       need not: a short step takes no sample, and as it must end by t_{k+1}, no output is
       ever held beyond its sample period. A remainder within rounding of t_k does not even
       end the sampling: the next sample step is still allowed.
+    - Event Mode (FMI 3.0, :meth:`update_discrete_states`): every sample instant t_k is a
+      time event. An importer that enters Event Mode there, sets the inputs, reads and calls
+      ``fmi3UpdateDiscreteStates`` gets sample k evaluated from the inputs present and
+      committed at that call; the FMU's time stays t_k, and the next ``doStep(t_k, n h)``
+      takes the samples k + 1 to k + n - 1 (none for n = 1) with the inputs held, or, shorter
+      than h, ends by t_{k+1}. An importer that never enters Event Mode gets each sample taken
+      by the step from its instant, as above; both give the same numbers. After the sample of
+      t_k is taken, setting an input moves the outputs to the next sample, as after a step.
+      :meth:`event_due` says whether the FMU's time is a sample instant whose sample is still
+      to be taken (what ``fmi3DoStep`` reports as ``eventHandlingNeeded``).
     - Inputs must be finite: reading an output that depends on a non-finite input raises,
       and so does a step with any non-finite input. An output that would be
       non-finite raises.
@@ -73,7 +79,7 @@ class SampledBlock(Block):
     OWNER = "block"
     STATE = (*Block.STATE, "h", "t0", "samples", "live", "dirty", "pending", "last")
 
-    def __init__(self, slave: Fmi2Slave, description: str | None = None) -> None:
+    def __init__(self, slave: Slave, description: str | None = None) -> None:
         super().__init__(slave, description)
         self.h = 1e-3
         self.samples = 0  # committed samples: the next is sample k = samples, at t0 + k h
@@ -159,6 +165,34 @@ class SampledBlock(Block):
         self.reset()
         self.initialized = True
 
+    @property
+    def taken(self) -> bool:
+        """Whether the sample of the FMU's time was taken in Event Mode (the time has not moved since)."""
+        return self.t0 + self.samples * self.h - self.t > TOLERANCE * self.h
+
+    def event_due(self) -> bool:
+        """Whether the FMU's time is a sample instant whose sample is still to be taken."""
+        return abs(self.t - (self.t0 + self.samples * self.h)) <= TOLERANCE * self.h
+
+    def update_discrete_states(self) -> float | None:
+        """Event Mode: take the sample due at the FMU's time, if any (class docstring); the next sample instant.
+
+        None when no sample instant lies ahead (after a step shorter than h that skipped one).
+        """
+        if self.event_due() and self.initialized:
+            if self.error is not None:
+                self.check_step(self.t, self.h)  # raises: no sample after a refused one
+            try:
+                evaluated = not (self.pending or self.dirty)
+                if not evaluated:
+                    require_finite(self.input_names, self.x)
+                self._take(1, evaluated)
+            except Exception as exc:
+                raise self.refuse(exc) from None
+            self._hold()
+        t_next = self.t0 + self.samples * self.h
+        return t_next if t_next > self.t - TOLERANCE * self.h else None
+
     @refusing
     def do_step(self, current_time: float, step_size: float) -> bool:
         evaluated = not (self.pending or self.dirty)  # then the inputs and outputs were found finite
@@ -169,20 +203,33 @@ class SampledBlock(Block):
             self.samples += 1
             return self._sampled()
         self.check_step(current_time, step_size)
+        taken = self.taken  # the sample of current_time was taken in Event Mode: the next one is at t_k
         if not evaluated:
             require_finite(self.input_names, self.x)
         tol = TOLERANCE * h
         n = max(1, round(step_size / h))
         if abs(step_size - n * h) > tol * n:
-            self._check_short_step(current_time, step_size, t_k)
+            self._check_short_step(current_time, step_size, t_k - h if taken else t_k)
             self.t = current_time + step_size
             return True
-        if abs(current_time - t_k) > tol:
+        start = t_k - h if taken else t_k
+        if abs(current_time - start) > tol:
             raise ValueError(
-                f"a sample step must start at the sample instant t_k = {t_k!r} s, not at {current_time!r} s: "
+                f"a sample step must start at the sample instant t_k = {start!r} s, not at {current_time!r} s: "
                 "after a step shorter than the sample period only further such steps up to the next sample "
-                f"instant {t_k + h!r} s are allowed")
-        for j in range(n):  # n > 1: samples k .. k + n - 1 with the inputs held
+                f"instant {start + h!r} s are allowed")
+        if taken and n == 1:
+            self.t = t_k  # the step after the sample taken in Event Mode only moves the time
+            return True
+        self._take(n - 1 if taken else n, evaluated)
+        return self._sampled()
+
+    def _take(self, n: int, evaluated: bool) -> None:
+        """Commit the next n samples with the inputs present, held (checked finite by the caller).
+
+        ``evaluated``: the first sample's outputs are ``last``, found finite.
+        """
+        for j in range(n):
             if j or not evaluated:
                 if j or self.pending:
                     self.last = self.outputs()
@@ -190,7 +237,6 @@ class SampledBlock(Block):
                     self.check_outputs(range(len(self.y)), self.last)
             self.commit()
             self.samples += 1
-        return self._sampled()
 
     def _check_short_step(self, current_time: float, step_size: float, t_k: float) -> None:
         """Raise unless the step off the sample grid is a short step that may end the run (class docstring)."""
@@ -210,11 +256,15 @@ class SampledBlock(Block):
                 f"communication step {step_size!r} s from {current_time!r} s ends at {end!r} s, after the stop "
                 f"time {self.stop!r} s of setupExperiment")
 
-    def _sampled(self) -> bool:
-        """After the samples of a step: the outputs hold the last one, the FMU's time is the next t_k."""
+    def _hold(self) -> None:
+        """After a sample: the outputs hold it until an input they declare is set."""
         self.y[:] = self.last
-        self.t = self.t0 + self.samples * self.h
         self.live = _NONE
         self.dirty = False
         self.pending = True
+
+    def _sampled(self) -> bool:
+        """After the samples of a step: the outputs hold the last one, the FMU's time is the next t_k."""
+        self._hold()
+        self.t = self.t0 + self.samples * self.h
         return True

@@ -1,42 +1,55 @@
-"""The FMI methods of an FMU class, handed to the class's block (:class:`BlockMethods`)."""
+"""The FMI 2.0 side of an FMU class (PythonFMU): its variable classes and its FMI methods, handed to its block."""
 from __future__ import annotations
 
-from typing import Any, overload
+from collections.abc import Callable
+from typing import Any
 
-from fmu_support.block import Block
+from pythonfmu import Fmi2Causality, Fmi2Variability, Integer, Real
+
+from fmu_support.block import Block, BlockCall
 
 
-class _BlockCall:
-    """An FMI method of the slave that is its block's method ``name``.
+class Fmi2Variables:
+    """PythonFMU's variable classes for a block (:class:`fmu_support.block.FmiVariables`)."""
 
-    On first use on an instance the block's bound method is stored on the instance, where
-    the next lookup (the FMI library looks every call up on the instance) finds it directly:
-    a call goes straight to the block, with nothing in between.
-    """
+    real = "Real"
+    exit_initialization_mode = "fmi2ExitInitializationMode"
+    reset = "fmi2Reset"
+    set_fmu_state = "fmi2SetFMUstate"
 
-    def __init__(self, name: str) -> None:
-        self.name = name
-        self.attribute = name
+    def independent(self, getter: Callable[[], float]) -> Any:
+        return None
 
-    def __set_name__(self, owner: type, attribute: str) -> None:
-        self.attribute = attribute
+    def parameter(self, name: str, integer: bool, description: str, getter: Callable[[], Any],
+                  setter: Callable[[Any], None]) -> Any:
+        cls = Integer if integer else Real
+        return cls(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                   description=description, getter=getter, setter=setter)
 
-    @overload
-    def __get__(self, slave: None, owner: type | None = None) -> _BlockCall: ...
+    def real_input(self, name: str, description: str, getter: Callable[[], float],
+                   setter: Callable[[float], None]) -> Any:
+        return Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                    description=description, getter=getter, setter=setter)
 
-    @overload
-    def __get__(self, slave: BlockMethods, owner: type | None = None) -> Any: ...
+    def real_output(self, name: str, description: str, getter: Callable[[], float]) -> Any:
+        return Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                    description=description, getter=getter)
 
-    def __get__(self, slave: BlockMethods | None, owner: type | None = None) -> Any:
-        if slave is None:
-            return self
-        method = getattr(slave.block, self.name)
-        slave.__dict__[self.attribute] = method
-        return method
+    def is_real(self, var: Any) -> bool:
+        return isinstance(var, Real)
+
+    def is_settable(self, var: Any) -> bool:
+        return var.causality in (Fmi2Causality.input, Fmi2Causality.parameter)
+
+    def causality(self, var: Any) -> str:
+        return str(var.causality.name)
+
+
+FMI2 = Fmi2Variables()
 
 
 class BlockMethods:
-    """The FMI methods of an FMU class, each its ``self.block``'s method of the same role.
+    """The FMI 2.0 methods of an FMU class, each its ``self.block``'s method of the same role.
 
     An FMU class lists it before ``Fmi2Slave`` and defines only ``__init__`` (which creates
     the block) in its own script: ``class Pid(BlockMethods, Fmi2Slave)``. The methods that
@@ -44,14 +57,15 @@ class BlockMethods:
     the Integer, Boolean and String access, logging) are Fmi2Slave's.
     """
 
+    FMI_VARIABLES = FMI2
     block: Block
 
-    setup_experiment = _BlockCall("setup_experiment")
-    exit_initialization_mode = _BlockCall("exit_initialization_mode")
-    do_step = _BlockCall("do_step")
-    get_real = _BlockCall("get_real")
-    set_real = _BlockCall("set_real")
-    _get_fmu_state = _BlockCall("get_state")
-    _set_fmu_state = _BlockCall("set_state")
-    _fmu_state_to_bytes = _BlockCall("state_to_bytes")
-    _fmu_state_from_bytes = _BlockCall("state_from_bytes")
+    setup_experiment = BlockCall("setup_experiment")
+    exit_initialization_mode = BlockCall("exit_initialization_mode")
+    do_step = BlockCall("do_step")
+    get_real = BlockCall("get_real")
+    set_real = BlockCall("set_real")
+    _get_fmu_state = BlockCall("get_state")
+    _set_fmu_state = BlockCall("set_state")
+    _fmu_state_to_bytes = BlockCall("state_to_bytes")
+    _fmu_state_from_bytes = BlockCall("state_from_bytes")

@@ -125,9 +125,10 @@ def test_every_instance_has_its_own_block():
     assert a.do_step.__self__ is a.block and b.do_step.__self__ is b.block and a.block is not b.block
 
 
-def test_in_fmu_support_only_block_imports_pythonfmu_at_run_time():
+def test_in_fmu_support_only_slave_imports_pythonfmu_and_only_slave3_pythonfmu3_at_run_time():
     """Imports under ``if TYPE_CHECKING:`` are for the type checker only."""
-    importers = set()
+    libraries = ("pythonfmu", "pythonfmu3", "fmpy")
+    importers: dict[str, set[str]] = {}
     for path in sorted((ROOT / "fmu_support").glob("*.py")):
         tree = ast.parse(path.read_text())
         checked = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
@@ -135,11 +136,12 @@ def test_in_fmu_support_only_block_imports_pythonfmu_at_run_time():
         for node in ast.walk(tree):
             if id(node) in checked:
                 continue
-            if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] in ("pythonfmu", "fmpy") \
-                    or isinstance(node, ast.Import) and any(a.name.split(".")[0] in ("pythonfmu", "fmpy")
-                                                            for a in node.names):
-                importers.add(path.name)
-    assert importers == {"block.py"}
+            names = [node.module or ""] if isinstance(node, ast.ImportFrom) else \
+                [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            for name in names:
+                if name.split(".")[0] in libraries:
+                    importers.setdefault(name.split(".")[0], set()).add(path.name)
+    assert importers == {"pythonfmu": {"slave.py"}, "pythonfmu3": {"slave3.py"}}
 
 
 # ----------------------------------------------------------------- FMU state
