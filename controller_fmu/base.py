@@ -168,6 +168,16 @@ class ControllerSpec:
     order: int = 1000
     #: (colour, matplotlib line style) in every figure; None: the next free style of the palette
     style: tuple[str, Any] | None = None
+    #: the FMI 3.0 FMU's PythonFMU3 wrapper script; None: ``<wrapper's name>3.py`` beside ``wrapper``, if it exists
+    wrapper3: Path | None = None
+
+    def wrapper_for(self, fmi_version: int) -> Path | None:
+        """The FMU wrapper script for FMI ``fmi_version`` (2 or 3); None when the controller has no such wrapper."""
+        if fmi_version == 2:
+            return Path(self.wrapper)
+        script = Path(self.wrapper3) if self.wrapper3 is not None else Path(self.wrapper).with_suffix("").with_name(
+            Path(self.wrapper).stem + "3.py")
+        return script if script.is_file() else None
 
     def default_params(self) -> Any:
         """The parameter set this controller runs with before any --set override."""

@@ -156,6 +156,8 @@ class Block:
     outputs that declare one of them), ``exit_initialization_mode`` and ``do_step``.
     """
 
+    #: whether the block has events (FMI 3.0 hasEventMode): its samples are time events
+    HAS_EVENTS = False
     MAX_PLANS = 256  # importers exchange a handful of tuples; the plan caches never grow beyond this
     #: attributes (plain values) that :meth:`get_state` saves besides x, y and the parameters
     STATE: tuple[str, ...] = ("error", "initialized", "t", "stop")

@@ -75,6 +75,7 @@ class SampledBlock(Block):
     implement :meth:`build`, :meth:`outputs` and :meth:`commit`.
     """
 
+    HAS_EVENTS = True
     #: the block in messages: "differs from the controller's sample_period"
     OWNER = "block"
     STATE = (*Block.STATE, "h", "t0", "samples", "live", "dirty", "pending", "last")

@@ -19,6 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "abi_support.h"
 #include "fmi2Functions.h"
 #include "fmi2_states.h"
 #include "fmu_resources.h"
@@ -73,31 +74,6 @@ typedef struct {
 } State;
 
 /* ------------------------------------------------------------------ logging */
-static const char *default_category(LogStatus s) {
-    switch (s) {
-    case LOG_WARNING: return "logStatusWarning";
-    case LOG_DISCARD: return "logStatusDiscard";
-    case LOG_ERROR: return "logStatusError";
-    case LOG_FATAL: return "logStatusFatal";
-    default: return "logAll";
-    }
-}
-
-/* A copy of s with '%' doubled: the FMI 2.0 logger's message is a printf format. */
-static char *escape_percent(const char *s) {
-    size_t n = strlen(s) + 1;
-    for (const char *p = s; *p; p++) n += *p == '%';
-    char *out = malloc(n);
-    if (!out) return NULL;
-    char *q = out;
-    for (const char *p = s; *p; p++) {
-        *q++ = *p;
-        if (*p == '%') *q++ = '%';
-    }
-    *q = '\0';
-    return out;
-}
-
 static int category_enabled(const Instance *c, LogStatus status, const char *category) {
     if (status >= LOG_ERROR) return 1; /* errors always reach the host */
     if (!c->logging_on) return 0;
@@ -113,7 +89,8 @@ static void flush_log(Instance *c) {
     for (size_t i = 0; i < q.n && c->cb.logger; i++) {
         const LogEntry *e = &q.entries[i];
         const char *category = e->category ? e->category : default_category(e->status);
-        char *message = category_enabled(c, e->status, category) ? escape_percent(e->message) : NULL;
+        /* the FMI 2.0 logger's message is a printf format: '%' doubled */
+        char *message = category_enabled(c, e->status, category) ? double_char(e->message, '%') : NULL;
         if (message) c->cb.logger(c->cb.componentEnvironment, c->name, (fmi2Status)e->status, category, message);
         free(message);
     }
@@ -124,42 +101,14 @@ static void flush_log(Instance *c) {
 static int queue_error(Instance *c, const char *format, ...) __attribute__((format(printf, 2, 3)));
 
 static int queue_error(Instance *c, const char *format, ...) {
-    char text[4096];
     va_list args;
     va_start(args, format);
-    vsnprintf(text, sizeof text, format, args);
+    queue_named_error(&c->log, c->name, format, args);
     va_end(args);
-    log_addf(&c->log, LOG_ERROR, "%s%s%s", c->name, *c->name ? ": " : "", text);
     return 0;
 }
 
 /* ------------------------------------------------------------- call framing */
-static const char *mode_name(unsigned m) {
-    switch (m) {
-    case M_INSTANTIATED: return "instantiated";
-    case M_INIT: return "initialization mode";
-    case M_STEP: return "step mode";
-    case M_TERMINATED: return "terminated";
-    case M_ERROR: return "error";
-    default: return "?";
-    }
-}
-
-static const char *modes_text(unsigned modes, char *buf, size_t size) {
-    buf[0] = '\0';
-    for (unsigned m = 1; m <= M_ERROR; m <<= 1) {
-        size_t len = strlen(buf);
-        if (modes & m) snprintf(buf + len, size - len, "%s%s", len ? " or " : "", mode_name(m));
-    }
-    return buf;
-}
-
-static unsigned allowed_states(const char *function) {
-    for (size_t i = 0; i < sizeof STATE_TABLE / sizeof STATE_TABLE[0]; i++)
-        if (strcmp(STATE_TABLE[i].function, function) == 0) return STATE_TABLE[i].allowed;
-    return 0;
-}
-
 static Instance *as_instance(fmi2Component comp) {
     Instance *c = (Instance *)comp;
     return (c && c->magic == INSTANCE_MAGIC) ? c : NULL;
@@ -185,16 +134,13 @@ static Instance *enter(fmi2Component comp, const char *function, atomic_uint *al
     Instance *c = as_instance(comp);
     if (!c) return NULL; /* no instance, no logger: fmi2Error without a message */
     c->call = function;
-    unsigned states = atomic_load_explicit(allowed, memory_order_relaxed);
-    if (!states) {
-        states = allowed_states(function);
-        atomic_store_explicit(allowed, states, memory_order_relaxed);
-    }
+    unsigned states = state_rule(STATE_TABLE, sizeof STATE_TABLE / sizeof STATE_TABLE[0], function, allowed);
     if (c->mode & states) return c;
-    char expected[160];
+    char expected[160], now[40];
     if (!states) refuse(c, "%s has no row in the state table", function);
-    else refuse(c, "%s is not allowed in state '%s' (expected: %s)", function, mode_name(c->mode),
-                modes_text(states, expected, sizeof expected));
+    else refuse(c, "%s is not allowed in state '%s' (expected: %s)", function,
+                states_text(c->mode, MODE_NAMES, N_MODES, now, sizeof now),
+                states_text(states, MODE_NAMES, N_MODES, expected, sizeof expected));
     return NULL;
 }
 
@@ -214,40 +160,6 @@ static fmi2Status finish(Instance *c, int ok) {
 }
 
 /* -------------------------------------------------------------- instances */
-static int hexval(char ch) {
-    if (ch >= '0' && ch <= '9') return ch - '0';
-    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
-    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
-    return -1;
-}
-
-/* The local path of a file: URI (file:///p, file://localhost/p, file:/p), percent-decoded, or NULL. */
-static char *uri_to_path(const char *uri) {
-    const char *p;
-    if (strncmp(uri, "file://localhost/", 17) == 0) p = uri + 16;
-    else if (strncmp(uri, "file:///", 8) == 0) p = uri + 7;
-    else if (strncmp(uri, "file:/", 6) == 0 && uri[6] != '/') p = uri + 5;
-    else return NULL;
-    char *out = malloc(strlen(p) + 1);
-    if (!out) return NULL;
-    char *q = out;
-    while (*p) {
-        if (*p == '%' && hexval(p[1]) >= 0 && hexval(p[2]) >= 0) {
-            *q++ = (char)(hexval(p[1]) * 16 + hexval(p[2]));
-            p += 3;
-        } else {
-            *q++ = *p++;
-        }
-    }
-    *q = '\0';
-    while (q > out + 1 && q[-1] == '/') *--q = '\0';
-    if (strlen(out) != (size_t)(q - out)) { /* an encoded NUL */
-        free(out);
-        return NULL;
-    }
-    return out;
-}
-
 static Instance *new_instance(fmi2String instanceName, const fmi2CallbackFunctions *functions, int logging_on) {
     Instance *c = calloc(1, sizeof *c);
     if (!c) return NULL;
@@ -288,18 +200,20 @@ static int check_instantiate_arguments(Instance *c, fmi2String instanceName, fmi
 
 /* The resources folder, and what the library reads there (fmu_resources.h). */
 static int read_resources(Instance *c, fmi2String fmuResourceLocation) {
-    c->resources = uri_to_path(fmuResourceLocation);
+    c->resources = resources_folder(fmuResourceLocation, 0);
     if (!c->resources)
         return queue_error(c, "%s: fmuResourceLocation '%s' is not a file: URI", c->call, fmuResourceLocation);
+    static const ResourceKeys KEYS = {"guid", "canGetAndSetFMUstate", "canSerializeFMUstate", NULL};
     char why[8192];
-    if (!fmu_resources_read(c->resources, &c->fmu, why, sizeof why)) return queue_error(c, "%s: %s", c->call, why);
+    if (!fmu_resources_read(c->resources, &KEYS, &c->fmu, why, sizeof why))
+        return queue_error(c, "%s: %s", c->call, why);
     return 1;
 }
 
 static int check_guid(Instance *c, fmi2String fmuGUID) {
-    if (fmuGUID && strcmp(fmuGUID, c->fmu.guid) == 0) return 1;
+    if (fmuGUID && strcmp(fmuGUID, c->fmu.token) == 0) return 1;
     return queue_error(c, "%s: fmuGUID '%s' does not match the GUID '%s' of %s", c->call, fmuGUID ? fmuGUID : "(NULL)",
-                       c->fmu.guid, c->fmu.model_identifier);
+                       c->fmu.token, c->fmu.model_identifier);
 }
 
 static int open_slave(Instance *c, int visible) {
@@ -538,27 +452,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
 
 /* Serialized layout (integers little-endian): "CCFMI2ST", u32 version, u32 mode, u32 setup_done,
  * u64 bits of time, u32 GUID length, GUID bytes, u64 payload length, payload (_fmu_state_to_bytes). */
-static size_t header_size(const Instance *c) { return 8 + 4 + 4 + 4 + 8 + 4 + strlen(c->fmu.guid) + 8; }
-
-static void put_u32(unsigned char *p, uint32_t v) {
-    for (int i = 0; i < 4; i++) p[i] = (unsigned char)(v >> (8 * i));
-}
-
-static void put_u64(unsigned char *p, uint64_t v) {
-    for (int i = 0; i < 8; i++) p[i] = (unsigned char)(v >> (8 * i));
-}
-
-static uint32_t get_u32(const unsigned char *p) {
-    uint32_t v = 0;
-    for (int i = 0; i < 4; i++) v |= (uint32_t)p[i] << (8 * i);
-    return v;
-}
-
-static uint64_t get_u64(const unsigned char *p) {
-    uint64_t v = 0;
-    for (int i = 0; i < 8; i++) v |= (uint64_t)p[i] << (8 * i);
-    return v;
-}
+static size_t header_size(const Instance *c) { return 8 + 4 + 4 + 4 + 8 + 4 + strlen(c->fmu.token) + 8; }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
     ENTER(comp);
@@ -582,7 +476,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2
     const unsigned char *payload;
     size_t n;
     if (!slave_state_bytes(c->slave, &STATE_TO_BYTES, st->slave, &payload, &n, &c->log)) return finish(c, 0);
-    size_t gl = strlen(c->fmu.guid);
+    size_t gl = strlen(c->fmu.token);
     if (size < header_size(c) + n)
         return refuse(c, "%s: size %zu is smaller than the serialized size %zu (fmi2SerializedFMUstateSize)", c->call,
                       size, header_size(c) + n);
@@ -595,7 +489,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2
     put_u32(p + 16, (uint32_t)st->setup_done);
     put_u64(p + 20, tbits);
     put_u32(p + 28, (uint32_t)gl);
-    memcpy(p + 32, c->fmu.guid, gl);
+    memcpy(p + 32, c->fmu.token, gl);
     put_u64(p + 32 + gl, n);
     memcpy(p + 40 + gl, payload, n);
     return finish(c, 1);
@@ -616,7 +510,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
     if (gl > size - 40 || get_u64(p + 32 + gl) != size - 40 - gl) return refuse(c, "%s: truncated state", c->call);
     if (mode != M_INSTANTIATED && mode != M_INIT && mode != M_STEP && mode != M_TERMINATED && mode != M_ERROR)
         return refuse(c, "%s: invalid state (mode %u)", c->call, mode);
-    if (gl != strlen(c->fmu.guid) || memcmp(p + 32, c->fmu.guid, gl) != 0)
+    if (gl != strlen(c->fmu.token) || memcmp(p + 32, c->fmu.token, gl) != 0)
         return refuse(c, "%s: the state belongs to an FMU with another GUID (%.*s)", c->call, (int)gl,
                       (const char *)(p + 32));
     double time;

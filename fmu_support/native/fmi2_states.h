@@ -5,6 +5,8 @@
 #ifndef CABLE_COSIM_FMI2_STATES_H
 #define CABLE_COSIM_FMI2_STATES_H
 
+#include "abi_support.h"
+
 typedef enum {
     M_INSTANTIATED = 1u << 0,
     M_INIT = 1u << 1, /* initialization mode */
@@ -14,13 +16,13 @@ typedef enum {
 } Mode;
 
 #define M_ANY (M_INSTANTIATED | M_INIT | M_STEP | M_TERMINATED | M_ERROR)
+#define N_MODES 5
+
+/* The states' names in messages, by bit. */
+static const char *const MODE_NAMES[N_MODES] = {"instantiated", "initialization mode", "step mode", "terminated",
+                                                "error"};
 #define M_GET (M_INIT | M_STEP | M_TERMINATED | M_ERROR) /* in the error state for diagnostics */
 #define M_SET (M_INSTANTIATED | M_INIT | M_STEP)
-
-typedef struct {
-    const char *function;
-    unsigned allowed; /* a set of Mode bits */
-} StateRule;
 
 /* Every FMI function that takes an fmi2Component. A call in a state outside its set is refused
  * (fmi2Error, logged, the instance unchanged). The functions this library does not support are

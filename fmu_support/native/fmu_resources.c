@@ -43,8 +43,7 @@ static char *read_text(const char *path, char *error, size_t size) {
     return text;
 }
 
-enum { KEY_GUID, KEY_MODEL_IDENTIFIER, KEY_CAN_STATE, KEY_CAN_SERIALIZE, N_KEYS };
-static const char *const KEYS[N_KEYS] = {"guid", "modelIdentifier", "canGetAndSetFMUstate", "canSerializeFMUstate"};
+enum { KEY_TOKEN, KEY_MODEL_IDENTIFIER, KEY_CAN_STATE, KEY_CAN_SERIALIZE, KEY_HAS_EVENT_MODE, N_KEYS };
 
 static int boolean(const char *value, int *out) {
     if (strcmp(value, "true") == 0) *out = 1;
@@ -53,21 +52,26 @@ static int boolean(const char *value, int *out) {
     return 1;
 }
 
-/* Store the value of key k into r. */
-static int store(FmuResources *r, int k, const char *value, const char *where, char *error, size_t size) {
-    if (k == KEY_CAN_STATE || k == KEY_CAN_SERIALIZE) {
-        int *flag = k == KEY_CAN_STATE ? &r->can_get_and_set_state : &r->can_serialize_state;
-        return boolean(value, flag) ? 1 : fail(error, size, "%s: %s is '%s', expected true or false", where, KEYS[k],
+/* Store the value of key k (named name) into r. */
+static int store(FmuResources *r, int k, const char *name, const char *value, const char *where, char *error,
+                 size_t size) {
+    if (k == KEY_CAN_STATE || k == KEY_CAN_SERIALIZE || k == KEY_HAS_EVENT_MODE) {
+        int *flag = k == KEY_CAN_STATE ? &r->can_get_and_set_state
+                    : k == KEY_CAN_SERIALIZE ? &r->can_serialize_state : &r->has_event_mode;
+        return boolean(value, flag) ? 1 : fail(error, size, "%s: %s is '%s', expected true or false", where, name,
                                                value);
     }
-    if (!*value) return fail(error, size, "%s: %s is empty", where, KEYS[k]);
-    char **text = k == KEY_GUID ? &r->guid : &r->model_identifier;
+    if (!*value) return fail(error, size, "%s: %s is empty", where, name);
+    char **text = k == KEY_TOKEN ? &r->token : &r->model_identifier;
     *text = strdup(value);
     return *text ? 1 : fail(error, size, "%s: out of memory", where);
 }
 
 /* Parse the text of cable_cosim_fmu.txt (modified in place) into r. */
-static int parse_fmu_file(char *text, const char *path, FmuResources *r, char *error, size_t size) {
+static int parse_fmu_file(char *text, const char *path, const ResourceKeys *keys, FmuResources *r, char *error,
+                          size_t size) {
+    const char *const KEYS[N_KEYS] = {keys->token, "modelIdentifier", keys->can_state, keys->can_serialize,
+                                      keys->has_event_mode};
     int seen[N_KEYS] = {0};
     int line = 0;
     for (char *p = text; *p;) {
@@ -84,13 +88,13 @@ static int parse_fmu_file(char *text, const char *path, FmuResources *r, char *e
         if (!eq || eq == key) return fail(error, size, "%s: expected key=value", where);
         *eq = '\0';
         int k = 0;
-        while (k < N_KEYS && strcmp(key, KEYS[k]) != 0) k++;
+        while (k < N_KEYS && !(KEYS[k] && strcmp(key, KEYS[k]) == 0)) k++;
         if (k == N_KEYS) continue; /* a key this library does not need */
         if (seen[k]++) return fail(error, size, "%s: %s is given twice", where, key);
-        if (!store(r, k, eq + 1, where, error, size)) return 0;
+        if (!store(r, k, KEYS[k], eq + 1, where, error, size)) return 0;
     }
     for (int k = 0; k < N_KEYS; k++)
-        if (!seen[k]) return fail(error, size, "%s: no %s", path, KEYS[k]);
+        if (KEYS[k] && !seen[k]) return fail(error, size, "%s: no %s", path, KEYS[k]);
     r->can_serialize_state = r->can_serialize_state && r->can_get_and_set_state;
     return 1;
 }
@@ -104,7 +108,7 @@ static int parse_module_file(const char *text, const char *path, FmuResources *r
     return r->slave_module ? 1 : fail(error, size, "%s: out of memory", path);
 }
 
-int fmu_resources_read(const char *folder, FmuResources *out, char *error, size_t size) {
+int fmu_resources_read(const char *folder, const ResourceKeys *keys, FmuResources *out, char *error, size_t size) {
     struct stat st;
     if (stat(folder, &st) != 0 || !S_ISDIR(st.st_mode))
         return fail(error, size, "the resources folder %s does not exist", folder);
@@ -114,7 +118,7 @@ int fmu_resources_read(const char *folder, FmuResources *out, char *error, size_
         return fail(error, size, "the resources folder's path is too long: %s", folder);
     FmuResources r = {0};
     char *text = read_text(fmu_path, error, size);
-    int ok = text && parse_fmu_file(text, fmu_path, &r, error, size);
+    int ok = text && parse_fmu_file(text, fmu_path, keys, &r, error, size);
     free(text);
     text = ok ? read_text(module_path, error, size) : NULL;
     ok = text && parse_module_file(text, module_path, &r, error, size);
@@ -128,8 +132,8 @@ int fmu_resources_read(const char *folder, FmuResources *out, char *error, size_
 }
 
 void fmu_resources_free(FmuResources *r) {
-    free(r->guid);
+    free(r->token);
     free(r->model_identifier);
     free(r->slave_module);
-    r->guid = r->model_identifier = r->slave_module = NULL;
+    r->token = r->model_identifier = r->slave_module = NULL;
 }

@@ -412,6 +412,31 @@ int slave_renew(Slave *s, LogQueue *log) {
 
 int slave_call(Slave *s, SlaveMethod *method, size_t nargs, const double args[], const int given[], int *truth,
                LogQueue *log) {
+    return slave_call_fields(s, method, nargs, args, given, truth, 0, NULL, NULL, NULL, log);
+}
+
+/* The fields of a call's result (slave_call_fields). Needs the GIL; 0 with an exception set. */
+static int read_fields(PyObject *result, size_t nfields, SlaveMethod fields[], double values[], int present[]) {
+    for (size_t i = 0; i < nfields; i++) {
+        PyObject *name = interned(&fields[i]);
+        if (!name) return 0;
+        PyObject *value = PyObject_GetAttr(result, name);
+        present[i] = value != NULL && value != Py_None;
+        values[i] = 0.0;
+        if (!value) {
+            if (!PyErr_ExceptionMatches(PyExc_AttributeError)) return 0;
+            PyErr_Clear();
+            continue;
+        }
+        if (present[i]) values[i] = PyFloat_AsDouble(value);
+        Py_DECREF(value);
+        if (values[i] == -1.0 && PyErr_Occurred()) return 0;
+    }
+    return 1;
+}
+
+int slave_call_fields(Slave *s, SlaveMethod *method, size_t nargs, const double args[], const int given[], int *truth,
+                      size_t nfields, SlaveMethod fields[], double values[], int present[], LogQueue *log) {
     Gil g;
     if (!begin(s, &g, log)) return 0;
     PyObject *tuple = PyTuple_New((Py_ssize_t)nargs);
@@ -430,6 +455,12 @@ int slave_call(Slave *s, SlaveMethod *method, size_t nargs, const double args[],
             report_exception(s, log, where);
             ok = 0;
         }
+    }
+    if (ok && !read_fields(result, nfields, fields, values, present)) {
+        char where[200];
+        snprintf(where, sizeof where, "%s (the fields of its result)", method->name);
+        report_exception(s, log, where);
+        ok = 0;
     }
     Py_XDECREF(result);
     end(s, &g, log);

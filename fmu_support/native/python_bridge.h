@@ -65,6 +65,11 @@ int slave_renew(Slave *s, LogQueue *log);
 int slave_call(Slave *s, SlaveMethod *method, size_t nargs, const double args[], const int given[], int *truth,
                LogQueue *log);
 
+/* slave_call, then for each i < nfields: present[i] is whether the result has the attribute fields[i] (not None),
+ * and values[i] its value as a float (a bool as 0 or 1), e.g. the fields of a step result. */
+int slave_call_fields(Slave *s, SlaveMethod *method, size_t nargs, const double args[], const int given[], int *truth,
+                      size_t nfields, SlaveMethod fields[], double values[], int present[], LogQueue *log);
+
 /* values[0..nvalues) = method(vrs) for a sequence of exactly nvalues items, vrs the tuple of vr[0..nvr).
  * While a slave's get calls (or its set calls) repeat the same value references, vrs is the very
  * same tuple object. Strings stay valid until the slave's next VALUE_STRING get. nvr = nvalues = 0

@@ -1,6 +1,7 @@
-"""Build the project's FMUs with PythonFMU (:func:`build_all`).
+"""Build the project's FMUs with PythonFMU (FMI 2.0) or PythonFMU3 (FMI 3.0) (:func:`build_all`).
 
-PythonFMU builds each FMU from its wrapper script (:mod:`master.builder.layout`); the build then
+PythonFMU or PythonFMU3 builds each FMU from its wrapper script for that FMI version
+(:mod:`master.builder.layout`: ``*_fmu.py``, ``*_fmu3.py``, one of each over the same block); the build then
 replaces its Linux binary by the project's FMI library (:mod:`master.builder.native`), completes
 its modelDescription.xml (:mod:`master.builder.model_description`), adds the bytecode of its
 Python files and a build stamp (:mod:`master.builder.stamp`):
@@ -9,8 +10,8 @@ Python files and a build stamp (:mod:`master.builder.stamp`):
   hash-checked ``.pyc`` files (PEP 552, :func:`bytecode`): the FMU's modules then load
   without being compiled, also on a host that writes no bytecode; another Python, or a
   source that differs, compiles the sources as always;
-- ``resources/cable_cosim_fmu.txt``, the final modelDescription's GUID and FMU state
-  capabilities for the project's FMI library (:func:`master.builder.native.resource_member`);
+- ``resources/cable_cosim_fmu.txt``, the final modelDescription's GUID (FMI 3.0: instantiation
+  token) and capabilities for the project's FMI library (:func:`master.builder.native.resource_member`);
 - the build stamp ``resources/cable_cosim_build.json``: the hash of the sources (stale
   FMUs are rebuilt) and the hash of the archive's own files (a corrupt FMU is rebuilt).
 
@@ -40,11 +41,12 @@ from typing import TYPE_CHECKING
 
 from ..errors import ConfigError
 from . import kernels, model_description, native
-from .layout import KERNELS, FmuSpec, carried, fmu_specs, packages
+from .layout import FMI_VERSIONS, KERNELS, FmuSpec, carried, fmu_specs, packages, without_wrapper
 from .stamp import BUILD_FORMAT, BUILD_STAMP, content_hash, is_stale, source_hash, verify_fmu
 
 if TYPE_CHECKING:
     from pythonfmu import Fmi2Slave
+    from pythonfmu3 import Fmi3Slave
 
 
 def private_name(name: str, digest: str, model_identifier: str) -> str:
@@ -109,7 +111,7 @@ def _forget(spec: FmuSpec, digest: str, paths: list[str]) -> None:
     sys.path[:] = [p for p in sys.path if p not in paths]
 
 
-def _slave(spec: FmuSpec, script: Path) -> Fmi2Slave:
+def _slave(spec: FmuSpec, script: Path) -> Fmi2Slave | Fmi3Slave:
     """The bundled wrapper class, instantiated in this process (its packages must be importable)."""
     mod_spec = importlib.util.spec_from_file_location(script.stem, script)
     assert mod_spec is not None and mod_spec.loader is not None, script
@@ -144,14 +146,27 @@ def bytecode(members: list[tuple[zipfile.ZipInfo, bytes]], tmp: Path) -> list[tu
     return out
 
 
+def _build_raw(spec: FmuSpec, script: Path, dest: Path, packages: list[Path]) -> Path:
+    """The FMU as PythonFMU (FMI 2.0) or PythonFMU3 (FMI 3.0) builds it from the bundled script."""
+    if spec.fmi_version == 2:
+        from pythonfmu.builder import FmuBuilder
+
+        return Path(FmuBuilder.build_FMU(script, dest=dest, project_files=packages, needsExecutionTool=False,
+                                         canHandleVariableCommunicationStepSize=spec.variable_step))
+    from pythonfmu3.builder import FmuBuilder as Fmu3Builder
+
+    # the capability flags as options: PythonFMU3 0.3.4 writes canHandleVariableCommunicationStepSize from another one
+    return Path(Fmu3Builder.build_FMU(script, dest=dest, project_files=packages, needsExecutionTool=False,
+                                      canHandleVariableCommunicationStepSize=spec.variable_step,
+                                      canGetAndSetFMUState=True, canSerializeFMUState=True))
+
+
 def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
     """Build one FMU into out_dir atomically; returns its path.
 
     The FMU's Linux binary is the project's FMI library (:mod:`master.builder.native`) when a C
-    compiler is available, else PythonFMU's stock library.
+    compiler is available, else PythonFMU's (PythonFMU3's) stock library.
     """
-    from pythonfmu.builder import FmuBuilder
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     digest = digest or source_hash(spec)
@@ -162,25 +177,25 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
         sys.path.insert(0, paths[0])
         try:
             slave = _slave(spec, script)
-            raw = FmuBuilder.build_FMU(
-                script, dest=Path(tmp) / spec.filename, project_files=packages,
-                needsExecutionTool=False,
-                canHandleVariableCommunicationStepSize=spec.variable_step,
-            )
+            raw = _build_raw(spec, script, Path(tmp) / spec.filename, packages)
             final_tmp = Path(tmp) / "final.fmu"
             library = native.library_bytes()
+            complete = model_description.complete if spec.fmi_version == 2 else model_description.complete3
             with zipfile.ZipFile(raw) as zin:
-                members = [(item, zin.read(item.filename)) for item in zin.infolist()]
+                # PythonFMU3 adds the C++ sources of its own binary: not those of the FMU's
+                members = [(item, zin.read(item.filename)) for item in zin.infolist()
+                           if not item.filename.startswith("sources/")]
             for i, (item, data) in enumerate(members):
-                if library is not None and item.filename == native.linux_member(spec.model_identifier):
+                if library is not None and item.filename == native.linux_member(spec.model_identifier,
+                                                                                 spec.fmi_version):
                     members[i] = item, library
                 if item.filename == "modelDescription.xml":
-                    members[i] = item, model_description.complete(data, slave)
+                    members[i] = item, complete(data, slave)
             final_md = next(data for item, data in members if item.filename == "modelDescription.xml")
             members.append(native.resource_member(final_md))  # its GUID and capabilities, for the FMI library
             members += bytecode(members, Path(tmp) / "bytecode")
             stamp = {"model_identifier": spec.model_identifier, "source_hash": digest, "format": BUILD_FORMAT,
-                     "python": sys.version.split()[0],
+                     "fmi_version": f"{spec.fmi_version}.0", "python": sys.version.split()[0],
                      "content_hash": content_hash({item.filename: data for item, data in members})}
             with zipfile.ZipFile(final_tmp, "w", zipfile.ZIP_DEFLATED) as zout:
                 for item, data in members:
@@ -196,17 +211,25 @@ def build_fmu(spec: FmuSpec, out_dir: Path, digest: str | None = None) -> Path:
 
 
 def build_all(out_dir: Path | str = "fmus", force: bool = False, names: Iterable[str] | None = None,
-              log: Callable[[str], None] | None = print, progress: bool | None = None) -> dict[str, Path]:
-    """Build every FMU (or those of ``names``) that is missing, stale or corrupt; return name -> path.
+              log: Callable[[str], None] | None = print, progress: bool | None = None,
+              fmi_version: int = 2) -> dict[str, Path]:
+    """Build every FMU of FMI ``fmi_version`` (2 or 3; or those of ``names``) that is missing, stale or corrupt
+    into ``out_dir``; return name -> path.
 
     Each FMU is checked once (its build stamp and :func:`verify_fmu`). Before building, ``log`` gets one line
-    naming the FMUs to build and about how long it takes; ``progress`` shows a bar over them on stderr (None:
-    when stderr is a terminal).
+    naming the FMUs to build and about how long it takes, and one line per controller that has no wrapper for
+    that version; ``progress`` shows a bar over them on stderr (None: when stderr is a terminal).
     """
     from tqdm import tqdm
 
     out_dir = Path(out_dir)
-    specs = fmu_specs()
+    if fmi_version not in FMI_VERSIONS:
+        raise ConfigError(f"fmi_version = {fmi_version!r} is not allowed: choose one of "
+                          + ", ".join(map(str, FMI_VERSIONS)))
+    specs = fmu_specs(fmi_version)
+    if names is None and log:
+        for name in without_wrapper(fmi_version):
+            log(f"controller {name} has no FMI {fmi_version}.0 wrapper: its FMU is not built for FMI {fmi_version}.0")
     wanted = list(specs) if names is None else list(names)
     for name in wanted:
         if name not in specs:

@@ -27,13 +27,27 @@ PROJECT_PACKAGES: dict[str, Path] = {p.__name__: Path(p.__file__).resolve().pare
 KERNELS = "kernels.py"
 
 
+#: the FMI versions the build makes FMUs of (``cable-cosim build --fmi``)
+FMI_VERSIONS = (2, 3)
+
+
+def fmu_folder(fmu_dir: Path | str, fmi_version: int) -> Path:
+    """Where the FMUs of an FMI version are: ``fmu_dir`` for FMI 2.0, its subfolder ``fmi3`` for FMI 3.0."""
+    return Path(fmu_dir) if fmi_version == 2 else Path(fmu_dir) / f"fmi{fmi_version}"
+
+
 @dataclasses.dataclass(frozen=True)
 class FmuSpec:
-    """One FMU to build: its model identifier, its PythonFMU wrapper script, and whether its step may vary."""
+    """One FMU to build: its model identifier, its wrapper script, whether its step may vary, its FMI version.
+
+    FMI 2.0 FMUs are built with PythonFMU from ``*_fmu.py`` wrappers, FMI 3.0 ones with PythonFMU3 from
+    ``*_fmu3.py`` wrappers over the same blocks.
+    """
 
     model_identifier: str
     script: Path
     variable_step: bool  # canHandleVariableCommunicationStepSize
+    fmi_version: int = 2
 
     @property
     def filename(self) -> str:
@@ -45,15 +59,25 @@ class FmuSpec:
         return self.script.parent.name
 
 
-def fmu_specs() -> dict[str, FmuSpec]:
-    """Every FMU: the plant, one per controller FMU of the registry (in table order), the reference, the TDE buffer."""
-    specs = [FmuSpec("CablePlant", PROJECT_PACKAGES["plant_fmu"] / "cable_plant_fmu.py", True)]
+def fmu_specs(fmi_version: int = 2) -> dict[str, FmuSpec]:
+    """Every FMU of an FMI version: the plant, one per controller FMU of the registry (in table order), the
+    reference, the TDE buffer. A controller without a wrapper for that version (a plugin with no ``*_fmu3.py``)
+    has none: :func:`without_wrapper` names them."""
+    suffix = "" if fmi_version == 2 else str(fmi_version)
+    plant, signal = PROJECT_PACKAGES["plant_fmu"], PROJECT_PACKAGES["signal_fmu"]
+    specs = [FmuSpec("CablePlant", plant / f"cable_plant_fmu{suffix}.py", True, fmi_version)]
     for spec in controllers().values():
-        if all(s.model_identifier != spec.fmu for s in specs):
-            specs.append(FmuSpec(spec.fmu, Path(spec.wrapper).resolve(), False))
-    specs += [FmuSpec("Reference", PROJECT_PACKAGES["signal_fmu"] / "reference_fmu.py", True),
-              FmuSpec("TdeDelay", PROJECT_PACKAGES["signal_fmu"] / "tde_delay_fmu.py", False)]
+        script = spec.wrapper_for(fmi_version)
+        if script is not None and all(s.model_identifier != spec.fmu for s in specs):
+            specs.append(FmuSpec(spec.fmu, script.resolve(), False, fmi_version))
+    specs += [FmuSpec("Reference", signal / f"reference_fmu{suffix}.py", True, fmi_version),
+              FmuSpec("TdeDelay", signal / f"tde_delay_fmu{suffix}.py", False, fmi_version)]
     return {s.model_identifier: s for s in specs}
+
+
+def without_wrapper(fmi_version: int) -> list[str]:
+    """The controllers of the registry that have no FMU wrapper for FMI ``fmi_version``."""
+    return [name for name, spec in controllers().items() if spec.wrapper_for(fmi_version) is None]
 
 
 def packages() -> dict[str, Path]:

@@ -1,4 +1,4 @@
-"""Complete the modelDescription.xml that PythonFMU 0.7.0 writes.
+"""Complete the modelDescription.xml that PythonFMU 0.7.0 (FMI 2.0) or PythonFMU3 0.3.4 (FMI 3.0) writes.
 
 PythonFMU's modelDescription fails ``fmpy validate`` and misleads importers: no
 ModelStructure/InitialUnknowns, no output dependencies (OMSimulator then reports a false
@@ -14,12 +14,19 @@ algebraic loop) and no units. :func:`complete` adds:
 
 Units and dependencies are those the wrapper's helper object records (``slave.block.units``,
 ``slave.block.dependencies``, see :mod:`fmu_support`).
+
+:func:`complete3` does the same for FMI 3.0, in its form: ``ModelStructure`` lists
+``Output`` and ``InitialUnknown`` elements whose ``dependencies`` are value references, the
+capability flags are ``canGetAndSetFMUState``, ``canSerializeFMUState`` and ``hasEventMode``
+(true for the sampled-data blocks, whose samples are time events), and ``time`` is the
+independent variable. Both forms declare the same variables with the same names, units,
+descriptions and start values.
 """
 from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from pythonfmu import Fmi2Slave
@@ -52,6 +59,34 @@ def base_unit(unit: str) -> dict[str, int]:
     return {b: e for b, e in exps.items() if e}
 
 
+def _default_experiment(root: ET.Element) -> None:
+    """DEFAULT_EXPERIMENT as the element before ModelVariables."""
+    for old in root.findall("DefaultExperiment"):
+        root.remove(old)
+    names = [c.tag for c in root]
+    root.insert(names.index("ModelVariables"), ET.Element("DefaultExperiment", DEFAULT_EXPERIMENT))
+
+
+def _unit_definitions(root: ET.Element, units: set[str]) -> None:
+    """UnitDefinitions with ``units``, right after CoSimulation (replacing any)."""
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    ud = ET.Element("UnitDefinitions")
+    for u in sorted(units):
+        ue = ET.SubElement(ud, "Unit", name=u)
+        ET.SubElement(ue, "BaseUnit", {k: str(v) for k, v in base_unit(u).items()})
+    pos = [i for i, c in enumerate(root) if c.tag == "CoSimulation"][0] + 1
+    root.insert(pos, ud)
+
+
+def _dependencies(refs: list[str]) -> dict[str, str]:
+    """The ``dependencies`` (and ``dependenciesKind``) attributes of a ModelStructure element."""
+    attrs = {"dependencies": " ".join(refs)}
+    if refs:
+        attrs["dependenciesKind"] = " ".join("dependent" for _ in refs)
+    return attrs
+
+
 def complete(xml_bytes: bytes, slave: Fmi2Slave) -> bytes:
     """PythonFMU's modelDescription.xml of ``slave``'s FMU, completed as the module docstring says."""
     block = slave.block
@@ -63,20 +98,8 @@ def complete(xml_bytes: bytes, slave: Fmi2Slave) -> bytes:
     assert cs is not None
     cs.set("canGetAndSetFMUstate", "true")
     cs.set("canSerializeFMUstate", "true")
-    for old in root.findall("DefaultExperiment"):
-        root.remove(old)
-    names = [c.tag for c in root]
-    root.insert(names.index("ModelVariables"), ET.Element("DefaultExperiment", DEFAULT_EXPERIMENT))
-    # units
-    units = sorted(set(block.units.values()))
-    ud = ET.Element("UnitDefinitions")
-    for u in units:
-        ue = ET.SubElement(ud, "Unit", name=u)
-        exps = base_unit(u)
-        ET.SubElement(ue, "BaseUnit", {k: str(v) for k, v in exps.items()})
-    children = list(root)
-    pos = [i for i, c in enumerate(children) if c.tag == "CoSimulation"][0] + 1
-    root.insert(pos, ud)
+    _default_experiment(root)
+    _unit_definitions(root, set(block.units.values()))
     for sv in svs:
         real = sv.find("Real")
         name = sv.attrib["name"]
@@ -98,12 +121,56 @@ def complete(xml_bytes: bytes, slave: Fmi2Slave) -> bytes:
             continue
         name = sv.attrib["name"]
         deps = sorted(index[d] for d in block.dependencies[name])
-        attrs = {"index": str(index[name]), "dependencies": " ".join(map(str, deps))}
-        if deps:
-            attrs["dependenciesKind"] = " ".join("dependent" for _ in deps)
-        ET.SubElement(outs, "Unknown", attrs)
+        ET.SubElement(outs, "Unknown", {"index": str(index[name]), **_dependencies([str(d) for d in deps])})
         ideps = sorted(set(deps) | set(params))
         ET.SubElement(init, "Unknown", {"index": str(index[name]), "dependencies": " ".join(map(str, ideps)),
                                         "dependenciesKind": " ".join("dependent" for _ in ideps)})
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+#: the variable elements of FMI 3.0 that the project's FMI library exchanges
+FMI3_TYPES = ("Float64", "Int32", "Boolean", "String")
+
+
+def complete3(xml_bytes: bytes, slave: Any) -> bytes:
+    """PythonFMU3's modelDescription.xml of ``slave``'s FMU, completed as the module docstring says (FMI 3.0)."""
+    block = slave.block
+    root = ET.fromstring(xml_bytes)
+    mv = root.find("ModelVariables")
+    cs = root.find("CoSimulation")
+    assert mv is not None and cs is not None
+    variables = list(mv)
+    for v in variables:
+        if v.tag not in FMI3_TYPES or v.find("Dimension") is not None:
+            raise ValueError(f"{v.get('name')}: a {v.tag}{' array' if v.find('Dimension') is not None else ''}; the "
+                             f"FMI library exchanges scalar {', '.join(FMI3_TYPES)} variables only")
+    vr = {v.attrib["name"]: v.attrib["valueReference"] for v in variables}
+    cs.set("canGetAndSetFMUState", "true")
+    cs.set("canSerializeFMUState", "true")
+    cs.set("hasEventMode", "true" if block.HAS_EVENTS else "false")
+    _default_experiment(root)
+    _unit_definitions(root, set(block.units.values()))
+    for v in variables:
+        name = v.attrib["name"]
+        if v.tag == "Float64" and name in block.units:
+            v.set("unit", block.units[name])
+        if "start" in v.attrib:
+            get = slave.get_float64 if v.tag == "Float64" else slave.get_int32
+            value = get([int(v.attrib["valueReference"])])[0]
+            v.set("start", repr(float(value)) if v.tag == "Float64" else str(int(value)))
+        if v.get("causality") == "output":
+            v.set("initial", "calculated")
+    for old in root.findall("ModelStructure"):
+        root.remove(old)
+    ms = ET.SubElement(root, "ModelStructure")
+    params = [v.attrib["valueReference"] for v in variables if v.get("causality") == "parameter"]
+    outputs = [v for v in variables if v.get("causality") == "output"]
+    for v in outputs:
+        deps = sorted((vr[d] for d in block.dependencies[v.attrib["name"]]), key=int)
+        ET.SubElement(ms, "Output", {"valueReference": v.attrib["valueReference"], **_dependencies(deps)})
+    for v in outputs:
+        deps = sorted(set(vr[d] for d in block.dependencies[v.attrib["name"]]) | set(params), key=int)
+        ET.SubElement(ms, "InitialUnknown", {"valueReference": v.attrib["valueReference"], **_dependencies(deps)})
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)

@@ -22,16 +22,22 @@ BUILD_STAMP = f"resources/{fmu_state.BUILD_STAMP}"  # the FMU reads it from its 
 BUILD_FORMAT = 3
 
 
+#: the tool that builds an FMU of each FMI version
+BUILDER = {2: "pythonfmu", 3: "pythonfmu3"}
+
+
 def source_hash(spec: FmuSpec) -> str:
-    """Hash of what ``spec``'s FMU is built from: PythonFMU's version, the FMI library, the packages the FMU
-    carries (their sources and compiled kernels) and the build's own modules."""
+    """Hash of what ``spec``'s FMU is built from: its FMI version and builder (PythonFMU, PythonFMU3) and that
+    builder's version, the FMI library, the packages the FMU carries (their sources and compiled kernels) and
+    the build's own modules."""
     from importlib.metadata import version
 
     h = hashlib.sha256()
     h.update(native.source_digest().encode())
     h.update(b"native" if native.library_bytes() is not None else b"stock")
     h.update(f"format {BUILD_FORMAT}".encode())
-    h.update(version("pythonfmu").encode())
+    h.update(f"fmi {spec.fmi_version}".encode())
+    h.update(version(BUILDER[spec.fmi_version]).encode())
     h.update(spec.model_identifier.encode() + b"\0" + spec.script.name.encode())
     folders = packages()
     for name in carried(spec):

@@ -632,7 +632,7 @@ def test_instances_stepped_from_several_threads_at_once(raiser, tmp_path):
     assert res["y"] == expected
 
 
-def test_library_is_not_linked_to_libpython_and_exports_only_fmi2_functions(library):
+def test_library_is_not_linked_to_libpython_and_exports_only_fmi_functions(library):
     readelf = shutil.which("readelf")
     if readelf is None:  # pragma: no cover - binutils comes with gcc
         pytest.skip("readelf is not installed")
@@ -643,8 +643,8 @@ def test_library_is_not_linked_to_libpython_and_exports_only_fmi2_functions(libr
                           check=True).stdout
     exported = sorted({ln.split()[-1] for ln in syms.splitlines()
                        if " FUNC " in ln and " GLOBAL " in ln and " UND " not in ln})
-    assert exported and all(name.startswith("fmi2") for name in exported), exported
-    assert exported == sorted(FMI2_CS_FUNCTIONS)
+    assert exported and all(name.startswith(("fmi2", "fmi3")) for name in exported), exported
+    assert [n for n in exported if n.startswith("fmi2")] == sorted(FMI2_CS_FUNCTIONS)  # fmi3: test_fmi3_library.py
 
 
 def test_the_state_table_has_one_row_per_fmi_function_with_a_component():
@@ -861,8 +861,8 @@ def test_every_fmu_carries_its_model_descriptions_guid_and_capabilities(fmu_dir)
 
 
 def test_fmu_resource_takes_the_capabilities_as_declared_and_refuses_what_a_line_cannot_hold():
-    md = b'<fmiModelDescription guid="{g-1}"><CoSimulation modelIdentifier="M" canGetAndSetFMUstate="1"/>' \
-         b'</fmiModelDescription>'
+    md = b'<fmiModelDescription fmiVersion="2.0" guid="{g-1}"><CoSimulation modelIdentifier="M" ' \
+         b'canGetAndSetFMUstate="1"/></fmiModelDescription>'
     assert _resource_lines(native.fmu_resource(md)) == {"guid": "{g-1}", "modelIdentifier": "M",
                                                         "canGetAndSetFMUstate": "true",
                                                         "canSerializeFMUstate": "false"}
@@ -871,4 +871,4 @@ def test_fmu_resource_takes_the_capabilities_as_declared_and_refuses_what_a_line
     with pytest.raises(ValueError, match="canGetAndSetFMUstate='yes'"):
         native.fmu_resource(md.replace(b'"1"', b'"yes"'))
     with pytest.raises(ValueError, match="CoSimulation"):
-        native.fmu_resource(b'<fmiModelDescription guid="g"/>')
+        native.fmu_resource(b'<fmiModelDescription fmiVersion="2.0" guid="g"/>')
