@@ -14,6 +14,16 @@ def fmu_dir(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="session")
+def fmu3_dir(tmp_path_factory):
+    """A folder with every FMI 3.0 FMU freshly built from the working tree's sources (PythonFMU3)."""
+    from master.builder.fmus import build_all
+
+    out = tmp_path_factory.mktemp("fmus3")
+    build_all(out, force=True, log=None, fmi_version=3)
+    return out
+
+
 _EXIT: dict[str, int] = {}
 
 

@@ -180,11 +180,18 @@ static fmi3Status finish(Instance *c, int ok) {
 }
 
 /* -------------------------------------------------------------- instances */
+static int blank(const char *s) {
+    for (; s && *s; s++)
+        if (*s != ' ' && *s != '\t' && *s != '\n' && *s != '\r') return 0;
+    return 1;
+}
+
+/* A new instance named instanceName (messages start with it; a blank name is none). */
 static Instance *new_instance(fmi3String instanceName, fmi3InstanceEnvironment environment,
                               fmi3LogMessageCallback logger) {
     Instance *c = calloc(1, sizeof *c);
     if (!c) return NULL;
-    c->name = strdup(instanceName ? instanceName : "");
+    c->name = strdup(blank(instanceName) ? "" : instanceName);
     if (!c->name) {
         free(c);
         return NULL;
@@ -208,12 +215,6 @@ static void free_instance(Instance *c) {
     fmu_resources_free(&c->fmu);
     log_free(&c->log);
     free(c);
-}
-
-static int blank(const char *s) {
-    for (; s && *s; s++)
-        if (*s != ' ' && *s != '\t' && *s != '\n' && *s != '\r') return 0;
-    return 1;
 }
 
 static int check_instantiate_arguments(Instance *c, fmi3String instanceName, fmi3String token,
