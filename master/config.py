@@ -30,6 +30,8 @@ from .errors import ConfigError
 from .registry import choices_hint, controllers, get_controller
 
 COUPLINGS = ("gauss-seidel", "jacobi", "dependency")
+#: the FMI versions of the FMUs a run can use (master.builder.layout.FMI_VERSIONS)
+FMI_VERSIONS = (2, 3)
 COMPONENTS = ("plant", "controller", "reference")
 MAX_STEPS = 50_000_000
 #: the folder of the FMUs, where the commands build them if they are missing or stale
@@ -55,6 +57,7 @@ class RunSpec:
     coupling: str = "gauss-seidel"
     overrides: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     divergence_limit: float = 100.0  # rad; |q_i| beyond it stops the run
+    fmi_version: int = 2  # the FMUs that run: FMI 2.0 (fmus/) or FMI 3.0 (fmus/fmi3/)
 
     controller_spec: ControllerSpec = dataclasses.field(init=False, repr=False, compare=False)
     plant: PlantParams = dataclasses.field(init=False, repr=False, compare=False)
@@ -80,6 +83,9 @@ class RunSpec:
         if delay >= round(n):
             raise ConfigError(f"tde-delay-steps = {delay!r} is not allowed: must be smaller than the number of "
                               f"steps ({round(n)})")
+        if self.fmi_version not in FMI_VERSIONS or isinstance(self.fmi_version, bool):
+            raise ConfigError(f"fmi = {self.fmi_version!r} is not allowed: choose one of "
+                              + ", ".join(map(str, FMI_VERSIONS)))
         if self.coupling not in COUPLINGS:
             raise ConfigError(f"coupling = {self.coupling!r} is not allowed: {choices_hint(self.coupling, COUPLINGS)}")
         if self.scenario not in SCENARIOS:
@@ -117,10 +123,16 @@ class RunSpec:
 
     # ------------------------------------------------------------------ identity
     def to_dict(self) -> dict[str, Any]:
-        """The run's configuration as plain data (JSON), the same for equal specs; ``RunSpec(**d)`` makes it again."""
-        return {"controller": self.controller, "scenario": self.scenario, "stop_time": self.stop_time,
-                "step": self.step, "coupling": self.coupling, "tde_delay_steps": self.tde_delay_steps,
-                "divergence_limit": self.divergence_limit, "overrides": dict(self.overrides)}
+        """The run's configuration as plain data (JSON), the same for equal specs; ``RunSpec(**d)`` makes it again.
+
+        ``fmi_version`` appears only for FMI 3.0, so that an FMI 2.0 run keeps the identity it always had.
+        """
+        out = {"controller": self.controller, "scenario": self.scenario, "stop_time": self.stop_time,
+               "step": self.step, "coupling": self.coupling, "tde_delay_steps": self.tde_delay_steps,
+               "divergence_limit": self.divergence_limit, "overrides": dict(self.overrides)}
+        if self.fmi_version != 2:
+            out["fmi_version"] = self.fmi_version
+        return out
 
     @property
     def run_id(self) -> str:

@@ -156,9 +156,11 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     """Run one co-simulation; never raises for FMU errors or divergence (see RunResult.status).
 
     The FMUs are ``fmu_paths`` (model identifier -> path, as :func:`master.builder.fmus.build_all`
-    returns them, checked), or those of ``fmu_dir``, checked here (:func:`master.builder.stamp.verify_fmu`;
+    returns them, checked), or those of ``fmu_dir`` (for ``spec.fmi_version`` 3 its subfolder ``fmi3``), checked
+    here (:func:`master.builder.stamp.verify_fmu`;
     a missing or corrupt FMU fails the run). ``instances``: an instantiated ``(plant, controller)`` pair of
-    :class:`master.fmi.FmuInstance`, reset and initialized here and left to the
+    :class:`master.fmi.FmuInstance` (FMI 3.0: :class:`master.fmi3.FmuInstance3`), reset and initialized here and
+    left to the
     caller (not freed); by default the FMUs are instantiated and freed here.
     ``sink``: receives the completed rows in blocks of ``BLOCK_ROWS`` as the run
     proceeds, then ``close(status)``; ``RunResult.data`` then holds only the
@@ -168,7 +170,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     stderr (None: when stderr is a terminal, once the run has taken 2 s).
     """
     from .coupling import STEPS, ClosedLoop, Divergence
-    from .fmi import FmuError, FmuInstance
+    from .fmi import FmuBase, FmuError, FmuInstance
 
     fmu = spec.controller_spec.fmu
     h = spec.step
@@ -191,14 +193,21 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
             sink.open(names)
         if instances is None:
             if fmu_paths is None:
+                from .builder.layout import fmu_folder
                 from .builder.stamp import verify_fmu
 
-                fmu_paths = {name: Path(fmu_dir) / f"{name}.fmu" for name in ("CablePlant", fmu)}
+                folder = fmu_folder(fmu_dir, spec.fmi_version)
+                fmu_paths = {name: folder / f"{name}.fmu" for name in ("CablePlant", fmu)}
                 for path in fmu_paths.values():
                     if (problem := verify_fmu(path)) is not None:
                         raise FmuError(problem)
-            plant = FmuInstance(fmu_paths["CablePlant"], "plant")
-            ctrl = FmuInstance(fmu_paths[fmu], "controller")
+            instance: type[FmuBase] = FmuInstance
+            if spec.fmi_version == 3:
+                from .fmi3 import FmuInstance3
+
+                instance = FmuInstance3
+            plant = instance(fmu_paths["CablePlant"], "plant")
+            ctrl = instance(fmu_paths[fmu], "controller")
         else:
             plant, ctrl = instances
             plant.reset()

@@ -58,7 +58,7 @@ import numpy as np
 from controller_fmu.base import INPUT_NAMES
 from signal_fmu.tde_buffer import TdeBuffer
 
-from .fmi import FmuInstance
+from .fmi import FmuBase
 
 NO_TDE = (0.0, 0.0, 0.0, 0.0)
 
@@ -76,7 +76,7 @@ class ClosedLoop:
     are adjacent in a row and are sent from there.
     """
 
-    def __init__(self, plant: FmuInstance, controller: FmuInstance, tde: TdeBuffer, data: np.ndarray,
+    def __init__(self, plant: FmuBase, controller: FmuBase, tde: TdeBuffer, data: np.ndarray,
                  columns: Sequence[str], h: float, limit: float) -> None:
         if data.dtype != np.float64 or not data.flags.c_contiguous:
             raise ValueError("the result table must be a C-contiguous float64 array")

@@ -102,7 +102,17 @@ class FmuError(RuntimeError):
         self.log = log
 
 
-class FmuInstance:
+class FmuBase:
+    """What an FMU instance of either FMI version has: its model description, its unpacked folder, its log, errors.
+
+    :class:`FmuInstance` (FMI 2.0) and :class:`master.fmi3.FmuInstance3` (FMI 3.0) derive from it and
+    set the instance and the getter and setter of its floating-point variables, which :class:`RealPort` calls.
+    """
+
+    _component: Any
+    _get_real: Any
+    _set_real: Any
+
     def __init__(self, path: Path | str, instance_name: str) -> None:
         self.path = Path(path)
         self.name = instance_name
@@ -111,25 +121,11 @@ class FmuInstance:
         self._unzip = unpacked(self.path)
         self.messages: list[str] = []
 
-        def logger(env: Any, instance: Any, status: int, category: bytes | None, message: bytes | None) -> None:
-            text = message.decode("utf-8", "replace") if message else ""
-            cat = category.decode("utf-8", "replace") if category else ""
-            self.messages.append(f"[{STATUS.get(status, status)}] {cat}: {text}")
-
-        self._logger = fmi2CallbackLoggerTYPE(logger)
-        from fmpy.fmi2 import calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, free
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = self._logger
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        self._component = self.fmu.component
-        self._do_step = self.fmu._functions["fmi2DoStep"]
-        self._get_real = self.fmu._functions["fmi2GetReal"]
-        self._set_real = self.fmu._functions["fmi2SetReal"]
-        self._alive = True
+    def log(self, status: int, category: bytes | None, message: bytes | None) -> None:
+        """Keep one of the FMU's log messages."""
+        text = message.decode("utf-8", "replace") if message else ""
+        cat = category.decode("utf-8", "replace") if category else ""
+        self.messages.append(f"[{STATUS.get(status, status)}] {cat}: {text}")
 
     # ---------------------------------------------------------------- errors
     def _fail(self, what: str, status: int) -> None:
@@ -147,13 +143,55 @@ class FmuInstance:
             status = getattr(exc, "status", 3)
             self._fail(f"{what} ({exc})", status)
 
-    # --------------------------------------------------------------- values
     def vr(self, name: str) -> int:
         try:
-            return self.variables[name].valueReference
+            return int(self.variables[name].valueReference)
         except KeyError:
             raise KeyError(f"{self.name} ({self.path.name}) has no variable {name!r}") from None
 
+    # ------------------------------------------- what the couplings call (each version's)
+    def initialize(self, start_time: float, stop_time: float | None, start_values: dict) -> None:
+        """Initialize at ``start_time`` with the parameter values ``start_values``."""
+        raise NotImplementedError
+
+    def real_port(self, names: Sequence[str]) -> RealPort:
+        """A :class:`RealPort` over the floating-point variables ``names``."""
+        raise NotImplementedError
+
+    def do_step(self, t: float, h: float) -> None:
+        """One communication step from ``t``; FmuError unless it succeeded."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class FmuInstance(FmuBase):
+    def __init__(self, path: Path | str, instance_name: str) -> None:
+        super().__init__(path, instance_name)
+
+        def logger(env: Any, instance: Any, status: int, category: bytes | None, message: bytes | None) -> None:
+            self.log(status, category, message)
+
+        self._logger = fmi2CallbackLoggerTYPE(logger)
+        from fmpy.fmi2 import calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, free
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self._component = self.fmu.component
+        self._do_step = self.fmu._functions["fmi2DoStep"]
+        self._get_real = self.fmu._functions["fmi2GetReal"]
+        self._set_real = self.fmu._functions["fmi2SetReal"]
+        self._alive = True
+
+    # --------------------------------------------------------------- values
     def set_start_values(self, values: dict[str, float | int]) -> None:
         for name, value in values.items():
             v = self.variables[name]
@@ -217,7 +255,7 @@ class RealPort:
     values in the buffer first.
     """
 
-    def __init__(self, inst: FmuInstance, vrs: Sequence[int]) -> None:
+    def __init__(self, inst: FmuBase, vrs: Sequence[int]) -> None:
         self.inst = inst
         self.n = len(vrs)
         self._vr = (fmi2ValueReference * self.n)(*vrs)

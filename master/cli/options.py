@@ -6,7 +6,7 @@ from typing import Any
 
 from signal_fmu.reference import SCENARIOS
 
-from ..config import COUPLINGS, FMU_DIR, RunSpec, parse_set
+from ..config import COUPLINGS, FMI_VERSIONS, FMU_DIR, RunSpec, parse_set
 from ..registry import controllers
 
 DEFAULTS = RunSpec()
@@ -27,11 +27,12 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or text
 
 
-def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True) -> None:
+def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True, fmi: bool = False) -> None:
     """Add --controller, --scenario, --stop-time, --step, --tde-delay-steps, --coupling, --set and --fmu-dir.
 
-    ``coupling=False`` leaves out --coupling, for commands whose coupling is fixed. The names of controllers
-    and scenarios are checked by the run spec, which suggests the nearest one.
+    ``coupling=False`` leaves out --coupling, for commands whose coupling is fixed; ``fmi=True`` adds --fmi,
+    for commands that can run the FMI 3.0 FMUs. The names of controllers and scenarios are checked by the run
+    spec, which suggests the nearest one.
     """
     parser.add_argument("--controller", default=DEFAULTS.controller, metavar="NAME",
                         help=f"control law (FMU) to run: {', '.join(controllers())}")
@@ -50,10 +51,15 @@ def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True) -> N
                         help="override a parameter by its FMI name, e.g. --set controller.K_p[1]=50 --set plant.m2=1.5 "
                              "--set reference.period[1]=4 (repeatable; units as in 'cable-cosim info')")
     parser.add_argument("--fmu-dir", default=FMU_DIR, help="folder of the FMUs (built there if missing or stale)")
+    if fmi:
+        parser.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=DEFAULTS.fmi_version,
+                            help="FMI version of the FMUs: 2 (FMU_DIR) or 3 (FMU_DIR/fmi3, fmpy's FMI 3.0 API; the "
+                                 "same results)")
 
 
 def spec_from_args(args: argparse.Namespace, **fields: Any) -> RunSpec:
     """The RunSpec of the options of :func:`add_run_options`; ``fields`` sets the others (e.g. ``coupling``)."""
     fields.setdefault("coupling", getattr(args, "coupling", DEFAULTS.coupling))
+    fields.setdefault("fmi_version", getattr(args, "fmi", DEFAULTS.fmi_version))
     return RunSpec(controller=args.controller, scenario=args.scenario, stop_time=args.stop_time, step=args.step,
                    tde_delay_steps=args.tde_delay_steps, overrides=parse_set(args.set), **fields)

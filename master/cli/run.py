@@ -68,10 +68,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     output.expect_figure(None if args.no_plot else (spec.n_steps() * spec.step, config_title(spec)))
     with output:
         from ..builder.fmus import build_all
+        from ..builder.layout import fmu_folder
 
         t0 = time.perf_counter()
-        fmus = build_all(args.fmu_dir, names=("CablePlant", spec.controller_spec.fmu),
-                         log=lambda m: print(m, file=sys.stderr))
+        fmus = build_all(fmu_folder(args.fmu_dir, spec.fmi_version), names=("CablePlant", spec.controller_spec.fmu),
+                         log=lambda m: print(m, file=sys.stderr), fmi_version=spec.fmi_version)
         build_check_s = time.perf_counter() - t0
         with RunDir(args.out) as work, stop_on_signals(stop) as caught:
             sink = CsvSink(work.path / "rows.csv", output, planned_rows=spec.n_steps() + 1,
@@ -118,7 +119,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def register(subparsers: Any) -> None:
     r = subparsers.add_parser("run", formatter_class=HelpFormatter,
                               help="run one closed-loop co-simulation and write CSV/JSON/PNG")
-    add_run_options(r)
+    add_run_options(r, fmi=True)
     r.add_argument("--out", default="results", help="folder for <stem>.csv, <stem>.json, <stem>_tracking_error.png "
                    "(SIGINT/SIGTERM: the run stops at the next step, writes the completed rows and exits 130/143)")
     r.add_argument("--divergence-limit", type=float, default=DEFAULTS.divergence_limit,
