@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.integration.test_fmu_misuse import rss_mib
+
 ROOT = Path(__file__).resolve().parents[2]
 NAMES = ("CablePlant", "PidFontsm", "PidNftsm", "Pid", "TdeSmc", "Reference", "TdeDelay")
 SEQUENCES = 2000
@@ -369,16 +371,6 @@ def fuzz(path: str, seed: int, sequences: int) -> dict[str, int]:
         print("FAILURE", line)
     counts["failures"] = len(failures)
     return counts
-
-
-def rss_mib() -> float:
-    """The resident set size after returning the C heap's free memory to the system (glibc malloc_trim)."""
-    ctypes.CDLL(None).malloc_trim(0)
-    with open("/proc/self/status") as status:
-        for line in status:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    raise RuntimeError("no VmRSS in /proc/self/status")
 
 
 def leak(path: str, cycles: int) -> float:

@@ -157,5 +157,5 @@ def test_a_traceback_inside_an_fmu_names_its_unzipped_resources(fmu_dir):
     resources, *message = p.stdout.splitlines()
     files = [line.split('"')[1] for line in message if line.strip().startswith("File ")]
     assert files and all(Path(f).is_relative_to(resources) for f in files), (files, resources)
-    assert any(f.endswith("_cable_plant_fmu.py") for f in files)
+    assert any(f.endswith("_CablePlant_plant_fmu/plant_block.py") for f in files)  # the FMU's private copy
     assert any("input tau = (nan, 0.0) N.m is not allowed" in line for line in message)

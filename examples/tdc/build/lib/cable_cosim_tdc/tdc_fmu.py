@@ -1,4 +1,4 @@
-"""PythonFMU wrapper ``Tdc``: classic time-delay control (:class:`cable_cosim_tdc.tdc.TdcLaw`).
+"""PythonFMU wrapper (FMI 2.0) ``Tdc``: classic time-delay control (:class:`cable_cosim_tdc.tdc.TdcLaw`).
 
 Its variables, the exchange rule and the FMU state are :class:`controller_fmu.law_block.LawBlock`'s.
 """
