@@ -23,7 +23,8 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Any) -> None:
-    b = subparsers.add_parser("build", formatter_class=HelpFormatter, help="build the FMUs (PythonFMU) into a folder")
+    b = subparsers.add_parser("build", formatter_class=HelpFormatter,
+                              help="build the FMUs (PythonFMU: FMI 2.0, PythonFMU3: FMI 3.0) into a folder")
     b.add_argument("--out", default=FMU_DIR, help="folder for the .fmu files (FMI 3.0: its subfolder fmi3)")
     b.add_argument("--fmi", choices=list(FMI_CHOICES), default="2",
                    help="FMI version: 2 (PythonFMU), 3 (PythonFMU3, into OUT/fmi3) or all (both)")
