@@ -90,6 +90,14 @@ class _Scenario:
         return _get(self.rows, self.s, c, j, key)
 
 
+#: what the accuracy verdicts above rest on, and where a fair one is
+AT_TABLE_1 = ("These verdicts compare the laws at Table 1's gains, which nobody tuned with the same care: they say "
+              "which law is more accurate at those gains, not which law is better. `cable-cosim tune "
+              "studies/tune_fair.toml` tunes every law with the same budget over an analogous space; its REPORT.md "
+              "gives each law's front of accuracy against torque and the most accurate gains at equal peak torque, "
+              "checked on the triangle and on Monte Carlo plants (README, 'Fair comparison').")
+
+
 def _claim_steady(sc: _Scenario, t_end: float) -> list[str]:
     out = ["**Claim: the proposed control gives the smallest steady-phase tracking error.**"
            + sc.shows("error") + "\n"]
@@ -106,6 +114,7 @@ def _claim_steady(sc: _Scenario, t_end: float) -> list[str]:
         verdict = "holds" if order[0] == "pid_fontsm" else f"does NOT hold: smallest is {sc.names[order[0]]}"
         out.append(f"- joint {j}, steady RMS of e (ascending): {rank}. The claim {verdict}."
                    + sc.missing(list(registered())) + "\n")
+    out.append(f"- {AT_TABLE_1}\n")
     return out
 
 

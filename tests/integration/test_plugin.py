@@ -4,8 +4,8 @@ The example is installed with pip into a folder of its own (``--target``), which
 PYTHONPATH: its entry point (group ``cable_cosim.controllers``) is then what registers it, exactly as an
 installed plugin. Through the command line: ``build`` builds its FMU, which fmpy validates; ``info``
 lists its parameters with units; ``run --controller tdc`` gives the torque of classic time-delay control
-(recomputed here from the recorded inputs with the law typed in again); a bad gain is one line; and a
-study runs it beside a built-in law.
+(recomputed here from the recorded inputs with the law typed in again); a bad gain is one line; a study
+runs it beside a built-in law; and ``tune`` tunes its gains like a built-in law's.
 """
 from __future__ import annotations
 
@@ -30,8 +30,10 @@ ROOT = Path(__file__).resolve().parents[2]
 def plugin(tmp_path_factory, fmu_dir):
     """(environment with the example installed, a folder with the project's FMUs and the plugin's built)."""
     site = tmp_path_factory.mktemp("site")
+    source = tmp_path_factory.mktemp("source") / "tdc"  # a copy: the build leaves its build/ folder there
+    shutil.copytree(ROOT / "examples" / "tdc", source, ignore=shutil.ignore_patterns("build", "*.egg-info"))
     proc = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site),
-                           str(ROOT / "examples" / "tdc")], capture_output=True, text=True, timeout=600)
+                           str(source)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(ROOT)]))
     fmus = tmp_path_factory.mktemp("fmus")
@@ -109,3 +111,19 @@ def test_a_study_runs_the_plugin_beside_a_built_in_law(plugin, tmp_path):
     runs = read_csv(tmp_path / "out" / "runs.csv")
     assert sorted(runs["controller"]) == ["tdc", "tdc", "tde_smc", "tde_smc"] and (runs["status"] == "ok").all()
     assert runs["plant.m2"].nunique() == 2
+
+
+def test_tune_tunes_the_plugins_gains(plugin, tmp_path):
+    env, fmus = plugin
+    tune = tmp_path / "tdc_tune.toml"
+    tune.write_text('controllers = ["tdc"]\ntrials = 4\nsampler = "random"\nseed = 5\n'
+                    '[train]\nscenarios = ["sine"]\nstop_time = 2.5\n'
+                    '[space.tdc]\n"controller.K_p[1]" = { factor = [0.5, 2] }\n'
+                    '"controller.K_d[1]" = { factor = [0.5, 2] }\n')
+    proc = cli(env, "tune", str(tune), "--out", str(tmp_path / "out"), "--fmu-dir", str(fmus), "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    trials = read_csv(tmp_path / "out" / "trials.csv")
+    tuned = trials[trials["search"] != "table1"]
+    assert len(tuned) == 4 and (tuned["controller"] == "tdc").all() and (tuned["status"] == "ok").all()
+    assert tuned["controller.K_p[1]"].between(50.0, 200.0).all() and tuned["controller.K_p[1]"].nunique() == 4
+    assert (tmp_path / "out" / "pareto.csv").is_file() and (tmp_path / "out" / "REPORT.md").is_file()
