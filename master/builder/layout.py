@@ -8,9 +8,9 @@ or of a plugin that its modules import, transitively (a plugin law carries
 """
 from __future__ import annotations
 
-import ast
 import dataclasses
 import functools
+import re
 from pathlib import Path
 
 import controller_fmu
@@ -100,14 +100,16 @@ def carried(spec: FmuSpec) -> list[str]:
     return [spec.package] + sorted(found - {spec.package})
 
 
+_STRINGS = re.compile(r'""".*?"""|\'\'\'.*?\'\'\'', re.S)
+_IMPORT = re.compile(r"^[ \t]*(?:from[ \t]+([A-Za-z_]\w*)[\w.]*[ \t]+import\b|import[ \t]+([A-Za-z_]\w*))", re.M)
+
+
 @functools.cache
 def _imported(folder: Path, known: frozenset[str]) -> frozenset[str]:
-    """The packages of ``known`` that the modules in ``folder`` import."""
+    """The packages of ``known`` that the modules in ``folder`` import (absolute imports, at any depth; text in
+    triple quotes, such as a docstring's example, is not read)."""
     names: set[str] = set()
     for f in folder.glob("*.py"):
-        for node in ast.walk(ast.parse(f.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names.add(node.module.split(".")[0])
-            elif isinstance(node, ast.Import):
-                names.update(a.name.split(".")[0] for a in node.names)
+        code = _STRINGS.sub("", f.read_text())
+        names.update(a or b for a, b in _IMPORT.findall(code))
     return frozenset(names & known)
