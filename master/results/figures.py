@@ -4,7 +4,7 @@ Every figure has one axis per quantity, its unit in the axis label, the
 controllers told apart by colour and line style (:func:`styles`, Okabe-Ito
 colours, safe for colour-blind readers), and the legend below the axes. A
 time history is split into the initial transient (t <= 2 s,
-:data:`master.metrics.STEADY_FROM`) and the steady phase, side by side, each
+:data:`master.results.metrics.STEADY_FROM`) and the steady phase, side by side, each
 with its own y range. Figures are matplotlib Figures on the Agg canvas, made
 without pyplot (:func:`new_figure`: no global figure registry, and a lighter
 import); matplotlib is imported only when a figure is drawn.
@@ -247,7 +247,7 @@ class TrackingFigure:
     ``TrackingFigure(t_end, title)`` makes the axes, labels, legend and empty lines of
     the figure of a run whose last row is at ``t_end`` [s]; :meth:`fits` tells whether a
     run's last time and title fit that layout, :meth:`fill` puts the run's columns into it.
-    The output process (:class:`master.output.OutputProcess`) makes it while the loop runs.
+    The output process (:class:`master.results.output.OutputProcess`) makes it while the loop runs.
     """
 
     ROWS = ("joint 1: q [rad]", "joint 2: q [rad]", "e = qd - q [rad]", "motor torque τ [N·m]")

@@ -2,12 +2,12 @@
 
 CSV: first column ``time``, then ``component.variable`` columns, one row per
 communication point including t = 0, each float written as the shortest
-decimal that reads back to it bit for bit (:func:`master.output.format_rows`).
+decimal that reads back to it bit for bit (:func:`master.results.csv_file.format_rows`).
 
 ``cable-cosim run`` streams the rows into ``<out>/.cable-cosim-tmp/<pid>/``
 (:class:`RunDir`) as the run proceeds (:class:`CsvSink`), through a child
 process that formats them beside the loop and then draws the figure
-(:class:`master.output.OutputProcess`), and renames the finished files into ``<out>``, so
+(:class:`master.results.output.OutputProcess`), and renames the finished files into ``<out>``, so
 a reader never sees a half written file. A
 run that did not end "ok" writes its completed rows under
 ``<stem>_<status>`` (``_interrupted``, ``_failed``, ``_diverged``) and never
@@ -77,7 +77,7 @@ def writing(data: str | bytes) -> Callable[[Any], Any]:
 
 def run_table(result: Any) -> dict[str, np.ndarray]:
     """A run's recorded table as its CSV holds it (every float exactly): column name -> values (views of
-    ``result.data``), the mapping :mod:`master.metrics` and the comparison figures read."""
+    ``result.data``), the mapping :mod:`master.results.metrics` and the comparison figures read."""
     return {name: result.data[:, j] for j, name in enumerate(result.columns)}
 
 

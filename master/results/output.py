@@ -37,7 +37,7 @@ class OutputProcess:
     and columns of the run's output selection, as CSV or Parquet) and keeps the figure's columns
     (:class:`FigureRows`). With ``figure`` it imports matplotlib at once, in a thread; told the
     figure to expect (:meth:`expect_figure`), it lays it out meanwhile
-    (:class:`master.figures.TrackingFigure`), so that after the loop only the data are put in and drawn
+    (:class:`master.results.figures.TrackingFigure`), so that after the loop only the data are put in and drawn
     (:meth:`draw`, then :meth:`wait_drawn`); a run that ends otherwise gets a figure made anew. It ignores SIGINT and
     SIGTERM (the parent decides how the run ends and writes its results) and ends when the parent
     closes the pipe (:meth:`close`) or dies. An error in the child is raised in the parent by the
@@ -209,7 +209,7 @@ def _output_child(jobs: Any, replies: Any, parent_ends: tuple[Any, Any], figure:
 
 class _FigureDraft(threading.Thread):
     """In the output process: imports matplotlib at once and, given the run's ``(t_end, title)`` on
-    :attr:`layout` (None: no figure), makes the :class:`master.figures.TrackingFigure`."""
+    :attr:`layout` (None: no figure), makes the :class:`master.results.figures.TrackingFigure`."""
 
     def __init__(self) -> None:
         super().__init__(name="figure-draft", daemon=True)

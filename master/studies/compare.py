@@ -4,7 +4,7 @@ Runs the five controllers on both simulations as a study on Dask, and
 writes into the output folder:
 
 - ``<scenario>_<controller>.csv`` (+ ``.json`` sidecar) for every run;
-- ``metrics.csv`` and ``metrics.md``: the metrics of :mod:`master.metrics` per
+- ``metrics.csv`` and ``metrics.md``: the metrics of :mod:`master.results.metrics` per
   scenario, controller and joint;
 - the figures that correspond to the paper's Figures 3-16 (``fig03_...png``), drawn by tasks
   on the same Dask cluster as the runs they draw finish;
@@ -58,7 +58,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
             jobs: int | None = None, figures: bool = True, log: Callable[[str], None] | None = print,
             client: Any = None, force: bool = False,
             output: OutputSelection | None = None) -> dict[str, Any]:
-    """Run every (scenario, controller) as a study on Dask (:mod:`master.study`), then analyse the runs.
+    """Run every (scenario, controller) as a study on Dask (:mod:`master.studies.engine`), then analyse the runs.
 
     ``jobs`` local worker processes run the 10 runs (or ``client``'s cluster); each run's data file and
     sidecar are the files of ``cable-cosim run``, written atomically as the run finishes; ``output``: the

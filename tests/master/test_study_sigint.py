@@ -65,7 +65,7 @@ def test_ctrl_c_stops_the_study_and_resume_finishes_it(fmu_dir, tmp_path):
     assert proc.returncode == 130, err
     assert err.rstrip().endswith(f"interrupted: the finished runs are in {runs}; --resume continues the study")
     # Dask's worker processes may print their own KeyboardInterrupt; the study process itself prints none
-    assert "master/cli.py" not in err and "master/study.py" not in err, err
+    assert "master/cli/" not in err and "master/studies/study.py" not in err, err
 
     text = runs.read_text()
     assert text.endswith("\n")  # no line cut short
