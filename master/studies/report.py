@@ -28,7 +28,8 @@ from .spec import Study, sobol_problem
 METRIC = "rms_e_steady"
 
 
-def _q(x: np.ndarray, p: float) -> float:
+def quantile(x: np.ndarray, p: float) -> float:
+    """The ``p`` quantile of ``x`` (numpy's linear interpolation), NaN for no value."""
     return float(np.quantile(x, p)) if x.size else math.nan
 
 
@@ -44,7 +45,7 @@ def summary_rows(df: Any, study: Study) -> list[dict[str, Any]]:
                                  "diverged": int((sel["status"] == "diverged").sum())}
             for j in (1, 2):
                 x = ok[f"{METRIC}[{j}]"].dropna().to_numpy(dtype=float)
-                r[f"median[{j}]"], r[f"p90[{j}]"] = _q(x, 0.5), _q(x, 0.9)
+                r[f"median[{j}]"], r[f"p90[{j}]"] = quantile(x, 0.5), quantile(x, 0.9)
                 r[f"max[{j}]"] = float(x.max()) if x.size else math.nan
             rows.append(r)
     return rows

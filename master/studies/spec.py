@@ -134,17 +134,23 @@ class Study:
         return self.planned
 
 
-def load_study(path: Path | str, fmu_dir: str | None = None) -> Study:
-    """Read, validate and expand a study file (StudyError on the first problem)."""
-    path = Path(path)
+def read_toml(path: Path, kind: str, error: type[ConfigError]) -> tuple[dict[str, Any], str]:
+    """The table and the text of the TOML file ``path``; ``error`` (one line naming the ``kind`` of file, e.g.
+    "study file") if it cannot be read or is no valid TOML, with the hint to quote a dotted key."""
     try:
         text = path.read_text()
     except OSError as exc:
-        raise StudyError(f"study file {path}: cannot be read ({exc.strerror})") from None
+        raise error(f"{kind} {path}: cannot be read ({exc.strerror})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"study file {path.name}: not valid TOML: {exc}{_toml_hint(str(exc), text)}") from None
+        raise error(f"{kind} {path.name}: not valid TOML: {exc}{_toml_hint(str(exc), text)}") from None
+
+
+def load_study(path: Path | str, fmu_dir: str | None = None) -> Study:
+    """Read, validate and expand a study file (StudyError on the first problem)."""
+    path = Path(path)
+    data, text = read_toml(path, "study file", StudyError)
     return parse_study(data, path.name, text, fmu_dir)
 
 
@@ -226,7 +232,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
             fail(f"[{where}] {key}", "the name must be COMPONENT.VARIABLE with COMPONENT one of plant, controller, "
                                      "reference (or tde_delay_steps)")
 
-    grid_raw = _flatten(section("grid"), is_leaf=lambda v: not isinstance(v, dict))
+    grid_raw = flatten_keys(section("grid"), is_leaf=lambda v: not isinstance(v, dict))
     grid: dict[str, list[Any]] = {}
     for key, values in grid_raw.items():
         check_name("grid", key)
@@ -240,7 +246,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
         _same_unit(f"[grid] {key}", key, controllers, fail)
         grid[key] = [_typed(key, v, controllers) for v in values]
 
-    fixed_raw = _flatten(section("fixed"), is_leaf=lambda v: not isinstance(v, dict))
+    fixed_raw = flatten_keys(section("fixed"), is_leaf=lambda v: not isinstance(v, dict))
     fixed: dict[str, float | int] = {}
     for key, v in fixed_raw.items():
         check_name("fixed", key)
@@ -266,7 +272,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
         sampling = mc.get("sampling", "random")
         if sampling not in ("random", "sobol"):
             fail("[monte_carlo] sampling", f"{sampling!r} is not allowed: choose random or sobol")
-        params = _flatten({k: v for k, v in mc.items() if k not in MC_KEYS},
+        params = flatten_keys({k: v for k, v in mc.items() if k not in MC_KEYS},
                           is_leaf=lambda v: not isinstance(v, dict) or any(d in v for d in DISTRIBUTIONS))
         for key, spec in params.items():
             where = f"[monte_carlo] {key}"
@@ -316,7 +322,7 @@ def _output(data: dict[str, Any], study: Study, fail: Fail) -> OutputSelection:
     return selection
 
 
-def _flatten(table: dict[str, Any], is_leaf: Callable[[Any], bool], prefix: str = "") -> dict[str, Any]:
+def flatten_keys(table: dict[str, Any], is_leaf: Callable[[Any], bool], prefix: str = "") -> dict[str, Any]:
     """{"plant": {"m2": x}} and {"plant.m2": x} both as {"plant.m2": x}."""
     out: dict[str, Any] = {}
     for k, v in table.items():
@@ -324,7 +330,7 @@ def _flatten(table: dict[str, Any], is_leaf: Callable[[Any], bool], prefix: str 
         if is_leaf(v):
             out[key] = v
         else:
-            out.update(_flatten(v, is_leaf, f"{key}."))
+            out.update(flatten_keys(v, is_leaf, f"{key}."))
     return out
 
 

@@ -77,7 +77,7 @@ from ..config import FMU_DIR, RunSpec, find_parameter
 from ..errors import ConfigError
 from ..registry import choices_hint, get_controller
 from ..results.metrics import METRIC_COLUMNS, STEADY_FROM
-from .spec import Study, _flatten, _toml_hint, parse_study, tomllib
+from .spec import Study, flatten_keys, parse_study, read_toml
 from .tune_spec import (
     TABLE1,
     Constraint,
@@ -114,14 +114,7 @@ Fail = Callable[[str, str], NoReturn]
 def load_tune(path: Path | str, fmu_dir: str | None = None, seed: int | None = None) -> TuneSpec:
     """Read and validate a tuning file (TuneError on the first problem); ``seed`` replaces every search's seeds."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise TuneError(f"tuning file {path}: cannot be read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise TuneError(f"tuning file {path.name}: not valid TOML: {exc}{_toml_hint(str(exc), text)}") from None
+    data, text = read_toml(path, "tuning file", TuneError)
     return parse_tune(data, path.name, text, fmu_dir, seed)
 
 
@@ -305,7 +298,7 @@ def _spaces(data: Mapping[str, Any], controllers: list[str], train: Study, valid
             fail(f"[space.{c}]", f"is not allowed: {c!r} is not in controllers ({', '.join(controllers)})")
     mc_names: set[str] = set()
     if validation is not None and validation.monte_carlo is not None:
-        mc_names = set(_flatten(dict(validation.monte_carlo), is_leaf=lambda v: not isinstance(v, dict) or any(
+        mc_names = set(flatten_keys(dict(validation.monte_carlo), is_leaf=lambda v: not isinstance(v, dict) or any(
             k in v for k in ("uniform", "normal", "lognormal"))))
     spaces: dict[str, tuple[SpaceParam, ...]] = {}
     for c in controllers:
@@ -314,7 +307,7 @@ def _spaces(data: Mapping[str, Any], controllers: list[str], train: Study, valid
         table = raw[c]
         if not isinstance(table, dict) or not table:
             fail(f"[space.{c}]", "must be a table of at least one parameter")
-        params = _flatten(table, is_leaf=lambda v: not isinstance(v, dict) or any(k in v for k in SPACE_KINDS))
+        params = flatten_keys(table, is_leaf=lambda v: not isinstance(v, dict) or any(k in v for k in SPACE_KINDS))
         out = []
         for key, spec in params.items():
             where = f"[space.{c}] {key}"

@@ -34,7 +34,7 @@ from ..config import RunSpec
 from ..results.files import atomic_write, writing
 from ..results.metrics import metric_unit
 from .pareto import feasible_front, hypervolume, non_dominated
-from .report import _q
+from .report import quantile
 from .study import RunsCsv
 from .tune_spec import TABLE1, UNCOUNTED, Objective, TuneSpec
 
@@ -416,7 +416,7 @@ def _validation_medians(tune: TuneSpec, row: Any, validation: Any, acc: Objectiv
     for s in sets:
         scenario, plant = s.rsplit(" ", 1)
         x = v[(v["scenario"] == scenario) & (v["plant"] == plant)][acc.label].dropna().to_numpy(dtype=float)
-        out.append(_q(x, 0.5))
+        out.append(quantile(x, 0.5))
     return out
 
 
@@ -447,8 +447,8 @@ def _validation_claim(tune: TuneSpec, trials: Any, validation: Any, objectives: 
                     ratios += list(x / float(r[acc.label]))
             t1v = _validation_medians(tune, t1, validation, acc, [s])[0] if t1 is not None else math.nan
             a, q = np.array(vals), np.array(ratios)
-            lines.append(f"| {c} | {s} | {len(mine)} | {len(vals) + bad} | {bad} | {_g(_q(a, 0.5))} | "
-                         f"{_g(_q(a, 0.9))} | {_g(_q(q, 0.5))} | {_g(_q(q, 0.9))} | {_g(t1v)} |")
+            lines.append(f"| {c} | {s} | {len(mine)} | {len(vals) + bad} | {bad} | {_g(quantile(a, 0.5))} | "
+                         f"{_g(quantile(a, 0.9))} | {_g(quantile(q, 0.5))} | {_g(quantile(q, 0.9))} | {_g(t1v)} |")
     return lines
 
 
