@@ -23,10 +23,13 @@ and the budget. Python API::
   uninterrupted one. Two searches never share draws (NSGA-II's first generation is not the random
   search's); the laws of one search do, as common random numbers.
 - **Feasibility.** A trial that fails or diverges, whose objectives are not defined, or that breaks
-  a ``[[constraint]]`` is infeasible and never enters a front; Optuna is told a failed trial as
-  ``FAIL`` and a constraint through :meth:`optuna.trial.Trial.set_constraint`. Parameters the law
-  refuses (``k_1_min >= k_1_max``) are a ``refused`` trial: recorded, told ``FAIL``, not run, and not
-  counted against the budget (at most ``trials`` of them per search).
+  a ``[[constraint]]`` is infeasible and never enters a front. Optuna is told the constraints through
+  :meth:`optuna.trial.Trial.set_constraint` (feasible when <= 0). A diverged trial is told as a
+  complete one whose objectives are +inf and whose constraint ``diverged`` is +inf, so that the
+  samplers learn where the gains diverge (TPE puts it among the bad trials, NSGA-II ranks it after
+  every run that ended); a failed trial, or one with an objective not defined, is told ``FAIL``.
+  Parameters the law refuses (``k_1_min >= k_1_max``) are a ``refused`` trial: recorded, told
+  ``FAIL``, not run, and not counted against the budget (at most ``trials`` of them per search).
 - **Outputs** (``out``): ``trials.csv`` (one line per trial, appended and fsynced as it finishes;
   each law's Table 1 point first, as search ``table1``), ``optuna.journal`` (Optuna's
   JournalStorage), ``validation.csv`` (the front's trials on the validation scenarios and plants,
@@ -69,6 +72,7 @@ from .tune_file import load_tune
 from .tune_spec import TABLE1, UNCOUNTED, Search, TuneError, TuneSpec
 
 JOURNAL = "optuna.journal"
+DIVERGED = "diverged"  # the constraint of a diverged trial
 LOCK = ".tune.lock"
 
 
@@ -195,21 +199,32 @@ class Tuner:
         self.rows.append(row)
 
     @staticmethod
-    def _told(search: Search, status: str, values: Mapping[str, float | None]) -> list[float] | None:
-        """The values Optuna is told, or None for FAIL (a failed or diverged trial, or one without a value)."""
+    def _told(search: Search, status: str, values: Mapping[str, float | None]) -> dict[str, Any] | None:
+        """What Optuna is told of a trial: ``values`` (its objectives) and ``constraints`` (label -> value,
+        feasible when <= 0); None for FAIL (a failed trial, or one that ended without a defined value)."""
+        if status == "diverged":
+            inf = float("inf")
+            return {"values": [inf] * len(search.objectives),
+                    "constraints": {DIVERGED: inf, **{c.label: inf for c in search.constraints}}}
         needed = [values.get(o.label) for o in search.objectives] + \
                  [values.get(c.objective.label) for c in search.constraints]
         if status != "ok" or any(v is None or not np.isfinite(v) for v in needed):
             return None
-        return [float(values[o.label] or 0.0) for o in search.objectives]
+        return {"values": [float(values[o.label] or 0.0) for o in search.objectives],
+                "constraints": {c.label: float(values[c.objective.label] or 0.0) - c.max for c in search.constraints}}
 
     def _tell(self, slot: _Slot, trial: Any, status: str, values: Mapping[str, float | None]) -> None:
+        """Tell ``trial`` (an :class:`optuna.trial.Trial`) its constraints and objectives, or FAIL."""
         optuna = optuna_module()
         told = self._told(slot.search, status, values)
         if told is None:
             slot.study.tell(trial, state=optuna.trial.TrialState.FAIL)
-        else:
-            slot.study.tell(trial, told)
+            return
+        with warnings.catch_warnings():  # a trial evaluated again may hold its constraints already
+            warnings.simplefilter("ignore")
+            for label, value in told["constraints"].items():
+                trial.set_constraint(label, value)
+        slot.study.tell(trial, told["values"])
 
     # ------------------------------------------------------------------ trials
     def table1(self) -> list[_Pending]:
@@ -233,7 +248,7 @@ class Tuner:
                 line = self.written.get((slot.controller, slot.search.label, ft.number))
                 if line is not None:
                     values = {o.label: _value(line.get(o.label)) for o in self.tune.measured}
-                    self._tell(slot, ft.number, str(line["status"]), values)
+                    self._tell(slot, optuna.trial.Trial(slot.study, ft._trial_id), str(line["status"]), values)
                 elif set(ft.params) != set(slot.distributions):  # killed while its parameters were drawn
                     p = _Pending(slot.controller, slot.search.label, ft.number, dict(ft.params), [], slot)
                     self._write(self._row(p, "interrupted", "killed while its parameters were drawn: not evaluated "
@@ -282,11 +297,6 @@ class Tuner:
         rows = [r for r in p.rows if r is not None]
         status, message = trial_status(rows)
         values = self.tune.trial_values(rows)
-        if p.slot is not None and self._told(p.slot.search, status, values) is not None:
-            with warnings.catch_warnings():  # a trial evaluated again may hold its constraints already
-                warnings.simplefilter("ignore")
-                for c in p.slot.search.constraints:
-                    p.trial.set_constraint(c.label, float(values[c.objective.label] or 0.0) - c.max)
         row = self._row(p, status, message, values, rows)
         with deferred_sigint():  # written and told
             self._write(row)

@@ -201,6 +201,33 @@ def test_a_diverging_trial_is_recorded_infeasible_and_is_not_on_the_front(serial
     assert not set(zip(diverged["controller"], diverged["trial"])) & set(zip(pareto["controller"], pareto["trial"]))
 
 
+def test_optuna_is_told_each_trial_as_trials_csv_records_it(serial):
+    """The journal against trials.csv: an ok trial is COMPLETE with its objectives and its constraint's margin
+    (max |tau| - 2000 N.m); a diverged one COMPLETE and infeasible (+inf objectives and constraints), so that
+    the sampler learns from it; the Table 1 points are not Optuna trials."""
+    import optuna
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    storage = JournalStorage(JournalFileBackend(str(serial / "optuna.journal")))
+    df = read_csv(serial / "trials.csv").set_index(KEY)
+    seen = 0
+    for summary in optuna.get_all_study_summaries(storage):
+        controller, search = summary.study_name.split("|")
+        for t in optuna.load_study(study_name=summary.study_name, storage=storage).trials:
+            line = df.loc[(controller, search, t.number)]
+            assert t.state == optuna.trial.TrialState.COMPLETE, (controller, t.number, line["status"])
+            if line["status"] == "ok":
+                assert t.values == [line[ACC], line[EFFORT]]
+                assert t.constraints == {"max(max_abs_tau)<=2000": line[EFFORT] - 2000.0}
+            else:
+                assert line["status"] == "diverged"
+                assert t.values == [math.inf, math.inf]
+                assert t.constraints == {"diverged": math.inf, "max(max_abs_tau)<=2000": math.inf}
+            seen += 1
+    assert seen == int((df.index.get_level_values("search") != "table1").sum()) and \
+        (df["status"] == "diverged").sum() >= 1
+
+
 def test_the_same_seed_on_one_worker_gives_the_same_trials(serial, files, tmp_path):
     r = subprocess.run([sys.executable, "-m", "master.cli", "tune", str(files[1]), "--out", str(tmp_path / "again"),
                         "--workers", "1"], env=_env(), capture_output=True, text=True, timeout=120)
