@@ -32,9 +32,9 @@ def version() -> str:
 
 def make_parser() -> argparse.ArgumentParser:
     from . import animate, build, compare, export, info, plot, run, study, tune
-    from .options import HelpFormatter
+    from .options import HelpFormatter, Parser
 
-    p = argparse.ArgumentParser(prog="cable-cosim", formatter_class=HelpFormatter, description=DESCRIPTION)
+    p = Parser(prog="cable-cosim", formatter_class=HelpFormatter, description=DESCRIPTION)
     p.add_argument("-V", "--version", action="version", version=f"cable-cosim {version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in (build, run, compare, study, tune, plot, animate, info, export):
@@ -42,17 +42,22 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+def commands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The parser of each command, by name."""
+    return next(a for a in parser._subparsers._group_actions  # type: ignore[union-attr]
+                if isinstance(a, argparse._SubParsersAction)).choices
+
+
 def unknown_command(parser: argparse.ArgumentParser, argv: list[str]) -> str | None:
     """The error line for a first argument that is no command (with the nearest one), or None."""
     if not argv or argv[0].startswith("-"):
         return None
-    commands = next(a for a in parser._subparsers._group_actions  # type: ignore[union-attr]
-                    if isinstance(a, argparse._SubParsersAction)).choices
-    if argv[0] in commands:
+    if argv[0] in commands(parser):
         return None
-    near = difflib.get_close_matches(argv[0], list(commands), n=1)
+    names = list(commands(parser))
+    near = difflib.get_close_matches(argv[0], names, n=1)
     return (f"error: {argv[0]!r} is not a command: " + (f"did you mean {near[0]}? " if near else "")
-            + f"choose one of {', '.join(commands)}")
+            + f"choose one of {', '.join(names)}")
 
 
 def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> int:
@@ -63,7 +68,9 @@ def main(argv: list[str] | None = None, output: OutputProcess | None = None) -> 
     if (problem := unknown_command(parser, argv)) is not None:
         print(problem, file=sys.stderr)
         return 2
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # the command's parser names itself in the error line
+        commands(parser)[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     args.output = output
     try:
         check_paths(args)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import Any, NoReturn
 
 from signal_fmu.reference import SCENARIOS
 
@@ -16,6 +16,14 @@ COUPLING_HELP = ("gauss-seidel: the sampled controller's torque acts over the sa
                  "delay, TDE signals one step late, initial exchange at t = 0); dependency: outputs read and inputs "
                  "set in the order of the declared dependencies after every step, as OMSimulator's WC master does "
                  "(same result as gauss-seidel)")
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line: ``PROG: error: MESSAGE (PROG --help lists the
+    options)``, exit status 2. ``--help`` still prints the whole usage."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help lists the options)\n")
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

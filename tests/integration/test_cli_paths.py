@@ -98,8 +98,28 @@ def test_run_whose_options_do_not_parse_ends_at_once(tmp_path, args, code):
                           text=True, timeout=30)
     assert proc.returncode == code, proc.stderr
     assert "Traceback" not in proc.stderr
-    assert ("usage: cable-cosim" in proc.stderr) if code else proc.stdout.startswith("usage: cable-cosim run")
+    if code:
+        assert proc.stderr == ("cable-cosim run: error: unrecognized arguments: --no-such-option "
+                               "(cable-cosim run --help lists the options)\n")
+    else:
+        assert proc.stdout.startswith("usage: cable-cosim run")
     assert sorted(p.name for p in tmp_path.iterdir() if p.name != "cache") == []
+
+
+@pytest.mark.parametrize("args, says", [
+    ([], "cable-cosim: error: the following arguments are required: COMMAND"),
+    (["run", "--stop-time", "x"], "cable-cosim run: error: argument --stop-time: invalid float value: 'x'"),
+    (["run", "--coupling", "gs"], "cable-cosim run: error: argument --coupling: invalid choice: 'gs'"),
+    (["compare", "--jobs"], "cable-cosim compare: error: argument --jobs: expected one argument"),
+    (["study"], "cable-cosim study: error: the following arguments are required: study"),
+    (["tune", "f.toml", "--workers", "two"], "cable-cosim tune: error: argument --workers: invalid int value"),
+])
+def test_a_usage_error_is_one_line_naming_the_option(tmp_path, args, says):
+    proc = subprocess.run([sys.executable, "-m", "master.cli", *args], cwd=tmp_path, capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=30)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith(says), proc.stderr
+    assert proc.stderr.endswith(f"({says.split(':')[0]} --help lists the options)\n")
 
 
 @pytest.mark.fmu
