@@ -83,9 +83,7 @@ class RunSpec:
         if delay >= round(n):
             raise ConfigError(f"tde-delay-steps = {delay!r} is not allowed: must be smaller than the number of "
                               f"steps ({round(n)})")
-        if self.fmi_version not in FMI_VERSIONS or isinstance(self.fmi_version, bool):
-            raise ConfigError(f"fmi = {self.fmi_version!r} is not allowed: choose one of "
-                              + ", ".join(map(str, FMI_VERSIONS)))
+        check_fmi_version(self.fmi_version)
         if self.coupling not in COUPLINGS:
             raise ConfigError(f"coupling = {self.coupling!r} is not allowed: {choices_hint(self.coupling, COUPLINGS)}")
         if self.scenario not in SCENARIOS:
@@ -180,6 +178,14 @@ def find_parameter(name: str, controller: str, scenario: str) -> FlatParam | Non
     if params is None:
         return None
     return next((p for p in flatten(params()) if p.name == var), None)
+
+
+def check_fmi_version(value: Any, name: str = "fmi") -> int:
+    """``value`` if it is one of :data:`FMI_VERSIONS`, else ConfigError: ``fmi = 4 is not allowed: choose one of 2,
+    3`` (``name`` names the setting)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value not in FMI_VERSIONS:
+        raise ConfigError(f"{name} = {value!r} is not allowed: choose one of {', '.join(map(str, FMI_VERSIONS))}")
+    return int(value)
 
 
 def run_id(config: Mapping[str, Any]) -> str:

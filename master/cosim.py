@@ -170,7 +170,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     stderr (None: when stderr is a terminal, once the run has taken 2 s).
     """
     from .coupling import STEPS, ClosedLoop, Divergence, plant_divergence
-    from .fmi import FmuBase, FmuError, FmuInstance
+    from .fmi import FmuError, instance_class
 
     fmu = spec.controller_spec.fmu
     h = spec.step
@@ -202,11 +202,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
                 for path in fmu_paths.values():
                     if (problem := verify_fmu(path)) is not None:
                         raise FmuError(problem)
-            instance: type[FmuBase] = FmuInstance
-            if spec.fmi_version == 3:
-                from .fmi3 import FmuInstance3
-
-                instance = FmuInstance3
+            instance = instance_class(spec.fmi_version)
             plant = instance(fmu_paths["CablePlant"], "plant")
             ctrl = instance(fmu_paths[fmu], "controller")
         else:

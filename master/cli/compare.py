@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import COUPLINGS
-from .options import DEFAULTS, FMU_DIR, HelpFormatter, add_output_options, selection_from_args
+from .options import DEFAULTS, FMU_DIR, HelpFormatter, add_fmi_option, add_output_options, selection_from_args
 from .paths import CliError
 
 
@@ -20,7 +20,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     summary = compare(out_dir=args.out, stop_time=args.stop_time, step=args.step,
                       tde_delay_steps=args.tde_delay_steps, coupling=args.coupling, fmu_dir=args.fmu_dir,
                       jobs=args.jobs, figures=not args.no_plot, log=lambda m: print(m, file=sys.stderr),
-                      force=args.force, output=selection)
+                      force=args.force, output=selection, fmi_version=args.fmi)
     failed = [r for r in summary["results"] if r["status"] != "ok"]
     print(f"comparison of {len(summary['results'])} runs written to {args.out} in {summary['wall_s']:.1f} s "
           f"({summary['jobs']} processes)")
@@ -42,6 +42,7 @@ def register(subparsers: Any) -> None:
     c.add_argument("--coupling", default=DEFAULTS.coupling, choices=COUPLINGS, help="coupling order")
     c.add_argument("--out", default="results/compare", help="output folder")
     c.add_argument("--fmu-dir", default=FMU_DIR, help="folder of the FMUs (built there if missing/stale)")
+    add_fmi_option(c)
     c.add_argument("--jobs", type=int, default=None, help="parallel processes (default: one per core)")
     c.add_argument("--no-plot", action="store_true", help="skip the figures")
     c.add_argument("--force", action="store_true",

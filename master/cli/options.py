@@ -53,9 +53,21 @@ def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True, fmi:
                              "--set reference.period[1]=4 (repeatable; units as in 'cable-cosim info')")
     parser.add_argument("--fmu-dir", default=FMU_DIR, help="folder of the FMUs (built there if missing or stale)")
     if fmi:
-        parser.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=DEFAULTS.fmi_version,
-                            help="FMI version of the FMUs: 2 (FMU_DIR) or 3 (FMU_DIR/fmi3, fmpy's FMI 3.0 API; the "
-                                 "same results)")
+        add_fmi_option(parser)
+
+
+def add_fmi_option(parser: argparse.ArgumentParser, default: int | None = DEFAULTS.fmi_version,
+                   default_help: str = "") -> None:
+    """Add --fmi, the FMI version of the FMUs that run; its value is checked where it is used (a one-line
+    ConfigError, :func:`master.config.check_fmi_version`). ``default_help`` says what a default of None means."""
+    parser.add_argument("--fmi", type=_fmi_text, default=default, metavar="{" + ",".join(map(str, FMI_VERSIONS)) + "}",
+                        help="FMI version of the FMUs: 2 (FMU_DIR) or 3 (FMU_DIR/fmi3, fmpy's FMI 3.0 API; the "
+                             f"same results){default_help}")
+
+
+def _fmi_text(text: str) -> int | str:
+    """--fmi's text as an int when it is one (else as given, for the check to name it)."""
+    return int(text) if text.strip().isdigit() else text
 
 
 def spec_from_args(args: argparse.Namespace, **fields: Any) -> RunSpec:

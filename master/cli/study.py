@@ -6,13 +6,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .options import HelpFormatter
+from .options import HelpFormatter, add_fmi_option
 from .paths import CliError
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    from ..config import check_fmi_version
     from ..studies.study import run_study
 
+    if args.fmi is not None:
+        check_fmi_version(args.fmi)  # before the study file is read
     if args.resume and args.force:
         raise CliError("--resume and --force are not allowed together: --resume continues the study in --out, "
                        "--force replaces its results")
@@ -22,7 +25,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     try:
         df = run_study(args.study, out=args.out, resume=args.resume, scheduler=args.scheduler, workers=args.workers,
-                       fmu_dir=args.fmu_dir, progress=True, log=log, force=args.force)
+                       fmu_dir=args.fmu_dir, progress=True, log=log, force=args.force, fmi_version=args.fmi)
     except KeyboardInterrupt:
         print(f"interrupted: the finished runs are in {Path(args.out) / 'runs.csv'}; --resume continues the study",
               file=sys.stderr)
@@ -35,7 +38,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Any) -> None:
-    """``cable-cosim study STUDY.toml --out DIR [--scheduler ADDR] [--workers N] [--resume | --force]``."""
+    """``cable-cosim study STUDY.toml --out DIR [--scheduler ADDR] [--workers N] [--resume | --force] [--fmi 3]``."""
     s = subparsers.add_parser("study", formatter_class=HelpFormatter,
                               help="run a parameter sweep or Monte Carlo study (TOML) on Dask")
     s.add_argument("study", help="study file (TOML; see studies/ and master.studies.spec)")
@@ -48,4 +51,5 @@ def register(subparsers: Any) -> None:
     s.add_argument("--force", action="store_true", help="replace the results --out holds (this study's or another's) "
                                                        "and start afresh")
     s.add_argument("--fmu-dir", default=None, help="folder of the FMUs (default: the study's fmu_dir or fmus)")
+    add_fmi_option(s, default=None, default_help=" (default: the study's fmi, or 2)")
     s.set_defaults(func=cmd_study)

@@ -57,7 +57,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
             controllers: Iterable[str] | None = None, scenarios: Iterable[str] = SCENARIOS_ORDER,
             jobs: int | None = None, figures: bool = True, log: Callable[[str], None] | None = print,
             client: Any = None, force: bool = False,
-            output: OutputSelection | None = None) -> dict[str, Any]:
+            output: OutputSelection | None = None, fmi_version: int = 2) -> dict[str, Any]:
     """Run every (scenario, controller) as a study on Dask (:mod:`master.studies.engine`), then analyse the runs.
 
     ``jobs`` local worker processes run the 10 runs (or ``client``'s cluster); each run's data file and
@@ -65,19 +65,22 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     rows, columns and format those files keep (:class:`master.results.selection.OutputSelection`; a name
     of ``variables`` must select a column of at least one run). Metrics, figures and report are those of
     the full-rate runs, whatever the files keep. ``force``: replace another comparison's results in
-    ``out_dir`` (:func:`claim_folder`). With
+    ``out_dir`` (:func:`claim_folder`). ``fmi_version``: the FMUs that run, FMI 2.0 (those of ``fmu_dir``) or
+    FMI 3.0 (those of its subfolder ``fmi3``, through fmpy's FMI 3.0 API), built there if missing or stale. With
     ``figures`` each figure is a task on the same cluster, submitted as soon as the runs it draws
     are done (:class:`FigureTasks`); metrics and report come from the runs' tables meanwhile.
     """
     from ..builder.fmus import build_all
+    from ..builder.layout import fmu_folder
     from ..results.csv_file import csv_writer
     from .engine import execute, open_client
 
     csv_writer()  # the runs' CSVs can be written: told before any run
     controllers = tuple(controllers or paper_controllers())
+    planned = run_specs(stop_time, step, tde_delay_steps, coupling, controllers, scenarios, fmi_version)
+    folder = fmu_folder(fmu_dir, fmi_version)  # the FMUs of the runs' FMI version
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    planned = run_specs(stop_time, step, tde_delay_steps, coupling, controllers, scenarios)
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ConfigError(f"jobs = {jobs!r} is not allowed: must be an integer >= 1")
     jobs = jobs or max(1, min(len(planned), os.cpu_count() or 1))
@@ -99,7 +102,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
              "csv": None, "json": None, "status": row["status"], "message": row["message"], "rows": 0}
         if result is not None:
             paths = write_run(result, out_dir, plot=False, metrics=metrics_of(result), stem=stem,
-                              units=column_units(result.columns, fmu_dir, run.spec), selection=output)
+                              units=column_units(result.columns, folder, run.spec), selection=output)
             r.update(csv=str(paths[output.format]), json=str(paths["json"]), rows=len(result.data))
             if len(result.data):
                 tables[(r["scenario"], r["controller"])] = (run_table(result), json.loads(paths["json"].read_text()))
@@ -117,8 +120,9 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
     try:
         # the cluster first: its workers start while the FMUs are checked (and built if stale)
         with open_client(client, workers=jobs, dashboard=False) as (c, _):  # nobody looks at a 10 s job's dashboard
-            build_all(fmu_dir, names=["CablePlant", *dict.fromkeys(get_controller(name).fmu for name in controllers),
-                                      *missing_signal_fmus(fmu_dir)], log=(lambda m: log(m)) if log else None)
+            build_all(folder, names=["CablePlant", *dict.fromkeys(get_controller(name).fmu for name in controllers),
+                                     *missing_signal_fmus(folder)], log=(lambda m: log(m)) if log else None,
+                      fmi_version=fmi_version)
             if figures:
                 drawing = FigureTasks(c, scenarios, controllers, out_dir)
             execute(planned, c, fmu_dir, True, on_done)
@@ -129,7 +133,7 @@ def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, st
                                   planned={s: [p.spec.controller for p in planned if p.spec.scenario == s]
                                            for s in scenarios})
             fig_paths = drawing.write() if drawing is not None else []
-        summary = {**configuration, "versions": versions(),
+        summary = {**configuration, "fmi_version": fmi_version, "versions": versions(),
                    "results": sorted(runs, key=lambda r: (r["scenario"], r["controller"])), "wall_s": wall,
                    "jobs": jobs, "figures": [str(p) for p in fig_paths], "report": str(report)}
         atomic_write(out_dir / "compare.json", lambda f: json.dump(summary, f, indent=2))
@@ -159,12 +163,13 @@ def results_need(planned: list[PlannedRun], output: OutputSelection, figures: bo
 
 
 def run_specs(stop_time: float = 20.0, step: float = 1e-3, tde_delay_steps: int = 1, coupling: str = "gauss-seidel",
-              controllers: Iterable[str] | None = None, scenarios: Iterable[str] = SCENARIOS_ORDER) -> list[PlannedRun]:
+              controllers: Iterable[str] | None = None, scenarios: Iterable[str] = SCENARIOS_ORDER,
+              fmi_version: int = 2) -> list[PlannedRun]:
     """The runs of a comparison, scenario by scenario; the controllers that most figures draw start first
     (:func:`run_order`), so that the figures start early."""
     chosen = tuple(controllers or paper_controllers())
     return [PlannedRun(RunSpec(controller=c, scenario=s, stop_time=stop_time, step=step,
-                               tde_delay_steps=tde_delay_steps, coupling=coupling))
+                               tde_delay_steps=tde_delay_steps, coupling=coupling, fmi_version=fmi_version))
             for s in scenarios for c in run_order(chosen, s)]
 
 

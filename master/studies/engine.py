@@ -8,8 +8,11 @@ time and every metric of :mod:`master.results.metrics` (``rms_e_steady[1]``, ...
   sha256 once, as a task every run depends on (so the scheduler recomputes it when every
   worker that held it has died); a worker fetches it once, checks the hash and keeps the file
   in a per-process folder (:data:`_WORKER_FMUS`), so a worker needs only the installed
-  package, not the build or the source tree. It instantiates each FMU once and reuses the
-  instance for every run (``run(instances=...)``: fmi2Reset, then the run's start values),
+  package, not the build or the source tree. A run's ``RunSpec.fmi_version`` chooses the
+  files (the FMI 2.0 FMUs of the FMU folder, or the FMI 3.0 ones of its ``fmi3`` subfolder)
+  and the instance class (:func:`master.fmi.instance_class`). It instantiates each FMU once and
+  reuses the instance for every run (``run(instances=...)``: fmi2Reset or fmi3Reset, then the
+  run's start values),
   which costs far less than a fresh instance (``python -m benchmarks.study_throughput``
   prints both); after a run that did not end ok the instances are freed and the next run
   gets fresh ones.
@@ -85,7 +88,7 @@ def result_row(planned: PlannedRun, result: RunResult) -> dict[str, Any]:
 # ------------------------------------------------------------------ worker side
 _WORKER_FMUS: dict[str, Path] = {}  # sha256 -> the FMU file in this worker process's folder
 _WORKER_DIR: list[Path] = []
-_WORKER_INSTANCES: dict[tuple[str, str], Any] = {}  # (sha256, instance name) -> FmuInstance kept across runs
+_WORKER_INSTANCES: dict[tuple[str, str], Any] = {}  # (sha256, instance name) -> the instance kept across runs
 
 
 def _worker_fmu(sha: str, blob: bytes) -> Path:
@@ -104,13 +107,14 @@ def _worker_fmu(sha: str, blob: bytes) -> Path:
     return path
 
 
-def _worker_instance(sha: str, blob: bytes, name: str) -> Any:
-    """The FMU instance this worker keeps for (sha256, name); ``run`` resets and initializes it."""
-    from ..fmi import FmuInstance
+def _worker_instance(sha: str, blob: bytes, name: str, fmi_version: int) -> Any:
+    """The FMU instance (of FMI ``fmi_version``) this worker keeps for (sha256, name); ``run`` resets and
+    initializes it."""
+    from ..fmi import instance_class
 
     inst = _WORKER_INSTANCES.get((sha, name))
     if inst is None:
-        inst = _WORKER_INSTANCES[(sha, name)] = FmuInstance(_worker_fmu(sha, blob), name)
+        inst = _WORKER_INSTANCES[(sha, name)] = instance_class(fmi_version)(_worker_fmu(sha, blob), name)
     return inst
 
 
@@ -129,7 +133,8 @@ def execute_run(planned: PlannedRun, plant: tuple[str, bytes], controller: tuple
     t0 = time.perf_counter()
     keys = ((plant[0], "plant"), (controller[0], "controller"))
     try:
-        instances = (_worker_instance(*plant, "plant"), _worker_instance(*controller, "controller"))
+        version = planned.spec.fmi_version
+        instances = (_worker_instance(*plant, "plant", version), _worker_instance(*controller, "controller", version))
         result = run(planned.spec, instances=instances, progress=False)
         if result.status != "ok":  # an FMU after an error, or a diverged plant: fresh instances next time
             _drop_instances(*keys)
@@ -209,6 +214,9 @@ def _payload(p: tuple[str, bytes]) -> tuple[str, bytes]:
 class RunTasks:
     """Planned runs submitted as tasks on ``client``, with the FMU files they need shipped once each.
 
+    The files are those of ``fmu_dir`` for a run of FMI 2.0 and of its subfolder ``fmi3`` for a run of
+    FMI 3.0 (:func:`master.builder.layout.fmu_folder`), by the run's ``RunSpec.fmi_version``.
+
     ``submit`` returns the task's future; ``outcome`` turns a finished one into
     ``{"row", "result", "timing"}``, a task the scheduler gave up (its worker died twice) or that
     raised into a failed row.
@@ -216,19 +224,23 @@ class RunTasks:
 
     def __init__(self, client: Any, fmu_dir: str | Path, keep_series: bool) -> None:
         self.client, self.fmu_dir, self.keep_series = client, Path(fmu_dir), keep_series
-        self._payloads: dict[str, Any] = {}
+        self._payloads: dict[tuple[int, str], Any] = {}
 
-    def _payload(self, name: str) -> Any:
-        """The task that holds the FMU file ``name``: a task rather than scattered data, so that the scheduler
-        can compute it again when every worker that held it has died."""
-        if name not in self._payloads:
-            (sha, blob), = fmu_payloads(self.fmu_dir, {name}).values()
-            self._payloads[name] = self.client.submit(_payload, (sha, blob), key=f"fmu-{name}-{sha[:16]}")
-        return self._payloads[name]
+    def _payload(self, name: str, fmi_version: int) -> Any:
+        """The task that holds the FMU file ``name`` of FMI ``fmi_version``: a task rather than scattered data,
+        so that the scheduler can compute it again when every worker that held it has died."""
+        from ..builder.layout import fmu_folder
+
+        if (fmi_version, name) not in self._payloads:
+            (sha, blob), = fmu_payloads(fmu_folder(self.fmu_dir, fmi_version), {name}).values()
+            self._payloads[(fmi_version, name)] = self.client.submit(_payload, (sha, blob),
+                                                                     key=f"fmu-{name}-{sha[:16]}")
+        return self._payloads[(fmi_version, name)]
 
     def submit(self, planned: PlannedRun, priority: int = 0) -> Any:
-        return self.client.submit(execute_run, planned, self._payload("CablePlant"),
-                                  self._payload(planned.spec.controller_spec.fmu), self.keep_series,
+        version = planned.spec.fmi_version
+        return self.client.submit(execute_run, planned, self._payload("CablePlant", version),
+                                  self._payload(planned.spec.controller_spec.fmu, version), self.keep_series,
                                   key=f"run-{planned.run_id}-{uuid.uuid4().hex[:8]}", priority=priority)
 
     @staticmethod
@@ -242,8 +254,8 @@ class RunTasks:
 
 def execute(runs: Iterable[PlannedRun], client: Any, fmu_dir: str | Path, keep_series: bool,
             on_done: Callable[[PlannedRun, dict[str, Any]], None]) -> None:
-    """Run every planned run as a task on ``client``, started in the order given; ``on_done(planned, outcome)``
-    as each finishes (:meth:`RunTasks.outcome`)."""
+    """Run every planned run as a task on ``client``, started in the order given, with the FMUs of ``fmu_dir``
+    (:class:`RunTasks`); ``on_done(planned, outcome)`` as each finishes (:meth:`RunTasks.outcome`)."""
     from dask.distributed import as_completed
 
     runs = list(runs)

@@ -126,7 +126,8 @@ def write_report(df: Any, study: Study, out_dir: Path) -> list[Path]:
              f"{len(df)} runs: {len(study.controllers)} controllers x {len(study.scenarios)} scenarios"
              + (f" x {math.prod(len(v) for v in study.grid.values())} grid points" if study.grid else "")
              + (f" x {len(study.draws)} samples ({study.sampling})" if study.distributions else "")
-             + f", {study.stop_time:g} s each at h = {study.step:g} s, {study.coupling} coupling.", "",
+             + f", {study.stop_time:g} s each at h = {study.step:g} s, {study.coupling} coupling"
+             + ("" if study.fmi_version == 2 else f", the FMI {study.fmi_version}.0 FMUs") + ".", "",
              "Steady-phase RMS tracking error (t > 2 s) [rad] over the ok runs:", "",
              "| controller | scenario | runs | failed | diverged | median[1] | p90[1] | max[1] | median[2] | p90[2] "
              "| max[2] |", "|---|---|---|---|---|---|---|---|---|---|---|"]

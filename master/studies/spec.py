@@ -8,6 +8,7 @@ A study file names the runs of a parameter study::
     step = 1e-3                                 # s
     coupling = "gauss-seidel"
     tde_delay_steps = 1                         # L = n h
+    fmi = 2                                     # the FMUs: FMI 2.0 (fmu_dir) or 3 (FMI 3.0, fmu_dir/fmi3)
     divergence_limit = 100.0                    # rad (optional)
     save_series = false                         # per-run CSV + JSON, as `cable-cosim run` writes
     output_interval = 0.01                      # s, with save_series: the rows at t = k DT (optional)
@@ -34,6 +35,8 @@ Names are the FMI names of ``--set`` (``plant.*``, ``controller.*``, ``reference
 draws (common random numbers) serve every controller, scenario and grid point, and raising
 ``samples`` keeps the earlier draws (so ``--resume`` reuses their runs). Every run's
 configuration is validated (a :class:`master.config.RunSpec` is made) before anything is submitted;
+``fmi`` (``cable-cosim study --fmi`` overrides it) is every run's ``RunSpec.fmi_version``, so
+the runs of ``fmi = 3`` have other run ids than the same study's FMI 2.0 runs;
 an error is one line naming the file, the section and the key (:class:`StudyError`). A
 ``controller.*`` name whose unit differs between the listed controllers (``K_p[1]`` is unitless in
 the proposed law and N.m/rad in the PIDs) is refused: list such controllers in separate studies.
@@ -53,7 +56,7 @@ import numpy as np
 
 from signal_fmu.reference import SCENARIOS
 
-from ..config import COUPLINGS, FMU_DIR, RunSpec, find_parameter
+from ..config import COUPLINGS, FMU_DIR, RunSpec, check_fmi_version, find_parameter
 from ..errors import ConfigError
 from ..registry import controllers as registered_controllers
 from ..results.selection import OutputSelection
@@ -66,7 +69,7 @@ else:  # Python 3.10
 
 OUTPUT_KEYS = ("output_interval", "variables", "format")  # the data files of save_series (OutputSelection)
 TOP_KEYS = {"controllers", "scenarios", "stop_time", "step", "coupling", "tde_delay_steps", "divergence_limit",
-            "save_series", "fmu_dir", "grid", "monte_carlo", "fixed", *OUTPUT_KEYS}
+            "fmi", "save_series", "fmu_dir", "grid", "monte_carlo", "fixed", *OUTPUT_KEYS}
 DISTRIBUTIONS = ("uniform", "normal", "lognormal")
 MC_KEYS = {"samples", "seed", "sampling"}
 DELAY = "tde_delay_steps"
@@ -123,6 +126,7 @@ class Study:
     # (controller, scenario, grid point) -> the run_id of each sample, in design order (runs may repeat)
     sample_ids: dict[tuple, list[str]] = dataclasses.field(default_factory=dict)
     output: OutputSelection = dataclasses.field(default_factory=OutputSelection)  # what save_series files keep
+    fmi_version: int = 2  # the FMI version of the FMUs every run uses (RunSpec.fmi_version)
 
     @property
     def varied(self) -> list[str]:
@@ -132,6 +136,18 @@ class Study:
     def runs(self) -> list[PlannedRun]:
         """Every distinct run of the study, in design order."""
         return self.planned
+
+    def with_fmi_version(self, fmi_version: int) -> Study:
+        """The same study with the FMUs of FMI ``fmi_version`` (checked by the caller): its runs made again."""
+        if fmi_version == self.fmi_version:
+            return self
+        study = dataclasses.replace(self, fmi_version=fmi_version, planned=[], sample_ids={})
+
+        def fail(where: str, msg: str) -> NoReturn:
+            raise StudyError(f"study {self.path}: {where}{': ' if where else ''}{msg}")
+
+        study.planned = _expand(study, fail)
+        return study
 
 
 def read_toml(path: Path, kind: str, error: type[ConfigError]) -> tuple[dict[str, Any], str]:
@@ -147,11 +163,12 @@ def read_toml(path: Path, kind: str, error: type[ConfigError]) -> tuple[dict[str
         raise error(f"{kind} {path.name}: not valid TOML: {exc}{_toml_hint(str(exc), text)}") from None
 
 
-def load_study(path: Path | str, fmu_dir: str | None = None) -> Study:
-    """Read, validate and expand a study file (StudyError on the first problem)."""
+def load_study(path: Path | str, fmu_dir: str | None = None, fmi_version: int | None = None) -> Study:
+    """Read, validate and expand a study file (StudyError on the first problem); ``fmu_dir`` and ``fmi_version``
+    replace the file's ``fmu_dir`` and ``fmi``."""
     path = Path(path)
     data, text = read_toml(path, "study file", StudyError)
-    return parse_study(data, path.name, text, fmu_dir)
+    return parse_study(data, path.name, text, fmu_dir, fmi_version=fmi_version)
 
 
 def _toml_hint(message: str, text: str) -> str:
@@ -168,8 +185,10 @@ def _toml_hint(message: str, text: str) -> str:
 
 
 def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu_dir: str | None = None, *,
-                label: str = "study file", place: Callable[[str], str] | None = None) -> Study:
-    """Validate a study given as the dictionary of its TOML and expand its runs.
+                label: str = "study file", place: Callable[[str], str] | None = None,
+                fmi_version: int | None = None) -> Study:
+    """Validate a study given as the dictionary of its TOML and expand its runs (``fmi_version``, checked by the
+    caller, replaces the file's ``fmi``).
 
     ``label`` and ``place`` say where the settings come from in an error: the file's kind, and the section
     and key a study's own place (``stop_time``, ``[fixed] plant.m2``) stands for, when another file embeds
@@ -217,6 +236,11 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
     fmu_dir = fmu_dir or data.get("fmu_dir", FMU_DIR)
     if not isinstance(fmu_dir, str):
         fail("fmu_dir", f"{fmu_dir!r} is not allowed: must be a folder name")
+    fmi = data.get("fmi", defaults.fmi_version) if fmi_version is None else fmi_version
+    try:
+        fmi = check_fmi_version(fmi)
+    except ConfigError as exc:
+        fail("fmi", str(exc).removeprefix("fmi = "))
 
     def section(key: str) -> dict[str, Any]:
         value = data.get(key, {})
@@ -290,7 +314,7 @@ def parse_study(data: dict[str, Any], name: str = "<study>", text: str = "", fmu
     draws = _draw(distributions, samples, seed, sampling)
 
     study = Study(name, text, controllers, scenarios, stop_time, step, coupling, delay, divergence_limit,
-                  save_series, fmu_dir, grid, distributions, samples, seed, sampling, fixed, draws)
+                  save_series, fmu_dir, grid, distributions, samples, seed, sampling, fixed, draws, fmi_version=fmi)
     study.planned = _expand(study, fail)
     study.output = _output(data, study, fail)
     return study
@@ -450,7 +474,8 @@ def _expand(study: Study, fail: Fail) -> list[PlannedRun]:
                 try:
                     spec = RunSpec(controller=controller, scenario=scenario, stop_time=study.stop_time,
                                    step=study.step, tde_delay_steps=delay, coupling=study.coupling,
-                                   overrides=overrides, divergence_limit=study.divergence_limit)
+                                   overrides=overrides, divergence_limit=study.divergence_limit,
+                                   fmi_version=study.fmi_version)
                 except ConfigError as exc:
                     where = _culprit(str(exc), study)
                     fail(where, f"{controller} {scenario}{f' sample {s}' if study.distributions else ''}: {exc}")

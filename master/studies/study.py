@@ -211,7 +211,8 @@ class _Progress:
 
 def run_study(study: Study | str | Path, client: Any = None, out: str | Path | None = None, resume: bool = False,
               scheduler: str | None = None, workers: int | None = None, fmu_dir: str | None = None,
-              progress: bool = False, log: Callable[[str], None] | None = None, force: bool = False) -> Any:
+              progress: bool = False, log: Callable[[str], None] | None = None, force: bool = False,
+              fmi_version: int | None = None) -> Any:
     """Run a study; return its runs as a pandas DataFrame (one row per run, the columns of ``runs.csv``).
 
     ``study`` is a path to a study file or a loaded :class:`~master.studies.spec.Study`. ``client``:
@@ -219,20 +220,29 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
     ``workers`` processes). ``out``: the results folder (``runs.csv``, ``study.json``,
     ``SUMMARY.md``, figures); None keeps the rows in memory only. ``resume``: skip the runs
     already in ``out/runs.csv`` (with none left, no cluster is started); ``force``: replace the results
-    ``out`` holds, this study's or another's (:func:`claim_folder`). Raises StudyError for an invalid
-    study, or a folder that holds results it may not continue or replace, before any run.
+    ``out`` holds, this study's or another's (:func:`claim_folder`). ``fmu_dir`` and ``fmi_version`` replace the
+    study file's ``fmu_dir`` and ``fmi`` (a study file's runs with the FMI 3.0 FMUs are other runs, with other
+    run ids, than its runs with the FMI 2.0 ones). Raises StudyError for an invalid study, or a folder that holds
+    results it may not continue or replace, before any run.
     """
     import pandas as pd
 
     from ..builder.fmus import build_all
+    from ..builder.layout import fmu_folder
+    from ..config import check_fmi_version
     from ..registry import get_controller
     from ..results.csv_file import csv_writer, read_csv
     from .report import write_report
 
+    if fmi_version is not None:
+        check_fmi_version(fmi_version)
     if not isinstance(study, Study):
-        study = load_study(study, fmu_dir)
-    elif fmu_dir:
-        study.fmu_dir = fmu_dir
+        study = load_study(study, fmu_dir, fmi_version)
+    else:
+        if fmu_dir:
+            study.fmu_dir = fmu_dir
+        if fmi_version is not None:
+            study = study.with_fmi_version(fmi_version)
     if study.save_series:
         csv_writer()  # the runs' CSVs can be written: told before any run
     planned = study.runs()
@@ -250,13 +260,15 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
     todo = [p for p in planned if table is None or p.run_id not in table.done]
     need = series_need(todo, study)
     fmus = ["CablePlant", *dict.fromkeys(get_controller(c).fmu for c in study.controllers)]
-    build_all(study.fmu_dir, names=[*fmus, *(missing_signal_fmus(study.fmu_dir) if study.save_series else [])],
-              log=log)
+    folder = fmu_folder(study.fmu_dir, study.fmi_version)  # the FMUs of the study's FMI version
+    build_all(folder, names=[*fmus, *(missing_signal_fmus(folder) if study.save_series else [])], log=log,
+              fmi_version=study.fmi_version)
     if out_dir is not None:
         write_units(out_dir / "runs.csv", table_units(columns, study.controllers, study.scenarios))
     meta: dict[str, Any] = {"study_file": study.path, "study": study.text, "runs": len(planned),
-                            "runs_submitted": len(todo), "resumed": len(planned) - len(todo), "versions": versions(),
-                            "fmus": {n: sha for n, (sha, _) in fmu_payloads(study.fmu_dir, fmus).items()},
+                            "runs_submitted": len(todo), "resumed": len(planned) - len(todo),
+                            "fmi_version": study.fmi_version, "versions": versions(),
+                            "fmus": {n: sha for n, (sha, _) in fmu_payloads(folder, fmus).items()},
                             "status": "running"}
 
     def write_meta() -> None:
@@ -278,7 +290,7 @@ def run_study(study: Study | str | Path, client: Any = None, out: str | Path | N
         if outcome["result"] is not None and out_dir is not None:
             result = outcome["result"]
             write_run(result, out_dir / "series" / run.run_id, plot=False, metrics=metrics_of(result),
-                      units=column_units(result.columns, study.fmu_dir, run.spec), selection=study.output)
+                      units=column_units(result.columns, folder, run.spec), selection=study.output)
         bar.update(row["status"])
 
     try:

@@ -429,6 +429,7 @@ def run_tune(tune: TuneSpec | str | Path, client: Any = None, out: str | Path | 
     TuneError for an invalid file, before any run.
     """
     from ..builder.fmus import build_all
+    from ..builder.layout import fmu_folder
     from ..registry import get_controller
     from ..results.csv_file import read_csv
     from .tune_report import write_report
@@ -439,14 +440,15 @@ def run_tune(tune: TuneSpec | str | Path, client: Any = None, out: str | Path | 
         tune.fmu_dir = fmu_dir
     optuna = optuna_module()
     fmus = {"CablePlant"} | {get_controller(c).fmu for c in tune.controllers}
+    version = tune.train.fmi_version
     out_dir = Path(out) if out is not None else None
     if out_dir is None:
-        build_all(tune.fmu_dir, names=fmus, log=log)
+        build_all(fmu_folder(tune.fmu_dir, version), names=fmus, log=log, fmi_version=version)
         return _tune(tune, None, resume, client, scheduler, workers, progress, log, optuna)[0]
     out_dir.mkdir(parents=True, exist_ok=True)
     with _folder_lock(out_dir):
         _same_tune(out_dir, tune, resume)
-        build_all(tune.fmu_dir, names=fmus, log=log)
+        build_all(fmu_folder(tune.fmu_dir, version), names=fmus, log=log, fmi_version=version)
         _, meta = _tune(tune, out_dir, resume, client, scheduler, workers, progress, log, optuna)
         df = read_csv(out_dir / "trials.csv")
         write_report(tune, out_dir, meta)
@@ -464,8 +466,9 @@ def _same_tune(out_dir: Path, tune: TuneSpec, resume: bool) -> None:
         before = json.loads((out_dir / "tune.json").read_text()).get("identity")
     except (OSError, ValueError):
         return
-    if resume and before is not None and before != json.loads(json.dumps(tune.identity())):
-        changed = [k for k, v in tune.identity().items() if json.loads(json.dumps(v)) != before.get(k)]
+    now = json.loads(json.dumps(tune.identity()))
+    if resume and before is not None and before != now:
+        changed = [k for k in dict.fromkeys([*now, *before]) if now.get(k) != before.get(k)]
         raise TuneError(f"--out {out_dir} holds a tune of another file ({', '.join(changed)} differ): only trials, "
                         "[validate] and [report] may change on --resume; choose another --out folder")
 
@@ -474,6 +477,8 @@ def _tune(tune: TuneSpec, out_dir: Path | None, resume: bool, client: Any, sched
           workers: int | None, progress: bool, log: Callable[[str], None] | None,
           optuna: Any) -> tuple[Any, dict[str, Any]]:
     import pandas as pd
+
+    from ..builder.layout import fmu_folder
 
     storage = _storage(out_dir, resume)
     table = RunsCsv(out_dir / "trials.csv", trial_columns(tune), resume, kind="tune") if out_dir else None
@@ -487,8 +492,9 @@ def _tune(tune: TuneSpec, out_dir: Path | None, resume: bool, client: Any, sched
         "budget": {"trials_per_controller_and_search": {s.label: s.trials for s in tune.searches},
                    "trials_total": sum(s.trials for s in tune.searches) * len(tune.controllers),
                    "training_runs_per_trial": len(tune.train.scenarios)},
-        "versions": {**versions(), "optuna": optuna.__version__},
-        "fmus": {n: sha for n, (sha, _) in fmu_payloads(tune.fmu_dir, fmus).items()} if out_dir else {},
+        "fmi_version": tune.train.fmi_version, "versions": {**versions(), "optuna": optuna.__version__},
+        "fmus": {n: sha for n, (sha, _) in fmu_payloads(fmu_folder(tune.fmu_dir, tune.train.fmi_version),
+                                                         fmus).items()} if out_dir else {},
         "status": "running", "trials_kept": len(written)}
     previous: dict[str, Any] = {}
     if out_dir is not None and resume:

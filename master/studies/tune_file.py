@@ -13,6 +13,7 @@ A tuning file names the laws to tune, the search space of each, the objectives a
     over_scenarios = "mean"                     # ... or their "max"
     stop_time = 20.0                            # s
     step = 1e-3                                 # optional, as tde_delay_steps, coupling, divergence_limit
+    fmi = 2                                     # the FMUs of every run: 2 (FMI 2.0) or 3 (FMI 3.0, fmu_dir/fmi3)
     [train.fixed]                               # applied to every run, as a study's [fixed]
     plant.tau_d_amplitude = 1.0
 
@@ -94,8 +95,8 @@ from .tune_spec import (
 
 TOP_KEYS = {"controllers", "trials", "sampler", "seed", "seeds", "population_size", "fmu_dir", "train", "objective",
             "constraint", "space", "validate", "search", "report"}
-TRAIN_KEYS = {"scenarios", "stop_time", "step", "coupling", "tde_delay_steps", "divergence_limit", "over_scenarios",
-              "fixed"}
+TRAIN_KEYS = {"scenarios", "stop_time", "step", "coupling", "tde_delay_steps", "divergence_limit", "fmi",
+              "over_scenarios", "fixed"}
 SEARCH_KEYS = {"name", "sampler", "seed", "seeds", "trials", "population_size", "objective", "constraint"}
 VALIDATE_KEYS = {"scenarios", "stop_time", "top", "monte_carlo"}
 SAMPLERS = ("nsga2", "tpe", "random")
@@ -283,7 +284,7 @@ def _validation(data: Mapping[str, Any], train: Study, name: str, fail: Fail) ->
         fail("[validate.monte_carlo]", "must be a table")
     data_ = {"controllers": train.controllers, "scenarios": raw["scenarios"], "stop_time": stop_time,
              "step": train.step, "coupling": train.coupling, "tde_delay_steps": train.tde_delay_steps,
-             "divergence_limit": train.divergence_limit, "fixed": train.fixed}
+             "divergence_limit": train.divergence_limit, "fmi": train.fmi_version, "fixed": train.fixed}
     if mc is not None:
         data_["monte_carlo"] = mc
     study = parse_study(data_, name, label="tuning file", place=_validate_place)  # every validation run is valid

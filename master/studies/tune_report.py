@@ -201,7 +201,8 @@ def set_lines(tune: TuneSpec, row: Any) -> list[str]:
     for flag, value, default in (("--step", spec0.step, defaults.step),
                                  ("--tde-delay-steps", spec0.tde_delay_steps, defaults.tde_delay_steps),
                                  ("--coupling", spec0.coupling, defaults.coupling),
-                                 ("--divergence-limit", spec0.divergence_limit, defaults.divergence_limit)):
+                                 ("--divergence-limit", spec0.divergence_limit, defaults.divergence_limit),
+                                 ("--fmi", spec0.fmi_version, defaults.fmi_version)):
         if value != default:
             opts += [flag, repr(value) if isinstance(value, float) else str(value)]
     sets = []
@@ -279,7 +280,9 @@ def _report_lines(tune: TuneSpec, trials: Any, validation: Any, meta: dict[str, 
              f"Laws: {', '.join(tune.controllers)}. Budget per law, the same for every law: "
              f"{', '.join(f'{s.trials} trials of {s.label} ({s.sampler})' for s in tune.searches)}; seeds "
              f"{', '.join(map(str, seeds))}. Training: {', '.join(tune.train.scenarios)}, {tune.train.stop_time:g} s "
-             f"at h = {tune.train.step:g} s, {tune.train.coupling} coupling, objectives the "
+             f"at h = {tune.train.step:g} s, {tune.train.coupling} coupling, "
+             + ("" if tune.train.fmi_version == 2 else f"the FMI {tune.train.fmi_version}.0 FMUs, ")
+             + "objectives the "
              f"{tune.over_scenarios} over the scenarios. Objectives (minimised): "
              f"{', '.join(f'`{o.label}` [{_unit(o)}]' for o in main)}. Feasible: ran ok and "
              + (", ".join(f"`{c.label}`" for c in tune.constraints) or "no constraint") + ".", "",

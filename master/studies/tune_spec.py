@@ -216,20 +216,27 @@ class TuneSpec:
         data: dict[str, Any] = {"controllers": [controller], "scenarios": list(self.validation.scenarios),
                                 "stop_time": self.validation.stop_time, "step": t.step, "coupling": t.coupling,
                                 "tde_delay_steps": t.tde_delay_steps, "divergence_limit": t.divergence_limit,
-                                "fixed": dict(fixed)}
+                                "fmi": t.fmi_version, "fixed": dict(fixed)}
         if mc is not None:
             data["monte_carlo"] = dict(mc)
         return data
 
     def identity(self) -> dict[str, Any]:
-        """What a resumed tune must share with the one it continues (everything but budgets, validation, report)."""
+        """What a resumed tune must share with the one it continues (everything but budgets, validation, report).
+
+        ``fmi_version`` appears only for FMI 3.0 (as in :meth:`master.config.RunSpec.to_dict`), so that an FMI 2.0
+        tune keeps the identity it always had.
+        """
         t = self.train
-        return {"controllers": self.controllers, "scenarios": t.scenarios, "stop_time": t.stop_time, "step": t.step,
-                "coupling": t.coupling, "tde_delay_steps": t.tde_delay_steps, "divergence_limit": t.divergence_limit,
-                "fixed": t.fixed, "over_scenarios": self.over_scenarios,
-                "objectives": [o.label for o in self.objectives], "constraints": [c.label for c in self.constraints],
-                "spaces": {c: [[p.name, p.kind, p.a, p.b] for p in space] for c, space in self.spaces.items()},
-                "searches": [{k: v for k, v in s.to_dict().items() if k != "trials"} for s in self.searches]}
+        out = {"controllers": self.controllers, "scenarios": t.scenarios, "stop_time": t.stop_time, "step": t.step,
+               "coupling": t.coupling, "tde_delay_steps": t.tde_delay_steps, "divergence_limit": t.divergence_limit,
+               "fixed": t.fixed, "over_scenarios": self.over_scenarios,
+               "objectives": [o.label for o in self.objectives], "constraints": [c.label for c in self.constraints],
+               "spaces": {c: [[p.name, p.kind, p.a, p.b] for p in space] for c, space in self.spaces.items()},
+               "searches": [{k: v for k, v in s.to_dict().items() if k != "trials"} for s in self.searches]}
+        if t.fmi_version != 2:
+            out["fmi_version"] = t.fmi_version
+        return out
 
 
 def _validate_place(where: str) -> str:
