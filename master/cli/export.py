@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from .options import HelpFormatter, add_run_options, spec_from_args
+from .paths import CliError
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
@@ -16,7 +17,8 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     cfg = spec_from_args(args, coupling="jacobi")
     path = export_ssp(cfg, args.out, args.fmu_dir, log=lambda m: print(m, file=sys.stderr))
     print(f"wrote {path}: {cfg.controller} on the {cfg.scenario} reference, {cfg.stop_time:g} s at h = {cfg.step:g} s,"
-          f" L = {cfg.tde_delay_steps} step(s); matches 'cable-cosim run --coupling jacobi' with the same options")
+          f" L = {cfg.tde_delay_steps} step(s), the FMI {cfg.fmi_version}.0 FMUs; matches 'cable-cosim run --coupling "
+          "jacobi' with the same options")
     return 0
 
 
@@ -24,6 +26,10 @@ def cmd_export_container(args: argparse.Namespace) -> int:
     from ..export.container import export_container
 
     cfg = spec_from_args(args, coupling="jacobi")
+    if cfg.fmi_version != 2:
+        raise CliError(f"--fmi {cfg.fmi_version} is not allowed for export-container: the container "
+                       "(fmu-manipulation-toolbox) is built of the FMI 2.0 FMUs only; export-ssp --fmi 3 exports the "
+                       "loop with the FMI 3.0 FMUs")
     path = export_container(cfg, args.out, args.fmu_dir, log=lambda m: print(m, file=sys.stderr), mt=args.mt)
     print(f"wrote {path}: container FMU of the loop ({cfg.controller}, {cfg.scenario}), internal step "
           f"{cfg.step:g} s; run it with a communication step that is a multiple of it")
@@ -59,13 +65,13 @@ def register(subparsers: Any) -> None:
     fmt = HelpFormatter
     s = subparsers.add_parser("export-ssp", formatter_class=fmt,
                               help="write the closed loop as an SSP 1.0 archive for other FMI tools")
-    add_run_options(s, coupling=False)
+    add_run_options(s, coupling=False, fmi=True)
     s.add_argument("--out", default="loop.ssp", help="the .ssp file to write")
     s.set_defaults(func=cmd_export_ssp)
 
     c = subparsers.add_parser("export-container", formatter_class=fmt,
                               help="build one container FMU of the whole loop (fmu-manipulation-toolbox)")
-    add_run_options(c, coupling=False)
+    add_run_options(c, coupling=False, fmi=True)
     c.add_argument("--out", default="loop.fmu", help="the .fmu file to write (its stem is the model identifier)")
     c.add_argument("--mt", action="store_true", help="step the embedded FMUs in threads (same results)")
     c.set_defaults(func=cmd_export_container)

@@ -10,7 +10,9 @@ The components are ``reference`` (Reference.fmu), ``tde`` (TdeDelay.fmu), ``cont
     tde.{tau,ddq}_delayed[i]   -> controller.{tau,ddq}_delayed[i]
 
 An engine that steps this graph in Jacobi order gives ``cable-cosim run --coupling jacobi``
-(``docs/other_tools.md`` gives each engine's timing).
+(``docs/other_tools.md`` gives each engine's timing). The FMUs are those of the run's FMI version
+(``RunSpec.fmi_version``: the FMI 2.0 FMUs, or the FMI 3.0 ones of the FMU folder's ``fmi3``), whose
+variables have the same names.
 """
 from __future__ import annotations
 
@@ -26,6 +28,10 @@ from ..cosim import PLANT_OUTPUTS, TDE_OUTPUTS
 
 #: component (instance) names, in the archive's order; they are also our master's CSV prefixes
 COMPONENTS = ("reference", "tde", "controller", "plant")
+#: the SSP 1.0 type (of connectors and parameters) of each FMI 2.0 and FMI 3.0 variable type
+SSP_TYPES = {"Real": "Real", "Float64": "Real", "Float32": "Real", "Integer": "Integer",
+             **{f"{u}Int{n}": "Integer" for u in ("", "U") for n in (8, 16, 32, 64)},
+             "Boolean": "Boolean", "String": "String", "Enumeration": "Enumeration"}
 
 
 def _pairs(base: str) -> list[str]:
@@ -57,7 +63,7 @@ class LoopSpec:
     """
 
     spec: RunSpec
-    fmu_dir: Path
+    fmu_dir: Path  # the FMU folder (FMI 3.0: its subfolder fmi3)
 
     @property
     def fmus(self) -> dict[str, str]:
@@ -75,10 +81,14 @@ class LoopSpec:
         return f"{self.spec.scenario}_{self.spec.controller}"
 
     def build(self, log: Callable[[str], None] | None = None) -> dict[str, Path]:
-        """component -> the path of its FMU, built into ``fmu_dir`` if missing or stale."""
+        """component -> the path of its FMU of the run's FMI version, built into ``fmu_dir`` (FMI 3.0: its
+        subfolder ``fmi3``) if missing or stale."""
         from ..builder.fmus import build_all
+        from ..builder.layout import fmu_folder
 
-        paths = build_all(self.fmu_dir, names=set(self.fmus.values()), log=log)
+        version = self.spec.fmi_version
+        paths = build_all(fmu_folder(self.fmu_dir, version), names=set(self.fmus.values()), log=log,
+                          fmi_version=version)
         return {comp: paths[mid] for comp, mid in self.fmus.items()}
 
 
@@ -90,6 +100,10 @@ def recorded_signals(spec: LoopSpec) -> list[tuple[str, str]]:
 
 
 def start_value_text(value: float | int, fmi_type: str | None = None) -> str:
-    """A parameter value as SSV/start-value text: an integer for Integer variables, repr (round trip) for Reals."""
-    integer = fmi_type == "Integer" if fmi_type else isinstance(value, int) and not isinstance(value, bool)
+    """A parameter value as SSV/start-value text: an integer for integer variables (FMI 2.0 ``Integer``, FMI 3.0
+    ``Int32``, ...), repr (round trip) for floating-point ones."""
+    if fmi_type:
+        integer = SSP_TYPES.get(fmi_type) == "Integer"
+    else:
+        integer = isinstance(value, int) and not isinstance(value, bool)
     return str(int(value)) if integer else repr(float(value))

@@ -4,7 +4,9 @@
 typed connectors with units, every parameter value as a parameter binding, the default experiment
 and the step (``osp:FixedStepAlgorithm``, OMSimulator's ``oms:FixedStepMaster`` system annotation and
 an ``org.cable_cosim`` annotation); the FMUs are under ``resources/``. Engines that step it in Jacobi
-order give ``cable-cosim run --coupling jacobi``.
+order give ``cable-cosim run --coupling jacobi``. The FMUs are those of the run's FMI version
+(``RunSpec.fmi_version``); an FMI 3.0 variable's connector and parameter carry its SSP 1.0 type
+(``Float64`` as ``Real``, ``Int32`` as ``Integer``: :data:`master.export.loop.SSP_TYPES`).
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import RunSpec
-from .loop import COMPONENTS, LoopSpec, connections, start_value_text
+from .loop import COMPONENTS, SSP_TYPES, LoopSpec, connections, start_value_text
 
 SSD_NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -74,8 +76,8 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
             if v.causality not in ("input", "output"):
                 continue
             c = ET.SubElement(conns, ssd("Connector"), {"name": v.name, "kind": v.causality})
-            unit = _unit_of(v)
-            ET.SubElement(c, ssc(v.type), {"unit": unit} if v.type == "Real" and unit else {})
+            unit, kind = _unit_of(v), SSP_TYPES[v.type]
+            ET.SubElement(c, ssc(kind), {"unit": unit} if kind == "Real" and unit else {})
         bindings = ET.SubElement(el, ssd("ParameterBindings"))
         binding = ET.SubElement(bindings, ssd("ParameterBinding"))
         pv = ET.SubElement(binding, ssd("ParameterValues"))
@@ -85,10 +87,10 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
             v = variables[name]
             p = ET.SubElement(params, ssv("Parameter"), {"name": name})
             attrs = {"value": start_value_text(value, v.type)}
-            unit = _unit_of(v)
-            if v.type == "Real" and unit:
+            unit, kind = _unit_of(v), SSP_TYPES[v.type]
+            if kind == "Real" and unit:
                 attrs["unit"] = unit
-            ET.SubElement(p, ssv(v.type), attrs)
+            ET.SubElement(p, ssv(kind), attrs)
     conns = ET.SubElement(system, ssd("Connections"))
     for a, ac, b, bc in connections():
         ET.SubElement(conns, ssd("Connection"), {"startElement": a, "startConnector": ac, "endElement": b,
@@ -113,7 +115,7 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
     ann = ET.SubElement(anns, ssc("Annotation"), {"type": "org.cable_cosim"})
     ET.SubElement(ann, cc("Experiment"), {
         "stepSize": repr(cfg.step), "coupling": "jacobi", "controller": cfg.controller, "scenario": cfg.scenario,
-        "tdeDelaySteps": str(cfg.tde_delay_steps),
+        "tdeDelaySteps": str(cfg.tde_delay_steps), "fmiVersion": f"{cfg.fmi_version}.0",
         "description": "fixed step; every FMU steps on the outputs of the previous exchange, as "
                        "'cable-cosim run --coupling jacobi' with the same options"})
     ET.indent(root)
@@ -122,7 +124,8 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
 
 def export_ssp(run: RunSpec, out: Path | str, fmu_dir: Path | str = "fmus",
                log: Callable[[str], None] | None = None) -> Path:
-    """Write the SSP archive of ``run``'s loop to ``out`` (its FMUs from ``fmu_dir``); returns its path."""
+    """Write the SSP archive of ``run``'s loop to ``out`` (its FMUs of ``run.fmi_version`` from ``fmu_dir``, FMI
+    3.0: from its subfolder ``fmi3``); returns its path."""
     spec = LoopSpec(run, Path(fmu_dir))
     fmu_paths = spec.build(log)
     out = Path(out)
