@@ -253,6 +253,9 @@ def test_resuming_a_tune_with_the_other_fmi_version_is_refused(tuned, capsys):
     (["tune", "{file}"], TUNE.replace("stop_time = 0.5\n", 'stop_time = 0.5\nfmi = "3"\n'),
      "error: tuning file bad.toml: [train] fmi: '3' is not allowed: choose one of 2, 3"),
     (["export-ssp", "--fmi", "4"], None, "error: fmi = 4 is not allowed: choose one of 2, 3"),
+    (["export-container", "--fmi", "3"], None, "error: --fmi 3 is not allowed for export-container: the container "
+     "(fmu-manipulation-toolbox) is built of the FMI 2.0 FMUs only; export-ssp --fmi 3 exports the loop with the FMI "
+     "3.0 FMUs"),
 ])
 def test_a_bad_fmi_version_is_one_line_and_exit_2(tmp_path, capsys, command, body, message):
     path = tmp_path / "bad.toml"
