@@ -19,6 +19,7 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from controller_fmu.base import ControllerSpec
@@ -90,6 +91,11 @@ class RunSpec:
             raise ConfigError(f"scenario = {self.scenario!r} is not allowed: "
                               f"{choices_hint(str(self.scenario), SCENARIOS)}")
         entry = get_controller(self.controller)
+        if self.fmi_version != 2 and entry.wrapper_for(self.fmi_version) is None:
+            wrapper = Path(entry.wrapper)
+            raise ConfigError(f"fmi = {self.fmi_version} is not allowed for controller {self.controller}: it has no "
+                              f"FMI {self.fmi_version}.0 wrapper (ControllerSpec.wrapper3, or {wrapper.stem}3.py "
+                              f"beside {wrapper.name}); choose fmi = 2")
         groups: dict[str, dict[str, Any]] = {c: {} for c in COMPONENTS}
         for key, value in self.overrides.items():
             comp, _, name = key.partition(".")

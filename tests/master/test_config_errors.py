@@ -97,3 +97,18 @@ def test_help_explains_every_run_option(capsys):
                 "--set", "--out"):
         assert opt in out
     assert "[s]" in out and "default: 0.001" in out and "default: gauss-seidel" in out
+
+
+def test_fmi_3_is_refused_for_a_controller_without_an_fmi3_wrapper(monkeypatch, tmp_path):
+    import dataclasses
+
+    import master.config
+    from master.registry import get_controller
+
+    bare = dataclasses.replace(get_controller("pid1"), wrapper3=tmp_path / "missing_fmu3.py")
+    monkeypatch.setattr(master.config, "get_controller", lambda name: bare)
+    assert RunSpec(controller="pid1").controller_spec is bare  # FMI 2.0 needs only the FMI 2.0 wrapper
+    with pytest.raises(ConfigError, match=r"^fmi = 3 is not allowed for controller pid1: it has no FMI 3.0 wrapper "
+                                          r"\(ControllerSpec.wrapper3, or pid_fmu3.py beside pid_fmu.py\); choose "
+                                          r"fmi = 2$"):
+        RunSpec(controller="pid1", fmi_version=3)
