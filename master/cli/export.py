@@ -7,7 +7,7 @@ import shlex
 import sys
 from typing import Any
 
-from .options import HelpFormatter, add_run_options, spec_from_args
+from .options import HelpFormatter, add_fmi_option, add_run_options, spec_from_args
 from .paths import CliError
 
 
@@ -71,7 +71,9 @@ def register(subparsers: Any) -> None:
 
     c = subparsers.add_parser("export-container", formatter_class=fmt,
                               help="build one container FMU of the whole loop (fmu-manipulation-toolbox)")
-    add_run_options(c, coupling=False, fmi=True)
+    add_run_options(c, coupling=False)
+    add_fmi_option(c, text="FMI version of the embedded FMUs: 2 (a container of the FMI 3.0 FMUs is not made; "
+                           "export-ssp --fmi 3 exports the loop with them)")
     c.add_argument("--out", default="loop.fmu", help="the .fmu file to write (its stem is the model identifier)")
     c.add_argument("--mt", action="store_true", help="step the embedded FMUs in threads (same results)")
     c.set_defaults(func=cmd_export_container)

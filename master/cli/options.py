@@ -56,13 +56,15 @@ def add_run_options(parser: argparse.ArgumentParser, coupling: bool = True, fmi:
         add_fmi_option(parser)
 
 
+FMI_HELP = "FMI version of the FMUs: 2 (FMU_DIR) or 3 (FMU_DIR/fmi3, fmpy's FMI 3.0 API; the same results)"
+
+
 def add_fmi_option(parser: argparse.ArgumentParser, default: int | None = DEFAULTS.fmi_version,
-                   default_help: str = "") -> None:
+                   text: str = FMI_HELP) -> None:
     """Add --fmi, the FMI version of the FMUs that run; its value is checked where it is used (a one-line
-    ConfigError, :func:`master.config.check_fmi_version`). ``default_help`` says what a default of None means."""
+    ConfigError, :func:`master.config.check_fmi_version`). ``text``: its help."""
     parser.add_argument("--fmi", type=_fmi_text, default=default, metavar="{" + ",".join(map(str, FMI_VERSIONS)) + "}",
-                        help="FMI version of the FMUs: 2 (FMU_DIR) or 3 (FMU_DIR/fmi3, fmpy's FMI 3.0 API; the "
-                             f"same results){default_help}")
+                        help=text)
 
 
 def _fmi_text(text: str) -> int | str:

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .options import HelpFormatter, add_fmi_option
+from .options import FMI_HELP, HelpFormatter, add_fmi_option
 from .paths import CliError
 
 
@@ -51,5 +51,5 @@ def register(subparsers: Any) -> None:
     s.add_argument("--force", action="store_true", help="replace the results --out holds (this study's or another's) "
                                                        "and start afresh")
     s.add_argument("--fmu-dir", default=None, help="folder of the FMUs (default: the study's fmu_dir or fmus)")
-    add_fmi_option(s, default=None, default_help=" (default: the study's fmi, or 2)")
+    add_fmi_option(s, default=None, text=f"{FMI_HELP} (default: the study's fmi, or 2)")
     s.set_defaults(func=cmd_study)
