@@ -19,6 +19,7 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from controller_fmu.base import ControllerSpec
@@ -83,15 +84,18 @@ class RunSpec:
         if delay >= round(n):
             raise ConfigError(f"tde-delay-steps = {delay!r} is not allowed: must be smaller than the number of "
                               f"steps ({round(n)})")
-        if self.fmi_version not in FMI_VERSIONS or isinstance(self.fmi_version, bool):
-            raise ConfigError(f"fmi = {self.fmi_version!r} is not allowed: choose one of "
-                              + ", ".join(map(str, FMI_VERSIONS)))
+        check_fmi_version(self.fmi_version)
         if self.coupling not in COUPLINGS:
             raise ConfigError(f"coupling = {self.coupling!r} is not allowed: {choices_hint(self.coupling, COUPLINGS)}")
         if self.scenario not in SCENARIOS:
             raise ConfigError(f"scenario = {self.scenario!r} is not allowed: "
                               f"{choices_hint(str(self.scenario), SCENARIOS)}")
         entry = get_controller(self.controller)
+        if self.fmi_version != 2 and entry.wrapper_for(self.fmi_version) is None:
+            wrapper = Path(entry.wrapper)
+            raise ConfigError(f"fmi = {self.fmi_version} is not allowed for controller {self.controller}: it has no "
+                              f"FMI {self.fmi_version}.0 wrapper (ControllerSpec.wrapper3, or {wrapper.stem}3.py "
+                              f"beside {wrapper.name}); choose fmi = 2")
         groups: dict[str, dict[str, Any]] = {c: {} for c in COMPONENTS}
         for key, value in self.overrides.items():
             comp, _, name = key.partition(".")
@@ -180,6 +184,14 @@ def find_parameter(name: str, controller: str, scenario: str) -> FlatParam | Non
     if params is None:
         return None
     return next((p for p in flatten(params()) if p.name == var), None)
+
+
+def check_fmi_version(value: Any, name: str = "fmi") -> int:
+    """``value`` if it is one of :data:`FMI_VERSIONS`, else ConfigError: ``fmi = 4 is not allowed: choose one of 2,
+    3`` (``name`` names the setting)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value not in FMI_VERSIONS:
+        raise ConfigError(f"{name} = {value!r} is not allowed: choose one of {', '.join(map(str, FMI_VERSIONS))}")
+    return int(value)
 
 
 def run_id(config: Mapping[str, Any]) -> str:
