@@ -1,6 +1,7 @@
 """The exchange rule of a sampled-data block: the control laws and the TDE buffer."""
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 
@@ -23,10 +24,11 @@ class SampledBlock(Block):
       value, the same included); from then on it is a function of the committed state and
       those inputs. Setting an input that an output does not declare never changes it.
       Reading changes nothing and commits nothing. Before the first doStep every output
-      follows the inputs it declares. So a Gauss-Seidel master that sets the inputs at t_k
-      and reads gets the outputs of t_k at once, a Jacobi master that reads after the step
-      gets them one step later, and a master that reads in the order of the declared
-      dependencies gets the Gauss-Seidel values.
+      follows the inputs it declares; in Initialization Mode it is that of the parameters
+      as set at the time of reading (the state is built again from them). So a Gauss-Seidel
+      master that sets the inputs at t_k and reads gets the outputs of t_k at once, a
+      Jacobi master that reads after the step gets them one step later, and a master that
+      reads in the order of the declared dependencies gets the Gauss-Seidel values.
     - ``doStep(t, dt)`` must start at the FMU's time (within ``1e-7 h``; after
       ``SetFMUState``, the restored state's time). With k the number of samples
       taken so far and t_k the instant of the next one, it is one of:
@@ -133,6 +135,9 @@ class SampledBlock(Block):
             self.dirty = True
 
     def refresh(self, idx: Sequence[int]) -> None:
+        if not self.initialized:  # Initialization Mode: the outputs of the parameters as set now
+            with contextlib.suppress(Exception):  # a value not allowed is reported by exitInitializationMode
+                self.reset()
         if not self.dirty:
             return
         x, live = self.x, self.live

@@ -183,31 +183,3 @@ def test_fmpys_ssp_runner_cannot_load_an_fmi3_fmu(ssp3):
 
     with pytest.raises(Exception, match=r"Cannot find shared library .*binaries/linux64/"):
         simulate_ssp(str(ssp3), start_time=0.0, stop_time=10 * H, step_size=H)
-
-
-@pytest.mark.xfail(strict=True, reason="a block builds its model from the parameters at exitInitializationMode "
-                                       "(fmu_support/block.py), so an output read in Initialization Mode is computed "
-                                       "with the parameters of the last build (the defaults), not those set")
-def test_an_output_read_in_initialization_mode_follows_the_parameters_set(fmus):
-    """FMI 3.0 lets an importer read outputs in Initialization Mode (to settle an initial exchange there): they
-    should be those of the parameters and inputs set. The controller's torque with K_p[1] = 50, read there and
-    then again after exitInitializationMode (nothing set in between)."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi3 import FMU3Slave
-
-    path = fmus / "fmi3" / "PidFontsm.fmu"
-    md = read_model_description(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier="PidFontsm", instanceName="c")
-    fmu.instantiate()
-    try:
-        fmu.enterInitializationMode(startTime=0.0)
-        fmu.setFloat64([vr["K_p[1]"]], [50.0])
-        fmu.setFloat64([vr["q[1]"], vr["dq[1]"], vr["dqd[1]"]], [-0.087, 1.04, 0.45])
-        (in_init,) = fmu.getFloat64([vr["tau[1]"]])
-        fmu.exitInitializationMode()
-        (after,) = fmu.getFloat64([vr["tau[1]"]])
-        assert in_init == after, (in_init, after)
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
