@@ -1,7 +1,9 @@
 """The loop as an SSP 1.0 archive (:func:`export_ssp`).
 
 ``SystemStructure.ssd`` holds the four components (:mod:`master.export.loop`), every connection,
-typed connectors with units, every parameter value as a parameter binding, the default experiment
+typed connectors with units, every parameter value as a parameter binding (each component's one
+parameter set, all of them named after the run, ``sine_pid_fontsm``: an engine that applies the sets
+of one name, as ecos does, applies them all), the default experiment
 and the step (``osp:FixedStepAlgorithm``, OMSimulator's ``oms:FixedStepMaster`` system annotation and
 an ``org.cable_cosim`` annotation); the FMUs are under ``resources/``. Engines that step it in Jacobi
 order give ``cable-cosim run --coupling jacobi``.
@@ -79,7 +81,7 @@ def write_ssd(spec: LoopSpec, fmu_paths: dict[str, Path]) -> bytes:
         bindings = ET.SubElement(el, ssd("ParameterBindings"))
         binding = ET.SubElement(bindings, ssd("ParameterBinding"))
         pv = ET.SubElement(binding, ssd("ParameterValues"))
-        pset = ET.SubElement(pv, ssv("ParameterSet"), {"version": "1.0", "name": f"{comp}_{spec.stem}"})
+        pset = ET.SubElement(pv, ssv("ParameterSet"), {"version": "1.0", "name": spec.stem})
         params = ET.SubElement(pset, ssv("Parameters"))
         for name, value in spec.parameters[comp].items():
             v = variables[name]
