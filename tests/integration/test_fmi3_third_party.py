@@ -102,10 +102,15 @@ def ours(spec: RunSpec, folder: Path) -> tuple[list[str], np.ndarray]:
 
 @contextlib.contextmanager
 def ecos_loop(ecospy: ModuleType, loop: LoopSpec, folder: Path, *, connect: bool,
-              initial_inputs: dict[str, float] | None = None) -> Iterator[object]:
+              initial_inputs: dict[str, float] | None = None, ssp: Path | None = None) -> Iterator[object]:
     """An ecos simulation of the loop's four FMUs (step H), every parameter value of the run in its parameter
-    set "run" (with ``initial_inputs``, applied in Initialization Mode too); with ecos's connections when
-    ``connect``. Freed on exit."""
+    set ``loop.stem`` (with ``initial_inputs``, applied in Initialization Mode too); with ecos's connections
+    when ``connect``. ``ssp``: loaded from that archive instead (its connections and parameter bindings).
+    Freed on exit."""
+    if ssp is not None:
+        with ecospy.EcosSimulation(ssp_path=str(ssp), step_size=H) as sim:
+            yield sim
+        return
     params: dict[str, float | int] = {ident(c, k): v for c, values in loop.parameters.items()
                                       for k, v in values.items()}
     params.update(initial_inputs or {})
@@ -115,17 +120,18 @@ def ecos_loop(ecospy: ModuleType, loop: LoopSpec, folder: Path, *, connect: bool
         if connect:
             for a, av, b, bv in connections():
                 ss.make_real_connection(ident(a, av), ident(b, bv))
-        ss.add_parameter_set("run", params)
+        ss.add_parameter_set(loop.stem, params)
         with ecospy.EcosSimulation(structure=ss, step_size=H) as sim:
             yield sim
 
 
-def run_ecos(ecospy: ModuleType, loop: LoopSpec, folder: Path, *, connect: bool,
-             n_steps: int = N) -> dict[str, np.ndarray]:
+def run_ecos(ecospy: ModuleType, loop: LoopSpec, folder: Path, *, connect: bool, n_steps: int = N,
+             ssp: Path | None = None) -> dict[str, np.ndarray]:
     """The loop in ecos for ``n_steps``; every recorded signal (and ``time``) read after initialization and
     after every step.
 
-    ``connect``: ecos's own connections. Otherwise a listener copies every connection's source value to its
+    ``connect``: ecos's own connections (or those of ``ssp``, an archive of ``cable-cosim export-ssp``).
+    Otherwise a listener copies every connection's source value to its
     sink after every step (set_real: applied right before the next doStep), and the controller is given, in
     Initialization Mode, the values its sources have after an initialization of the same FMUs (a first
     simulation, only initialized): the initial exchange that ecos's own connections make there.
@@ -134,12 +140,12 @@ def run_ecos(ecospy: ModuleType, loop: LoopSpec, folder: Path, *, connect: bool,
     initial: dict[str, float] = {}
     if not connect:
         with ecos_loop(ecospy, loop, folder, connect=False) as first:
-            assert first.init(parameter_set="run")
+            assert first.init(parameter_set=loop.stem)
             initial = {ident(b, bv): first.get_real(ident(a, av)) for a, av, b, bv in connections()
                        if b == "controller"}
             first.terminate()
     rows: list[list[float]] = []
-    with ecos_loop(ecospy, loop, folder, connect=connect, initial_inputs=initial) as sim:
+    with ecos_loop(ecospy, loop, folder, connect=connect, initial_inputs=initial, ssp=ssp) as sim:
 
         def after_step() -> None:
             rows.append([sim.get_time()] + [sim.get_real(s) for s in signals])
@@ -153,7 +159,7 @@ def run_ecos(ecospy: ModuleType, loop: LoopSpec, folder: Path, *, connect: bool,
                 after_step()
 
         sim.add_listener("recorder", Recorder())
-        assert sim.init(parameter_set="run")
+        assert sim.init(parameter_set=loop.stem)
         after_step()
         assert sim.step(n_steps) == pytest.approx(n_steps * H, abs=1e-9)
         sim.terminate()
@@ -249,3 +255,21 @@ def test_ecos_runs_the_fmi2_loop_with_its_own_connections_like_our_jacobi_master
     # the shift is real: on the same rows the controller's torque differs
     j = columns.index("controller.tau[1]")
     assert np.max(np.abs(theirs["controller.tau[1]"] - table[:, j])) > 1.0
+
+
+def test_ecos_runs_the_exported_ssp_like_our_jacobi_master(ecospy_module, fmu_dir, tmp_path):
+    """``cable-cosim export-ssp`` loaded by ecos: its connections, and every component's parameter bindings as
+    the one parameter set named after the run, which ecos applies at initialization."""
+    from master.export.ssp import export_ssp
+
+    spec = spec_of("pid_fontsm", 2).replace(overrides={"controller.K_p[1]": 50.0, "plant.F_c[1]": 4.0,
+                                                       "reference.amplitude_1[2]": 0.8})
+    loop = LoopSpec(spec, fmu_dir)
+    ssp = export_ssp(spec, tmp_path / "loop.ssp", fmu_dir)
+    theirs = run_ecos(ecospy_module, loop, fmu_dir, connect=True, ssp=ssp)
+    columns, table = ours(spec, fmu_dir)
+    assert_bit_for_bit("ecos, FMI 2.0, the exported SSP", max_differences(columns, table, theirs, shift=FEEDTHROUGH))
+    # the bindings did reach every component: without them the run is another one
+    default_columns, default = ours(spec.replace(overrides={}), fmu_dir)
+    j = default_columns.index("plant.q[1]")
+    assert np.max(np.abs(theirs["plant.q[1]"] - default[:, j])) > 1e-6
