@@ -131,10 +131,10 @@ def run_ecos(ecospy: ModuleType, loop: LoopSpec, folder: Path, *, connect: bool,
     after every step.
 
     ``connect``: ecos's own connections (or those of ``ssp``, an archive of ``cable-cosim export-ssp``).
-    Otherwise a listener copies every connection's source value to its
-    sink after every step (set_real: applied right before the next doStep), and the controller is given, in
-    Initialization Mode, the values its sources have after an initialization of the same FMUs (a first
-    simulation, only initialized): the initial exchange that ecos's own connections make there.
+    Otherwise a listener copies every connection's source value to its sink after every step (set_real:
+    applied right before the next doStep), and the controller is given, in Initialization Mode, the values
+    its sources have after an initialization of the same FMUs (a first simulation, only initialized): the
+    initial exchange that ecos's own connections make there.
     """
     signals = [ident(c, v) for c, v in recorded_signals(loop)]
     initial: dict[str, float] = {}
