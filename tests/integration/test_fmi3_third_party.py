@@ -257,16 +257,24 @@ def test_ecos_runs_the_fmi2_loop_with_its_own_connections_like_our_jacobi_master
     assert np.max(np.abs(theirs["controller.tau[1]"] - table[:, j])) > 1.0
 
 
-def test_ecos_runs_the_exported_ssp_like_our_jacobi_master(ecospy_module, fmu_dir, tmp_path):
+def test_ecos_runs_the_exported_ssp_like_our_jacobi_master(ecospy_module, fmu_dir, tmp_path, monkeypatch):
     """``cable-cosim export-ssp`` loaded by ecos: its connections, and every component's parameter bindings as
-    the one parameter set named after the run, which ecos applies at initialization."""
+    the one parameter set named after the run, which ecos applies at initialization.
+
+    ecos 0.7.2 never removes the folder it unpacks an SSP into (``ecos_ssp_<uuid>`` in the temporary
+    directory: its SSP structure is deleted through a base class without a virtual destructor), so the
+    temporary directory is pointed into this test's own folder."""
     from master.export.ssp import export_ssp
+
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
 
     spec = spec_of("pid_fontsm", 2).replace(overrides={"controller.K_p[1]": 50.0, "plant.F_c[1]": 4.0,
                                                        "reference.amplitude_1[2]": 0.8})
     loop = LoopSpec(spec, fmu_dir)
     ssp = export_ssp(spec, tmp_path / "loop.ssp", fmu_dir)
     theirs = run_ecos(ecospy_module, loop, fmu_dir, connect=True, ssp=ssp)
+    assert [p.name[:9] for p in (tmp_path / "tmp").iterdir()] == ["ecos_ssp_"]  # left behind by ecos
     columns, table = ours(spec, fmu_dir)
     assert_bit_for_bit("ecos, FMI 2.0, the exported SSP", max_differences(columns, table, theirs, shift=FEEDTHROUGH))
     # the bindings did reach every component: without them the run is another one
