@@ -24,12 +24,13 @@ and the budget. Python API::
   search's); the laws of one search do, as common random numbers.
 - **Feasibility.** A trial that fails or diverges, whose objectives are not defined, or that breaks
   a ``[[constraint]]`` is infeasible and never enters a front. Optuna is told the constraints through
-  :meth:`optuna.trial.Trial.set_constraint` (feasible when <= 0). A diverged trial is told as a
-  complete one whose objectives are +inf and whose constraint ``diverged`` is +inf, so that the
-  samplers learn where the gains diverge (TPE puts it among the bad trials, NSGA-II ranks it after
-  every run that ended); a failed trial, or one with an objective not defined, is told ``FAIL``.
-  Parameters the law refuses (``k_1_min >= k_1_max``) are a ``refused`` trial: recorded, told
-  ``FAIL``, not run, and not counted against the budget (at most ``trials`` of them per search).
+  :meth:`optuna.trial.Trial.set_constraint` (feasible when <= 0). Parameters the law refuses
+  (``k_1_min >= k_1_max``) are a ``refused`` trial: recorded, not run, and not counted against the
+  budget (at most ``trials`` of them per search). A diverged or refused trial is told as a complete
+  one whose objectives are +inf and whose constraint ``diverged`` or ``refused`` is +inf, so that
+  the samplers learn where the gains diverge or are refused (TPE puts it among the bad trials,
+  NSGA-II ranks it after every run that ended); a failed trial, or one with an objective not
+  defined, is told ``FAIL``.
 - **Outputs** (``out``): ``trials.csv`` (one line per trial, appended and fsynced as it finishes;
   each law's Table 1 point first, as search ``table1``), ``optuna.journal`` (Optuna's
   JournalStorage), ``validation.csv`` (the front's trials on the validation scenarios and plants,
@@ -72,7 +73,7 @@ from .tune_file import load_tune
 from .tune_spec import TABLE1, UNCOUNTED, Search, TuneError, TuneSpec
 
 JOURNAL = "optuna.journal"
-DIVERGED = "diverged"  # the constraint of a diverged trial
+INFEASIBLE = ("diverged", "refused")  # told as complete, infeasible trials: the constraint of that name
 LOCK = ".tune.lock"
 
 
@@ -202,10 +203,10 @@ class Tuner:
     def _told(search: Search, status: str, values: Mapping[str, float | None]) -> dict[str, Any] | None:
         """What Optuna is told of a trial: ``values`` (its objectives) and ``constraints`` (label -> value,
         feasible when <= 0); None for FAIL (a failed trial, or one that ended without a defined value)."""
-        if status == "diverged":
+        if status in INFEASIBLE:
             inf = float("inf")
             return {"values": [inf] * len(search.objectives),
-                    "constraints": {DIVERGED: inf, **{c.label: inf for c in search.constraints}}}
+                    "constraints": {status: inf, **{c.label: inf for c in search.constraints}}}
         needed = [values.get(o.label) for o in search.objectives] + \
                  [values.get(c.objective.label) for c in search.constraints]
         if status != "ok" or any(v is None or not np.isfinite(v) for v in needed):
@@ -278,17 +279,17 @@ class Tuner:
                 return p
 
     def _start(self, slot: _Slot, trial: Any, number: int, params: dict[str, Any]) -> _Pending | None:
-        """The pending trial of ``params``; None if the law refuses them (recorded and told FAIL at once)."""
+        """The pending trial of ``params``; None if the law refuses them (recorded and told at once)."""
         from ..errors import ConfigError
 
-        optuna = optuna_module()
         try:
             runs = self.tune.trial_runs(slot.controller, params)
         except ConfigError as exc:
             p = _Pending(slot.controller, slot.search.label, number, params, [], slot)
-            self._write(self._row(p, "refused", f"the law refuses these parameters: {exc}", {}, []))
-            slot.uncounted += 1
-            slot.study.tell(number, state=optuna.trial.TrialState.FAIL)
+            with deferred_sigint():  # written and told
+                self._write(self._row(p, "refused", f"the law refuses these parameters: {exc}", {}, []))
+                slot.uncounted += 1
+                self._tell(slot, trial, "refused", {})
             return None
         return _Pending(slot.controller, slot.search.label, number, params, runs, slot, trial)
 

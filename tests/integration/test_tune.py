@@ -228,6 +228,43 @@ def test_optuna_is_told_each_trial_as_trials_csv_records_it(serial):
         (df["status"] == "diverged").sum() >= 1
 
 
+REFUSING = """controllers = ["pid_fontsm"]
+trials = 3
+sampler = "random"
+seed = 1
+[train]
+scenarios = ["sine"]
+stop_time = 2.1
+[space.pid_fontsm]
+"controller.k_1_min[1]" = { factor = [0.1, 10] }
+"controller.k_1_max[1]" = { factor = [0.1, 10] }
+"""
+
+
+def test_a_refused_trial_is_recorded_not_counted_and_told_as_infeasible(fmu_dir, client, tmp_path):
+    """Draws with k_1_min[1] >= k_1_max[1], which the law refuses: a line of trials.csv each, no run, not
+    counted against the budget of 3, and told to Optuna as a complete, infeasible trial."""
+    import optuna
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    path = tmp_path / "refusing.toml"
+    path.write_text(f'fmu_dir = "{fmu_dir}"\n' + REFUSING)
+    df = run_tune(path, client=client, out=tmp_path / "out")
+    trials = df[df["search"] != "table1"]
+    refused = trials[trials["status"] == "refused"]
+    assert len(refused) >= 1 and (refused["controller.k_1_min[1]"] >= refused["controller.k_1_max[1]"]).all()
+    assert (refused["wall_s"] == 0).all() and not refused["feasible"].astype(bool).any()
+    assert len(trials) - len(refused) == 3
+    study = optuna.load_study(study_name="pid_fontsm|random/seed=1",
+                              storage=JournalStorage(JournalFileBackend(str(tmp_path / "out" / "optuna.journal"))))
+    by_number = {t.number: t for t in study.trials}
+    assert sorted(by_number) == sorted(trials["trial"])
+    for n in refused["trial"]:
+        t = by_number[n]
+        assert t.state == optuna.trial.TrialState.COMPLETE and t.values == [math.inf, math.inf]
+        assert t.constraints == {"refused": math.inf}
+
+
 def test_the_same_seed_on_one_worker_gives_the_same_trials(serial, files, tmp_path):
     r = subprocess.run([sys.executable, "-m", "master.cli", "tune", str(files[1]), "--out", str(tmp_path / "again"),
                         "--workers", "1"], env=_env(), capture_output=True, text=True, timeout=120)
