@@ -7,15 +7,12 @@ from pathlib import Path
 from typing import Any
 
 from ..config import COUPLINGS
-from .options import DEFAULTS, FMU_DIR, HelpFormatter, add_fmi_option, add_output_options, selection_from_args
-from .paths import CliError
+from .options import DEFAULTS, FMU_DIR, HelpFormatter, add_fmi_option, add_output_options, count, selection_from_args
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from ..studies.compare import compare
 
-    if args.jobs is not None and args.jobs < 1:
-        raise CliError(f"--jobs {args.jobs} is not allowed: must be an integer >= 1")
     selection = selection_from_args(args)
     summary = compare(out_dir=args.out, stop_time=args.stop_time, step=args.step,
                       tde_delay_steps=args.tde_delay_steps, coupling=args.coupling, fmu_dir=args.fmu_dir,
@@ -43,7 +40,7 @@ def register(subparsers: Any) -> None:
     c.add_argument("--out", default="results/compare", help="output folder")
     c.add_argument("--fmu-dir", default=FMU_DIR, help="folder of the FMUs (built there if missing/stale)")
     add_fmi_option(c)
-    c.add_argument("--jobs", type=int, default=None, help="parallel processes (default: one per core)")
+    c.add_argument("--jobs", type=count, default=None, help="parallel processes (default: one per core)")
     c.add_argument("--no-plot", action="store_true", help="skip the figures")
     c.add_argument("--force", action="store_true",
                    help="replace the results of another comparison in --out (without it such a folder is refused)")

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .options import FMI_HELP, HelpFormatter, add_fmi_option
+from .options import FMI_HELP, HelpFormatter, add_fmi_option, count
 from .paths import CliError
 
 
@@ -45,7 +45,7 @@ def register(subparsers: Any) -> None:
     s.add_argument("--out", default="results/study", help="results folder (runs.csv, study.json, SUMMARY.md)")
     s.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://head:8786 "
                                                      "(default: a local cluster)")
-    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    s.add_argument("--workers", type=count, default=None, help="local worker processes (default: one per core)")
     s.add_argument("--resume", action="store_true", help="continue this study in --out: skip the runs already in "
                                                         "its runs.csv")
     s.add_argument("--force", action="store_true", help="replace the results --out holds (this study's or another's) "

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .options import HelpFormatter
+from .options import HelpFormatter, count
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
@@ -41,7 +41,7 @@ def register(subparsers: Any) -> None:
                    "tune.json, REPORT.md, the Optuna journal)")
     s.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://head:8786 "
                                                      "(default: a local cluster)")
-    s.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    s.add_argument("--workers", type=count, default=None, help="local worker processes (default: one per core)")
     s.add_argument("--resume", action="store_true", help="continue the tune in --out (after a crash, a kill or "
                    "Ctrl-C, or with a larger trials budget)")
     s.add_argument("--seed", type=int, default=None, help="use this seed for every search instead of the file's")

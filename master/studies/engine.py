@@ -48,6 +48,7 @@ from typing import Any
 
 from ..config import RunSpec
 from ..cosim import RunResult
+from ..errors import ConfigError
 from ..results.metrics import METRIC_NAMES, metrics_of
 
 STATUSES = ("ok", "diverged", "failed")
@@ -163,6 +164,8 @@ def open_client(client: Any = None, scheduler: str | None = None, workers: int |
         with Client(scheduler) as c:
             yield c, _describe(c, f"scheduler {scheduler}")
         return
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"workers = {workers!r} is not allowed: must be an integer >= 1")
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
                           "distributed.scheduler.worker-saturation": 1.0}):

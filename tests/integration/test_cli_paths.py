@@ -112,7 +112,10 @@ def test_run_whose_options_do_not_parse_ends_at_once(tmp_path, args, code):
     (["run", "--coupling", "gs"], "cable-cosim run: error: argument --coupling: invalid choice: 'gs'"),
     (["compare", "--jobs"], "cable-cosim compare: error: argument --jobs: expected one argument"),
     (["study"], "cable-cosim study: error: the following arguments are required: study"),
-    (["tune", "f.toml", "--workers", "two"], "cable-cosim tune: error: argument --workers: invalid int value"),
+    (["compare", "--jobs", "0"], "cable-cosim compare: error: argument --jobs: '0' is not allowed: must be an "
+                                 "integer >= 1"),
+    (["study", "s.toml", "--workers", "0"], "cable-cosim study: error: argument --workers: '0' is not allowed"),
+    (["tune", "f.toml", "--workers", "two"], "cable-cosim tune: error: argument --workers: 'two' is not allowed"),
 ])
 def test_a_usage_error_is_one_line_naming_the_option(tmp_path, args, says):
     proc = subprocess.run([sys.executable, "-m", "master.cli", *args], cwd=tmp_path, capture_output=True, text=True,

@@ -112,3 +112,12 @@ def test_fmi_3_is_refused_for_a_controller_without_an_fmi3_wrapper(monkeypatch, 
                                           r"\(ControllerSpec.wrapper3, or pid_fmu3.py beside pid_fmu.py\); choose "
                                           r"fmi = 2$"):
         RunSpec(controller="pid1", fmi_version=3)
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True])
+def test_a_local_cluster_of_no_whole_positive_number_of_workers_is_refused(workers):
+    from master.studies.engine import open_client
+
+    with pytest.raises(ConfigError, match=rf"^workers = {workers!r} is not allowed: must be an integer >= 1$"):
+        with open_client(workers=workers, dashboard=False):
+            pass
