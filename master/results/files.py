@@ -234,7 +234,7 @@ def figure_table(result: RunResult, path: Path, max_rows: int = FIGURE_ROWS) -> 
 @functools.lru_cache(maxsize=1)
 def _versions() -> tuple[tuple[str, str], ...]:
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for pkg in ("cable-cosim", "fmpy", "pythonfmu", "numpy", "pandas", "pyarrow"):
+    for pkg in ("cable-cosim", "fmpy", "pythonfmu", "pythonfmu3", "numpy", "pandas", "pyarrow"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:

@@ -23,7 +23,7 @@ from tests.integration.stems import stem
 pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[2]
 STEM = stem(stop_time=0.5)
-PACKAGES = ("cable-cosim", "fmpy", "pythonfmu", "numpy", "pandas", "pyarrow")
+PACKAGES = ("cable-cosim", "fmpy", "pythonfmu", "pythonfmu3", "numpy", "pandas", "pyarrow")
 TIMING = {"setup_s", "loop_s", "sink_s", "wall_s", "build_check_s", "csv_s", "simulated_s", "real_time_factor",
           "figure_s", "figure_draw_s"}
 
