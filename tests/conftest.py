@@ -24,6 +24,18 @@ def fmu3_dir(tmp_path_factory):
     return out
 
 
+
+@pytest.fixture(scope="session")
+def fmus(fmu_dir, fmu3_dir, tmp_path_factory):
+    """One FMU folder laid out as the product's ``fmus/``: the FMI 2.0 FMUs, and the FMI 3.0 ones in ``fmi3/``
+    (copies of the session's fresh builds, so that nothing is rebuilt)."""
+    import shutil
+
+    out = tmp_path_factory.mktemp("both") / "fmus"
+    shutil.copytree(fmu_dir, out)
+    shutil.copytree(fmu3_dir, out / "fmi3")
+    return out
+
 _EXIT: dict[str, int] = {}
 
 

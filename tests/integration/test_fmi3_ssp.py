@@ -30,16 +30,6 @@ OPTIONS = ["--controller", "pid_fontsm", "--scenario", "sine", "--stop-time", re
 
 
 @pytest.fixture(scope="module")
-def fmus(fmu_dir, fmu3_dir, tmp_path_factory):
-    import shutil
-
-    out = tmp_path_factory.mktemp("both") / "fmus"
-    shutil.copytree(fmu_dir, out)
-    shutil.copytree(fmu3_dir, out / "fmi3")
-    return out
-
-
-@pytest.fixture(scope="module")
 def ssp3(fmus, tmp_path_factory):
     out = tmp_path_factory.mktemp("ssp3") / "loop.ssp"
     assert main(["export-ssp", "--fmi", "3", *OPTIONS, "--fmu-dir", str(fmus), "--out", str(out)]) == 0

@@ -8,7 +8,6 @@ import csv
 import hashlib
 import io
 import json
-import shutil
 from pathlib import Path
 
 import pytest
@@ -20,15 +19,6 @@ from master.studies.study import run_study
 from master.studies.tune import run_tune
 
 pytestmark = pytest.mark.fmu
-
-
-@pytest.fixture(scope="module")
-def fmus(fmu_dir, fmu3_dir, tmp_path_factory):
-    """One FMU folder with both versions: the session's fresh builds, so nothing is rebuilt."""
-    out = tmp_path_factory.mktemp("both") / "fmus"
-    shutil.copytree(fmu_dir, out)
-    shutil.copytree(fmu3_dir, out / "fmi3")
-    return out
 
 
 @pytest.fixture(scope="module")
