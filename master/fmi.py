@@ -106,9 +106,12 @@ class FmuBase:
     """What an FMU instance of either FMI version has: its model description, its unpacked folder, its log, errors.
 
     :class:`FmuInstance` (FMI 2.0) and :class:`master.fmi3.FmuInstance3` (FMI 3.0) derive from it and
-    set the instance and the getter and setter of its floating-point variables, which :class:`RealPort` calls.
+    set the instance and the getter and setter of its floating-point variables, which :class:`RealPort` calls;
+    closing is the same for both.
     """
 
+    fmu: Any  # fmpy's FMU2Slave or FMU3Slave
+    _alive: bool
     _component: Any
     _get_real: Any
     _set_real: Any
@@ -166,7 +169,17 @@ class FmuBase:
         raise NotImplementedError
 
     def close(self) -> None:
-        raise NotImplementedError
+        """Terminate and free the instance (its unpacked FMU stays in the cache); nothing after the first call."""
+        if self._alive:
+            self._alive = False
+            try:
+                self.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                self.fmu.freeInstance()
+            except Exception:
+                pass
 
 
 class FmuInstance(FmuBase):
@@ -220,19 +233,6 @@ class FmuInstance(FmuBase):
         """fmi2Reset: back to the instantiated state, with the collected log cleared."""
         self.messages.clear()
         self.call("reset", self.fmu.reset)
-
-    def close(self) -> None:
-        """Terminate and free the instance (its unpacked FMU stays in the cache)."""
-        if self._alive:
-            self._alive = False
-            try:
-                self.fmu.terminate()
-            except Exception:
-                pass
-            try:
-                self.fmu.freeInstance()
-            except Exception:
-                pass
 
 
 def instance_class(fmi_version: int) -> type[FmuBase]:

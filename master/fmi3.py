@@ -119,19 +119,6 @@ class FmuInstance3(FmuBase):
         self.in_event_mode = False
         self.call("reset", self.fmu.reset)
 
-    def close(self) -> None:
-        """Terminate and free the instance (its unpacked FMU stays in the cache)."""
-        if self._alive:
-            self._alive = False
-            try:
-                self.fmu.terminate()
-            except Exception:
-                pass
-            try:
-                self.fmu.freeInstance()
-            except Exception:
-                pass
-
 
 # fmi3GetFloat64/fmi3SetFloat64 with every pointer argument as a plain address
 _FLOAT64_AT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p,
