@@ -36,6 +36,16 @@ def fmus(fmu_dir, fmu3_dir, tmp_path_factory):
     shutil.copytree(fmu3_dir, out / "fmi3")
     return out
 
+
+@pytest.fixture(scope="module")
+def client():
+    """A Dask client of a LocalCluster of 2 worker processes, one per test module that asks for it."""
+    from dask.distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as c:
+        yield c
+
 _EXIT: dict[str, int] = {}
 
 

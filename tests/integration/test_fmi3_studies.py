@@ -21,15 +21,6 @@ from master.studies.tune import run_tune
 pytestmark = pytest.mark.fmu
 
 
-@pytest.fixture(scope="module")
-def client():
-    from dask.distributed import Client, LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as c:
-        yield c
-
-
 def _lines(path: Path, drop: tuple[str, ...], key: tuple[str, ...]) -> list[tuple[str, ...]]:
     """A table's lines as written (floats as their repr: equal text is equal bits), without the columns ``drop``,
     sorted by the columns ``key`` (the runs finish in any order)."""

@@ -51,15 +51,6 @@ def _rows(path: Path) -> set[tuple]:
 
 
 @pytest.fixture(scope="module")
-def client():
-    from dask.distributed import Client, LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def small(tmp_path_factory, fmu_dir):
     d = tmp_path_factory.mktemp("small")
     path = d / "small.toml"

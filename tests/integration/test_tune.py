@@ -51,15 +51,6 @@ def files(tmp_path_factory, fmu_dir):
 
 
 @pytest.fixture(scope="module")
-def client():
-    from dask.distributed import Client, LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def local(files, client, tmp_path_factory):
     out = tmp_path_factory.mktemp("local")
     return out, run_tune(files[0], client=client, out=out)
