@@ -5,26 +5,21 @@ import json
 import os
 import stat
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from master.results.csv_file import read_csv
+from tests.integration import cli_process
 from tests.integration.stems import stem
 
 pytestmark = pytest.mark.fmu
 
-ROOT = Path(__file__).resolve().parents[2]
 STEM = stem(stop_time=0.05)  # the runs below are 0.05 s long
 
 
 def cli(*args: str, umask: int = 0o022) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-m", "master.cli", *args], env=env, capture_output=True, text=True,
-                          timeout=300, preexec_fn=lambda: os.umask(umask))
-    assert "Traceback" not in proc.stderr, proc.stderr
-    return proc
+    return cli_process.cli(*args, preexec_fn=lambda: os.umask(umask))
 
 
 def run(fmu_dir: Path, out: Path, *args: str, umask: int = 0o022) -> subprocess.CompletedProcess:

@@ -4,10 +4,6 @@ metrics are those of the full-rate run; bad options are one line before anything
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,17 +11,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from master.results.csv_file import read_csv
+from tests.integration.cli_process import cli
 
 pytestmark = pytest.mark.fmu
-ROOT = Path(__file__).resolve().parents[2]
 THIN = ["--output-interval", "0.03", "--variables", "plant.q", "controller.*", "reference.qd[2]"]
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    proc = subprocess.run([sys.executable, "-m", "master.cli", *args], env=dict(os.environ, PYTHONPATH=str(ROOT)),
-                          capture_output=True, text=True, timeout=300)
-    assert "Traceback" not in proc.stderr, proc.stderr
-    return proc
 
 
 @pytest.fixture(scope="module")
