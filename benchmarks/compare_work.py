@@ -33,6 +33,7 @@ from master.builder.fmus import build_all  # noqa: E402
 from master.results.files import run_table, write_run  # noqa: E402
 from master.results.metrics import metrics_of  # noqa: E402
 from master.studies import compare as cmp  # noqa: E402
+from master.studies.compare_report import FIGURES  # noqa: E402
 from master.studies.engine import execute_run, fmu_payloads  # noqa: E402
 
 
@@ -94,7 +95,7 @@ def main() -> None:
     from master.results import figures
     figures.import_matplotlib()
     figures_s, n_figures = 0.0, 0
-    for s in cmp.FIGURES:
+    for s in FIGURES:
         for index, (_, uses, _) in enumerate(cmp.scenario_figures(s)):
             runs = {c: tables[(s, c)] for c in cmp.paper_controllers() if c in uses and (s, c) in tables}
             t0 = time.perf_counter()

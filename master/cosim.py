@@ -12,7 +12,7 @@ import mmap
 import sys
 import time
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from signal_fmu.reference import REFERENCE_OUTPUTS
 from signal_fmu.tde_buffer import TdeBuffer
 
 from .config import RunSpec
+
+if TYPE_CHECKING:
+    from .fmi import FmuBase
 
 PLANT_OUTPUTS = tuple(f"{b}[{i}]" for b in ("q", "dq", "ddq", "theta", "dtheta", "tau_j") for i in (1, 2))
 TDE_OUTPUTS = ("tau_delayed[1]", "tau_delayed[2]", "ddq_delayed[1]", "ddq_delayed[2]")
@@ -170,7 +173,7 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
     stderr (None: when stderr is a terminal, once the run has taken 2 s).
     """
     from .coupling import STEPS, ClosedLoop, Divergence, plant_divergence
-    from .fmi import FmuError, instance_class
+    from .fmi import FmuError
 
     fmu = spec.controller_spec.fmu
     h = spec.step
@@ -271,6 +274,18 @@ def run(spec: RunSpec, fmu_dir: Path | str = "fmus", *, fmu_paths: dict[str, Pat
 
 class _Stopped(Exception):
     """The stop request was seen after a step."""
+
+
+def instance_class(fmi_version: int) -> type[FmuBase]:
+    """The instance class of the FMUs of FMI ``fmi_version``: :class:`master.fmi.FmuInstance` (2) or
+    :class:`master.fmi3.FmuInstance3` (3)."""
+    if fmi_version == 3:
+        from .fmi3 import FmuInstance3
+
+        return FmuInstance3
+    from .fmi import FmuInstance
+
+    return FmuInstance
 
 
 def _last_complete_row(data: np.ndarray) -> int:

@@ -235,16 +235,6 @@ class FmuInstance(FmuBase):
         self.call("reset", self.fmu.reset)
 
 
-def instance_class(fmi_version: int) -> type[FmuBase]:
-    """The instance class of the FMUs of FMI ``fmi_version``: :class:`FmuInstance` (2) or
-    :class:`master.fmi3.FmuInstance3` (3)."""
-    if fmi_version == 3:
-        from .fmi3 import FmuInstance3
-
-        return FmuInstance3
-    return FmuInstance
-
-
 # fmi2GetReal/fmi2SetReal with every pointer argument as a plain address
 _REAL_AT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
 

@@ -34,7 +34,7 @@ from ..results.metrics import METRIC_COLUMNS, STEADY_FROM, metrics_of, run_metri
 from ..results.selection import OutputSelection
 from ..results.space import Need, check_space, is_no_space, no_space
 from ..results.units import column_units, missing_signal_fmus, table_units, write_units
-from .compare_report import markdown_table, write_report
+from .compare_report import FIGURES, figure_names, markdown_table, write_report
 from .engine import PlannedRun
 
 Table = Mapping[str, np.ndarray]  # a run's columns by name (a dict of arrays or a DataFrame)
@@ -46,10 +46,6 @@ SCENARIOS_ORDER = ("sine", "triangle")
 def paper_controllers() -> tuple[str, ...]:
     """The paper's controllers, in table order: the built-in ones (a plugin's joins through ``controllers``)."""
     return tuple(name for name, spec in registered().items() if spec.law.__module__.startswith("controller_fmu."))
-FIGURES = {  # scenario -> figure numbers (tracking, error, torque, k_hat, tde, van, van zoom)
-    "sine": (3, 4, 5, 6, 7, 8, 9),
-    "triangle": (10, 11, 12, 13, 14, 15, 16),
-}
 
 
 def compare(out_dir: Path | str = "results/compare", stop_time: float = 20.0, step: float = 1e-3,
@@ -247,25 +243,26 @@ def scenario_figures(s: str) -> list[tuple[str, tuple[str, ...], Callable[..., A
     table order; a figure is drawn when at least one of them did.
     """
     f_track, f_err, f_tau, f_khat, f_tde, f_van, f_zoom = FIGURES[s]
+    n_track, n_err, n_tau, n_khat, n_tde, n_van, n_zoom = figure_names(s)
     every = tuple(registered())
     ref = f"{'sinusoidal' if s == 'sine' else 'triangular wave'} reference"
     return [
-        (f"fig{f_track:02d}_{s}_tracking.png", every, lambda runs: _per_joint(
+        (n_track, every, lambda runs: _per_joint(
             runs, f"Fig. {f_track}: trajectory tracking, {ref}", "q [rad]",
             lambda table, meta, j: table[f"plant.q[{j}]"], ref=True, zoom=0.15)),
-        (f"fig{f_err:02d}_{s}_tracking_error.png", every, lambda runs: _per_joint(
+        (n_err, every, lambda runs: _per_joint(
             runs, f"Fig. {f_err}: tracking error, {ref}", "e = qd - q [rad]",
             lambda table, meta, j: table[f"reference.qd[{j}]"] - table[f"plant.q[{j}]"])),
-        (f"fig{f_tau:02d}_{s}_control.png", every, lambda runs: _per_joint(
+        (n_tau, every, lambda runs: _per_joint(
             runs, f"Fig. {f_tau}: control effort, {ref}", "τ [N·m]",
             lambda table, meta, j: table[f"controller.tau[{j}]"], zoom=0.25)),
-        (f"fig{f_khat:02d}_{s}_k_hat.png", with_output("k_hat"), lambda runs: _k_hat(
+        (n_khat, with_output("k_hat"), lambda runs: _k_hat(
             runs, list(runs), f"Fig. {f_khat}: adaptive gain k_hat, {ref}")),
-        (f"fig{f_tde:02d}_{s}_tde_error.png", with_output("H_hat"), lambda runs: _per_joint(
+        (n_tde, with_output("H_hat"), lambda runs: _per_joint(
             runs, f"Fig. {f_tde}: TDE error H - H_hat, {ref}", "H - H_hat [N·m]", _tde_error, zoom=0.1)),
-        (f"fig{f_van:02d}_{s}_van_singular.png", ("pid_nftsm",), lambda runs: _van(
+        (n_van, ("pid_nftsm",), lambda runs: _van(
             runs["pid_nftsm"][0], f"Fig. {f_van}: Van's control, {ref}: de, u_bar and the singular element")),
-        (f"fig{f_zoom:02d}_{s}_van_singular_zoom.png", ("pid_nftsm",), lambda runs: _van_zoom(
+        (n_zoom, ("pid_nftsm",), lambda runs: _van_zoom(
             runs["pid_nftsm"][0], f"Fig. {f_zoom}: Van's control, {ref}, zoom: u_bar and the singular "
                                         "element spike where de crosses zero")),
     ]

@@ -10,7 +10,7 @@ time and every metric of :mod:`master.results.metrics` (``rms_e_steady[1]``, ...
   in a per-process folder (:data:`_WORKER_FMUS`), so a worker needs only the installed
   package, not the build or the source tree. A run's ``RunSpec.fmi_version`` chooses the
   files (the FMI 2.0 FMUs of the FMU folder, or the FMI 3.0 ones of its ``fmi3`` subfolder)
-  and the instance class (:func:`master.fmi.instance_class`). It instantiates each FMU once and
+  and the instance class (:func:`master.cosim.instance_class`). It instantiates each FMU once and
   reuses the instance for every run (``run(instances=...)``: fmi2Reset or fmi3Reset, then the
   run's start values),
   which costs far less than a fresh instance (``python -m benchmarks.study_throughput``
@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import RunSpec
-from ..cosim import RunResult
+from ..cosim import RunResult, instance_class
 from ..errors import ConfigError
 from ..results.metrics import METRIC_NAMES, metrics_of
 
@@ -111,8 +111,6 @@ def _worker_fmu(sha: str, blob: bytes) -> Path:
 def _worker_instance(sha: str, blob: bytes, name: str, fmi_version: int) -> Any:
     """The FMU instance (of FMI ``fmi_version``) this worker keeps for (sha256, name); ``run`` resets and
     initializes it."""
-    from ..fmi import instance_class
-
     inst = _WORKER_INSTANCES.get((sha, name))
     if inst is None:
         inst = _WORKER_INSTANCES[(sha, name)] = instance_class(fmi_version)(_worker_fmu(sha, blob), name)

@@ -34,7 +34,8 @@ and the budget. Python API::
 - **Outputs** (``out``): ``trials.csv`` (one line per trial, appended and fsynced as it finishes;
   each law's Table 1 point first, as search ``table1``), ``optuna.journal`` (Optuna's
   JournalStorage), ``validation.csv`` (the front's trials on the validation scenarios and plants,
-  appended as they finish), ``tune.json`` (the file, searches, seeds, versions, budget, timing;
+  appended as they finish), each table's units in ``<table>.units.json``
+  (:func:`master.results.units.write_units`), ``tune.json`` (the file, searches, seeds, versions, budget, timing;
   written atomically) and the report of :mod:`master.studies.tune_report` (``pareto.csv``,
   ``REPORT.md``, figures).
 - **Resume.** ``resume=True`` continues a tune after a crash, SIGKILL or SIGINT: the lines of
@@ -67,27 +68,25 @@ import numpy as np
 from ..errors import DependencyError
 from ..results.files import atomic_write, strict_json, versions
 from ..results.metrics import METRIC_NAMES
+from ..results.units import write_units
 from .engine import PlannedRun, RunTasks, execute, fmu_payloads, open_client
 from .study import RunsCsv, _Progress
 from .tune_file import load_tune
-from .tune_spec import TABLE1, UNCOUNTED, Search, TuneError, TuneSpec
+from .tune_spec import (
+    TABLE1,
+    UNCOUNTED,
+    Search,
+    TuneError,
+    TuneSpec,
+    trial_columns,
+    trial_units,
+    validation_columns,
+    validation_units,
+)
 
 JOURNAL = "optuna.journal"
 INFEASIBLE = ("diverged", "refused")  # told as complete, infeasible trials: the constraint of that name
 LOCK = ".tune.lock"
-
-
-def trial_columns(tune: TuneSpec) -> list[str]:
-    """The columns of ``trials.csv`` (and ``pareto.csv``)."""
-    return ["controller", "search", "trial", *tune.parameters, "status", "message", "feasible",
-            *(o.label for o in tune.measured), *(f"{s}:{m}" for s in tune.train.scenarios for m in METRIC_NAMES),
-            "wall_s"]
-
-
-def validation_columns(tune: TuneSpec) -> list[str]:
-    """The columns of ``validation.csv``: one validation run of a trial per line."""
-    return ["run_id", "controller", "search", "trial", "scenario", "plant", "sample", *tune.validation_varied(),
-            "status", "message", *(o.label for o in tune.measured), *METRIC_NAMES, "wall_s"]
 
 
 def optuna_module() -> Any:
@@ -493,6 +492,8 @@ def _tune(tune: TuneSpec, out_dir: Path | None, resume: bool, client: Any, sched
 
     storage = _storage(out_dir, resume)
     table = RunsCsv(out_dir / "trials.csv", trial_columns(tune), resume, kind="tune") if out_dir else None
+    if out_dir is not None:
+        write_units(out_dir / "trials.csv", trial_units(tune))
     written = _written(table)
     tuner = Tuner(tune, storage, table, written)
     fmus = {"CablePlant"} | {p.spec.controller_spec.fmu for p in tune.train.runs()}
@@ -554,14 +555,15 @@ def _tune(tune: TuneSpec, out_dir: Path | None, resume: bool, client: Any, sched
 
 def validate(tune: TuneSpec, out_dir: Path, client: Any,
              log: Callable[[str], None] | None = None) -> None:
-    """Run the validation of the chosen trials (:func:`master.studies.tune_report.validated`) that
+    """Run the validation of the chosen trials (:func:`master.studies.tune_fronts.validated`) that
     ``validation.csv`` does not hold yet, appending each run as it finishes."""
     from ..results.csv_file import read_csv
-    from .tune_report import validated
+    from .tune_fronts import validated
 
     trials = read_csv(out_dir / "trials.csv")
     # validation.csv holds what the trials of trials.csv gave: its lines are kept whether the tune resumes or not
     table = RunsCsv(out_dir / "validation.csv", validation_columns(tune), True, kind="tune")
+    write_units(out_dir / "validation.csv", validation_units(tune))
     planned: list[PlannedRun] = []
     names: dict[str, dict[str, Any]] = {}
     for t in validated(tune, trials):

@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..results.figures import legend_below, new_figure, save, styles
-from .tune_report import (
-    LINE_STYLES,
+from .tune_fronts import (
     front,
     points,
     scale,
@@ -30,6 +29,8 @@ from .tune_report import (
     volume_curve,
 )
 from .tune_spec import TABLE1, Objective, TuneSpec
+
+LINE_STYLES = ("-", "--", ":", "-.")  # one per search, in the hypervolume figure
 
 
 def _axis(o: Objective) -> str:

@@ -14,7 +14,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..errors import ConfigError
-from ..results.metrics import JOINTS
+from ..results.metrics import JOINTS, METRIC_NAMES
+from ..results.units import metric_unit, table_units
 from .engine import PlannedRun
 from .spec import Study, parse_study
 
@@ -263,3 +264,38 @@ def _fronts(objectives: tuple[Objective, ...], searches: list[Search]) -> list[t
         if len(objs) >= 2:
             sets.setdefault(tuple(o.label for o in objs), objs)
     return list(sets.values())
+
+
+def trial_columns(tune: TuneSpec) -> list[str]:
+    """The columns of ``trials.csv`` (and ``pareto.csv``)."""
+    return ["controller", "search", "trial", *tune.parameters, "status", "message", "feasible",
+            *(o.label for o in tune.measured), *(f"{s}:{m}" for s in tune.train.scenarios for m in METRIC_NAMES),
+            "wall_s"]
+
+
+def validation_columns(tune: TuneSpec) -> list[str]:
+    """The columns of ``validation.csv``: one validation run of a trial per line."""
+    return ["run_id", "controller", "search", "trial", "scenario", "plant", "sample", *tune.validation_varied(),
+            "status", "message", *(o.label for o in tune.measured), *METRIC_NAMES, "wall_s"]
+
+
+def _measured_units(tune: TuneSpec) -> dict[str, str | None]:
+    """The units of a tune's own columns: an objective or constrained quantity has its metric's unit (a sum or
+    maximum over the joints keeps it); ``search``, ``trial`` and ``feasible`` are not quantities."""
+    return {"search": None, "trial": None, "feasible": None,
+            **{o.label: metric_unit(o.metric, tune.controllers) for o in tune.measured}}
+
+
+def trial_units(tune: TuneSpec) -> dict[str, str | None]:
+    """The unit of each column of ``trials.csv`` (and ``pareto.csv``), in order (``trials.units.json``)."""
+    per_run = {f"{s}:{m}": metric_unit(m, tune.controllers) for s in tune.train.scenarios for m in METRIC_NAMES}
+    return table_units(trial_columns(tune), tune.controllers, tune.train.scenarios,
+                       {**_measured_units(tune), **per_run})
+
+
+def validation_units(tune: TuneSpec) -> dict[str, str | None]:
+    """The unit of each column of ``validation.csv``, in order (``validation.units.json``)."""
+    scenarios = tune.validation.scenarios if tune.validation is not None else tune.train.scenarios
+    return table_units(validation_columns(tune), tune.controllers, scenarios,
+                       {**_measured_units(tune), "plant": None, "sample": None})
+

@@ -12,7 +12,8 @@ import pytest
 
 from master.cli.main import main
 from master.results.metrics import METRIC_COLUMNS
-from master.studies.compare import FIGURES, SCENARIOS_ORDER, paper_controllers
+from master.studies.compare import SCENARIOS_ORDER, paper_controllers
+from master.studies.compare_report import FIGURES
 
 pytestmark = pytest.mark.fmu
 STOP = 2.5  # s: long enough for a steady phase (t > 2 s)

@@ -154,6 +154,32 @@ def test_validation_covers_the_front_and_table_1_on_every_scenario_and_plant(loc
     assert "| tde_smc | triangle nominal |" in (out / "REPORT.md").read_text()
 
 
+def _declared(fmu: Path) -> dict[str, str | None]:
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu), validate=False)
+    return {v.name: v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+            for v in md.modelVariables}
+
+
+def test_every_table_of_a_tune_has_the_units_of_its_columns_from_the_fmus(local, fmu_dir):
+    out, df = local
+    plant, tde, pid = (_declared(Path(fmu_dir) / f"{n}.fmu") for n in ("CablePlant", "TdeSmc", "Pid"))
+    for table in ("trials.csv", "pareto.csv", "validation.csv"):
+        body = json.loads((out / table.replace(".csv", ".units.json")).read_text())
+        units = body["units"]
+        assert body["table"] == table and list(units) == list(read_csv(out / table).columns), table
+        assert units[ACC] == plant["q[1]"] == "rad" and units[EFFORT] == tde["tau[1]"] == "N.m"
+        assert units["controller"] is None and units["status"] is None and units["wall_s"] == "s"
+    trials = json.loads((out / "trials.units.json").read_text())["units"]
+    assert trials["controller.M_bar[1]"] == tde["M_bar[1]"]  # a parameter of one law
+    assert trials["controller.K_p[1]"] == pid["K_p[1]"] == "N.m/rad"
+    assert trials["sine:rms_e_steady[2]"] == "rad" and trials["sine:max_abs_tau[1]"] == "N.m"
+    validation = json.loads((out / "validation.units.json").read_text())["units"]
+    varied = [c for c in validation if c.startswith("plant.")]
+    assert varied and all(validation[c] == plant[c.removeprefix("plant.")] for c in varied)
+
+
 def test_rerunning_a_trial_with_its_set_lines_gives_its_training_metrics_bit_for_bit(local, fmu_dir, tmp_path):
     out, df = local
     report = (out / "REPORT.md").read_text()

@@ -10,7 +10,8 @@ import pytest
 from master.config import RunSpec
 from master.cosim import RunResult
 from master.results import figures
-from master.studies.compare import FIGURES, paper_controllers, scenario_figures
+from master.studies.compare import paper_controllers, scenario_figures
+from master.studies.compare_report import FIGURES
 
 H = 1e-3
 T_END = 3.0  # s: a transient and a steady phase

@@ -12,7 +12,8 @@ from PIL import Image
 
 from master.results.files import CsvSink, figure_table, write_csv
 from master.results.output import FIGURE_COLUMNS, FigureRows, OutputProcess
-from master.studies.compare import FIGURES, FigureTasks, paper_controllers, scenario_figures
+from master.studies.compare import FigureTasks, paper_controllers, scenario_figures
+from master.studies.compare_report import FIGURES
 
 COLUMNS = ["time", "reference.qd[1]", "reference.qd[2]", "plant.q[1]", "plant.dq[1]", "plant.q[2]",
            "controller.tau[1]", "controller.tau[2]", "controller.k_hat[1]"]

@@ -10,7 +10,8 @@ import pandas as pd
 import pytest
 
 from master.studies.tune_file import parse_tune
-from master.studies.tune_report import best_under, dominated_front, front, scale, summary, volume_curve
+from master.studies.tune_fronts import best_under, dominated_front, front, scale, volume_curve
+from master.studies.tune_report import summary
 
 ACC, EFFORT = "sum(rms_e_steady)", "max(max_abs_tau)"
 
