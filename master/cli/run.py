@@ -124,11 +124,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"  RMS tracking error, steady phase t > 2 s: joint 1 {m['rms_e_steady[1]']:.4e} rad, "
                   f"joint 2 {m['rms_e_steady[2]']:.4e} rad")
         print(f"  max |tau|: joint 1 {m['max_abs_tau[1]']:.4g} N.m, joint 2 {m['max_abs_tau[2]']:.4g} N.m")
-    parts = [f"wall time {command_wall_time():.2f} s"]
-    if "loop_s" in result.timing:
-        parts.append(f"of which the loop {result.timing['loop_s']:.2f} s")
-    parts.append(f"real-time factor {sim / result.wall_time:.1f}x")
-    print("  " + ", ".join(parts))
+    loop = f", of which the loop {result.timing['loop_s']:.2f} s" if "loop_s" in result.timing else ""
+    print(f"  wall time {command_wall_time():.2f} s (the simulation {result.wall_time:.2f} s{loop}), "
+          f"real-time factor {sim / result.wall_time:.1f}x (simulated over the simulation's wall time)")
     if caught:
         return 128 + caught[0]
     return 0 if result.ok else 2

@@ -4,6 +4,7 @@ metrics are those of the full-rate run; bad options are one line before anything
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -27,6 +28,7 @@ def runs(fmu_dir, tmp_path_factory):
     for extra in ([], THIN, [*THIN, "--format", "parquet"]):
         proc = cli(*base, *extra)
         assert proc.returncode == 0, proc.stderr
+        (out / f"stdout{len(extra)}.txt").write_text(proc.stdout)
     sidecars = {}
     for path in out.glob("*.json"):
         meta = json.loads(path.read_text())
@@ -38,6 +40,18 @@ def runs(fmu_dir, tmp_path_factory):
 
 def _bits(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+def test_the_printed_times_nest_and_the_real_time_factor_is_that_of_the_simulation(runs):
+    out, sidecars = runs
+    line = (out / "stdout0.txt").read_text().splitlines()[-1]
+    m = re.fullmatch(r"  wall time ([0-9.]+) s \(the simulation ([0-9.]+) s, of which the loop ([0-9.]+) s\), "
+                     r"real-time factor ([0-9.]+)x \(simulated over the simulation's wall time\)", line)
+    assert m, line
+    command, simulation, loop, factor = map(float, m.groups())
+    assert command >= simulation >= loop and simulation > 0
+    # printed to 2 decimals (the times) and 1 (the factor): the factor of 0.5 s over the unrounded simulation time
+    assert 0.5 / (simulation + 0.005) - 0.05 <= factor <= 0.5 / max(simulation - 0.005, 1e-9) + 0.05
 
 
 def test_the_thinned_files_hold_the_full_runs_rows_at_k_dt_and_the_last_bit_for_bit(runs):
