@@ -79,6 +79,25 @@ def scale(tune: TuneSpec, trials: Any, objectives: Sequence[Objective]) -> Scale
     return Scale(ideal, reference)
 
 
+def first_trials(trials: Any, fraction: float) -> Any:
+    """``trials`` as they stood after ``fraction`` of each search's budget: each (law, search)'s first
+    ``ceil(fraction x n)`` counted trials (by trial number; the refused and interrupted ones it drew before them
+    kept), and every Table 1 point."""
+    keep = np.zeros(len(trials), dtype=bool)
+    counted = ~trials["status"].isin(UNCOUNTED).to_numpy() if "status" in trials else np.ones(len(trials), bool)
+    for (_, search), idx in trials.groupby(["controller", "search"], sort=False).indices.items():
+        if search == TABLE1:
+            keep[idx] = True
+            continue
+        idx = idx[np.argsort(trials["trial"].to_numpy()[idx], kind="stable")]
+        n = int(counted[idx].sum())
+        if n == 0:
+            continue
+        last = np.flatnonzero(counted[idx])[max(1, math.ceil(fraction * n)) - 1]
+        keep[idx[:last + 1]] = True
+    return trials[keep]
+
+
 def volume_curve(trials: Any, controller: str, search: str, objectives: Sequence[Objective], sc: Scale,
                  checkpoints: int = 50, fractions: Sequence[float] | None = None) -> list[tuple[int, float]]:
     """``(n, hypervolume of the first n trials of the search)``, n counting the trials the budget counts (not the

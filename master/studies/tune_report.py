@@ -41,6 +41,7 @@ from .tune_fronts import (
     best_under,
     budgets,
     dominated_front,
+    first_trials,
     front,
     points,
     scale,
@@ -214,6 +215,7 @@ def _front_claims(tune: TuneSpec, trials: Any, validation: Any, objectives: Sequ
     if len(objectives) >= 2:
         lines += _table1_claim(tune, trials, objectives)
         lines += _budgets_table(tune, trials, validation, objectives)
+        lines += _budget_winners_settled(tune, trials, objectives)
     return lines
 
 
@@ -260,6 +262,40 @@ def _budgets_table(tune: TuneSpec, trials: Any, validation: Any, objectives: Seq
             mark = " **(most accurate)**" if c == lead else ""
             lines.append(f"| {b:g} | {c}{mark} | {_g(r[acc.label])} | {_g(r[effort.label])} | {r['search']} "
                          f"{int(r['trial'])} | " + " | ".join(_g(v) for v in vals) + " |")
+    return lines
+
+
+SETTLED_AT = ((0.5, "1/2"), (2 / 3, "2/3"), (1.0, "all"))  # the fractions of the budget a winner is checked at
+
+
+def budget_winners(tune: TuneSpec, trials: Any, objectives: Sequence[Objective], budget: float) -> list[str]:
+    """The laws with a feasible trial within ``budget``, the most accurate (least first objective) first."""
+    best = {c: float(r[objectives[0].label]) for c in tune.controllers
+            if (r := best_under(trials, c, objectives, budget)) is not None}
+    return sorted(best, key=lambda c: (best[c], tune.controllers.index(c)))
+
+
+def _budget_winners_settled(tune: TuneSpec, trials: Any, objectives: Sequence[Objective]) -> list[str]:
+    """Whether each budget's most accurate law on training is settled: the same law with the first 2/3 of every
+    search's trials as with all of them."""
+    acc = objectives[0].label
+    lines = ["", "How settled each budget's winner is on training: the most accurate law with the first half, "
+                 "two thirds and all of every search's trials, and its lead at the full budget (the next law's "
+                 f"`{acc}` over the winner's, minus 1). A winner that changed between two thirds and all of the "
+                 "budget is not settled: more trials may change it again.", "",
+             f"| budget [{_unit(objectives[1])}] | 1/2 | 2/3 | all | lead | settled |", "|---|---|---|---|---|---|"]
+    for b in budgets(tune, trials, objectives[1]):
+        ranked = {label: budget_winners(tune, first_trials(trials, f), objectives, b) for f, label in SETTLED_AT}
+        final = ranked["all"]
+        if not final:
+            lines.append(f"| {b:g} | | | none feasible | | |")
+            continue
+        lead = ""
+        if len(final) > 1:
+            first, second = (float(best_under(trials, c, objectives, b)[acc]) for c in final[:2])
+            lead = f"{_g(100 * (second / first - 1))} %" if first > 0 else ""
+        at = [ranked[label][0] if ranked[label] else "none" for _, label in SETTLED_AT]
+        lines.append(f"| {b:g} | " + " | ".join(at) + f" | {lead} | {'yes' if at[1] == at[2] else '**no**'} |")
     return lines
 
 

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 from master.studies.tune_file import parse_tune
-from master.studies.tune_fronts import best_under, dominated_front, front, scale, volume_curve
-from master.studies.tune_report import summary
+from master.studies.tune_fronts import best_under, dominated_front, first_trials, front, scale, volume_curve
+from master.studies.tune_report import _budget_winners_settled, summary
 
 ACC, EFFORT = "sum(rms_e_steady)", "max(max_abs_tau)"
 
@@ -98,3 +98,39 @@ def test_a_front_dominated_by_another():
     assert not dominated_front(b, b)  # equal fronts
     assert not dominated_front(np.array([[0.5, 9.0], [3.0, 3.0]]), b)  # one point that b does not reach
     assert not dominated_front(np.zeros((0, 2)), b)
+
+
+def test_first_trials_keeps_each_searchs_first_counted_trials_and_the_refused_drawn_before_them():
+    df = pd.DataFrame({"controller": ["pid1"] * 6 + ["tde_smc"] * 2,
+                       "search": ["s/seed=1"] * 6 + ["table1", "s/seed=1"],
+                       "trial": [5, 0, 1, 2, 3, 4, 0, 0],
+                       "status": ["ok", "ok", "refused", "ok", "ok", "diverged", "ok", "ok"]})
+    # pid1 counts 5 trials (0, 2, 3, 4, 5): half of them is 3 (ceil 2.5), up to trial 3 with the refused 1 before it
+    assert sorted(first_trials(df, 0.5).query("controller == 'pid1'")["trial"]) == [0, 1, 2, 3]
+    assert sorted(first_trials(df, 0.2).query("controller == 'pid1'")["trial"]) == [0]
+    assert len(first_trials(df, 1.0)) == len(df)
+    assert set(first_trials(df, 0.01).query("controller == 'tde_smc'")["search"]) == {"table1", "s/seed=1"}
+
+
+def test_the_report_says_when_a_budgets_winner_changed_in_the_last_third():
+    t = parse_tune({"controllers": ["pid1", "tde_smc"], "trials": 9, "train": {"scenarios": ["sine"], "stop_time": 2.5},
+                    "space": {"pid1": {"controller.K_p[1]": {"factor": [0.1, 10]}},
+                              "tde_smc": {"controller.K[1]": {"factor": [0.1, 10]}}},
+                    "report": {"budgets": {EFFORT: [100.0, 300.0]}}})
+    rows = []
+    for i in range(9):
+        # within 100: pid1 leads until tde_smc's last trial beats it; within 300 pid1 leads throughout (its
+        # trial 100, 1e-4 at 250, comes in the second half); its infeasible trials (1e-9) never count
+        rows.append(["pid1", "nsga2/seed=1", i, True, 1e-2 - 1e-4 * i, 90.0])
+        rows.append(["pid1", "nsga2/seed=1", 100 + i, True, 1e-4, 250.0] if i == 0 else
+                    ["pid1", "nsga2/seed=1", 100 + i, False, 1e-9, 250.0])
+        rows.append(["tde_smc", "nsga2/seed=1", i, True, 5e-3 if i == 8 else 2e-2, 80.0])
+    df = trials(rows)
+    lines = _budget_winners_settled(t, df, t.objectives)
+    table = {line.split(" | ")[0].strip("| "): line.split(" | ")[1:] for line in lines if line.startswith("| 1")
+             or line.startswith("| 3")}
+    # pid1's best within 100: 1e-2 - 8e-4 = 9.2e-3; tde_smc's 5e-3 arrives with its 9th trial
+    assert table["100"][:3] == ["pid1", "pid1", "tde_smc"] and table["100"][4].startswith("**no**")
+    assert float(table["100"][3].split()[0]) == pytest.approx(100 * (9.2e-3 / 5e-3 - 1), rel=1e-3)
+    assert table["300"][:3] == ["pid1", "pid1", "pid1"] and table["300"][4].startswith("yes")
+    assert float(table["300"][3].split()[0]) == pytest.approx(100 * (5e-3 / 1e-4 - 1), rel=1e-3)
