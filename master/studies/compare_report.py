@@ -32,6 +32,8 @@ FIGURES = {  # scenario -> the paper's figure numbers, in the order of FIGURE_KI
 def figure_names(s: str) -> list[str]:
     """The file names of scenario ``s``'s figures, in the order of :data:`FIGURE_KINDS`."""
     return [f"fig{n:02d}_{s}_{suffix}.png" for n, suffix in zip(FIGURES[s], FIGURE_SUFFIXES)]
+
+
 Tables = Mapping[tuple[str, str], tuple[Mapping[str, Any], Mapping[str, Any]]]
 Rows = Sequence[Mapping[str, Any]]
 
