@@ -12,7 +12,8 @@ Read from ``trials.csv`` and ``validation.csv`` (:mod:`master.studies.tune`), wr
   objective, else 1.1 x the largest value on any law's front; the hypervolume against z = (1, ..., 1)
   is then between 0 and 1 (:func:`master.studies.pareto.hypervolume`).
 - ``REPORT.md``: the claims, one by one: the fronts; the most accurate feasible trial under each
-  budget of the effort objective; the hypervolumes; where Table 1's gains sit; training against
+  budget of the effort objective, and whether each budget's winner was the same with the first half, two
+  thirds and all of the trials; the hypervolumes; where Table 1's gains sit; training against
   validation (median and p90); whether the budget was enough (hypervolume against trials, spread
   over seeds, one search's front dominated by another's); the gains of each law's most accurate
   feasible trial as ``cable-cosim run --set`` lines and a TOML ``[fixed]`` block.
