@@ -24,7 +24,6 @@ def fmu3_dir(tmp_path_factory):
     return out
 
 
-
 @pytest.fixture(scope="session")
 def fmus(fmu_dir, fmu3_dir, tmp_path_factory):
     """One FMU folder laid out as the product's ``fmus/``: the FMI 2.0 FMUs, and the FMI 3.0 ones in ``fmi3/``
@@ -45,6 +44,7 @@ def client():
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as c:
         yield c
+
 
 _EXIT: dict[str, int] = {}
 

@@ -252,8 +252,8 @@ def _budgets_table(tune: TuneSpec, trials: Any, validation: Any, objectives: Seq
     lines += [f"| budget [{_unit(effort)}] | law | `{acc.label}` | `{effort.label}` | trial | "
               + " | ".join(f"validation {s}" for s in sets) + " |", "|---" * (5 + len(sets)) + "|"]
     for b in values:
-        winners = {c: r for c in tune.controllers if (r := best_under(trials, c, objectives, b)) is not None}
-        lead = min(winners, key=lambda c: float(winners[c][acc.label])) if winners else None
+        winners = budget_winners(tune, trials, objectives, b)
+        lead = next(iter(winners), None)
         for c in tune.controllers:
             r = winners.get(c)
             if r is None:
@@ -269,11 +269,12 @@ def _budgets_table(tune: TuneSpec, trials: Any, validation: Any, objectives: Seq
 SETTLED_AT = ((0.5, "1/2"), (2 / 3, "2/3"), (1.0, "all"))  # the fractions of the budget a winner is checked at
 
 
-def budget_winners(tune: TuneSpec, trials: Any, objectives: Sequence[Objective], budget: float) -> list[str]:
-    """The laws with a feasible trial within ``budget``, the most accurate (least first objective) first."""
-    best = {c: float(r[objectives[0].label]) for c in tune.controllers
-            if (r := best_under(trials, c, objectives, budget)) is not None}
-    return sorted(best, key=lambda c: (best[c], tune.controllers.index(c)))
+def budget_winners(tune: TuneSpec, trials: Any, objectives: Sequence[Objective], budget: float) -> dict[str, Any]:
+    """Law -> its most accurate feasible trial within ``budget`` (:func:`best_under`), for the laws that have one,
+    the most accurate first (table order on a tie)."""
+    best = {c: r for c in tune.controllers if (r := best_under(trials, c, objectives, budget)) is not None}
+    acc = objectives[0].label
+    return dict(sorted(best.items(), key=lambda item: (float(item[1][acc]), tune.controllers.index(item[0]))))
 
 
 def _budget_winners_settled(tune: TuneSpec, trials: Any, objectives: Sequence[Objective]) -> list[str]:
@@ -287,15 +288,15 @@ def _budget_winners_settled(tune: TuneSpec, trials: Any, objectives: Sequence[Ob
              f"| budget [{_unit(objectives[1])}] | 1/2 | 2/3 | all | lead | settled |", "|---|---|---|---|---|---|"]
     for b in budgets(tune, trials, objectives[1]):
         ranked = {label: budget_winners(tune, first_trials(trials, f), objectives, b) for f, label in SETTLED_AT}
-        final = ranked["all"]
+        final = list(ranked["all"].values())
         if not final:
             lines.append(f"| {b:g} | | | none feasible | | |")
             continue
         lead = ""
         if len(final) > 1:
-            first, second = (float(best_under(trials, c, objectives, b)[acc]) for c in final[:2])
+            first, second = float(final[0][acc]), float(final[1][acc])
             lead = f"{_g(100 * (second / first - 1))} %" if first > 0 else ""
-        at = [ranked[label][0] if ranked[label] else "none" for _, label in SETTLED_AT]
+        at = [next(iter(ranked[label]), "none") for _, label in SETTLED_AT]
         lines.append(f"| {b:g} | " + " | ".join(at) + f" | {lead} | {'yes' if at[1] == at[2] else '**no**'} |")
     return lines
 

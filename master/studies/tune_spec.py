@@ -298,4 +298,3 @@ def validation_units(tune: TuneSpec) -> dict[str, str | None]:
     scenarios = tune.validation.scenarios if tune.validation is not None else tune.train.scenarios
     return table_units(validation_columns(tune), tune.controllers, scenarios,
                        {**_measured_units(tune), "plant": None, "sample": None})
-
